@@ -1,0 +1,71 @@
+# ground_height_corrector — the one configuration file.
+#
+# ROS 2 params-file format, so the same file is passed to the node
+# (`--ros-args --params-file config/ground_height_corrector.yaml`) and read by the
+# ROS-free numerical core (`ground_height_corrector.model.params.load_config`).
+# Every model, walking, indicator, solver and node parameter lives here once.
+# To describe another robot, copy this file and edit the `robot`, `contact`,
+# `stabilizer` and `walking` groups; nothing in the code is Lola-specific.
+#
+# Units are SI throughout (m, s, kg, N, rad); each entry names its unit.
+# Defaults: a Lola-like robot reduced to the paper's three-mass model and the
+# paper's Table I (T = 0.8 s, h = 0.03 m, dt = 1.5 ms, ±80 N·m, 4.8 s runs).
+ground_height_corrector:
+  ros__parameters:
+    robot:
+      body_mass: 50.0            # [kg] upper-body point mass m_b (everything above the hips)
+      foot_mass: 5.0             # [kg] point mass m_f of each leg, lumped at the foot
+      body_pitch_inertia: 5.0    # [kg m^2] upper-body pitch inertia Θ about its own CoM
+      body_height: 0.9           # [m] body mass height above the stance-foot plane (LIPM height)
+      sole_length: 0.272         # [m] foot length; the stabiliser limit is (sole/2)(m_b+2m_f)g ≈ 80 N·m
+    contact:
+      stiffness: 100000.0        # [N/m] unilateral vertical spring k_c per foot
+      damping: 3000.0            # [N s/m] vertical damper d_c per foot (never pulls)
+    stabilizer:
+      kp: 2000.0                 # [N m/rad] T_stab = sat(-kp φ - kd φ̇)
+      kd: 300.0                  # [N m s/rad]
+      # "weight": |T_stab| ≤ (sole/2)(m_b+2m_f)g whenever a foot touches (paper, Table I);
+      # "force":  |T_stab| ≤ (sole/2)·ΣF_contact (the CoP must stay under the sole).
+      limit_mode: "weight"
+    walking:
+      step_length: 0.35          # [m] s, 0.25…0.45 in the paper
+      step_duration: 0.8         # [s] T, one footstep period
+      swing_height: 0.03         # [m] h, apex of the swing-foot bump
+      double_support_ratio: 0.2  # [-] double-support time / T
+    simulation:
+      dt: 0.0015                 # [s] fixed RK4 step (Table I)
+      horizon: 4.8               # [s] one run (Table I)
+      change_footstep: 3         # [-] touchdowns from this one on land on the changed ground
+      periodic_tolerance: 1.0e-9 # [-] fixed-point residual accepted for the periodic initial state
+      periodic_max_iterations: 12
+    falls:
+      phi_limit: 0.3             # [rad] |φ| beyond this is a fall (tilt)
+      max_vertical_offset: 0.5   # [m] |z_FoR| beyond this is divergence
+      max_pitch_rate: 20.0       # [rad/s] |φ̇| beyond this is divergence
+    indicator:
+      # K(z̃) = Σ w_i · I_i(z̃) / scale_i over the named indicators; a fall gives fall_penalty.
+      # Names: abs_phi_max, phi_range, neg_phi_min, pos_phi_max, abs_phi_con1, abs_phi_con2,
+      #        L0_min_drop, t_sat, cop_margin_loss.
+      names: ["abs_phi_max"]
+      weights: [1.0]
+      scales: [0.3]              # same units as each indicator (rad, kg m^2/s, s, m)
+      fall_penalty: 1.0          # [-] normalised K assigned to a run that falls
+    solver:
+      distribution: "truncated_gaussian"  # or "uniform" (bounds μ ± sqrt(3)σ)
+      n_sigma: 3.0               # [-] truncated Gaussian support μ ± n σ
+      grid_points: 161           # [-] z̃ samples on [-l, l], l = 2 n σ
+      min_half_width: 0.005      # [m] smallest l simulated, for tiny σ
+      max_half_width: 0.15       # [m] largest l simulated (beyond it every run falls)
+      min_sigma: 1.0e-5          # [m] σ below this returns μ without simulating
+      num_threads: 0             # [-] numba threads for the batch, 0 = all cores
+    node:
+      surface_topic: "surface_estimate"
+      walking_topic: "walking_parameters"
+      output_topic: "corrected_surface"
+      input_qos_depth: 10        # [-] best-effort keep-last depth of both subscriptions
+      deadline_fraction: 0.5     # [-] answer within this fraction of step_duration
+      max_variance: 0.01         # [m^2] σ² above this (σ > 0.1 m) is rejected
+      unknown_covariance: "reject"  # covariance[0] == -1 (unknown): "reject" or "passthrough"
+      diagnostics_period: 1.0    # [s] /diagnostics publishing period
+      warn_rate_limit: 2.0       # [s] same warning at most once per this period
+      cache_size: 16             # [-] K curves kept (one per walking/model parameter set)

@@ -1,0 +1,1 @@
+"""The reduced three-mass robot model: parameters, pattern, dynamics, indicators."""

@@ -1,0 +1,485 @@
+r"""Three-mass model dynamics: two passive DOFs (z_FoR, φ_FoR), numba kernels.
+
+Model (paper Sec. III, Fig. 2). Point masses m_i (upper body m_b, two feet m_f)
+follow prescribed trajectories r_i(t) = (x_i, z_i) in the robot's frame of
+reference (FoR); the upper body also has pitch inertia Θ and stays upright in
+the FoR. The FoR moves relative to the world through two passive DOFs: a vertical
+displacement z (= z_FoR) and a pitch φ (= φ_FoR) about its origin P; P's
+horizontal motion is the constant walking speed (pattern.py), which adds nothing
+to the equations (Galilean frame). φ > 0 pitches the robot forward (+x), the sign
+the paper uses (EC tilts backwards and lowers φ_min).
+
+Kinematics. With c = cos φ, s = sin φ, mass i sits, relative to the ground point
+under P, at
+    X_i = a_i = x_i c + z_i s,          Z_i = z + b_i,  b_i = −x_i s + z_i c,
+so ∂X_i/∂φ = b_i, ∂Z_i/∂φ = −a_i, ∂Z_i/∂z = 1, and (dot = total time derivative,
+subscript t = explicit time derivative at fixed φ)
+    Ẋ_i = a_t,i + b_i φ̇,                Ż_i = ż + b_t,i − a_i φ̇,
+    a_t,i = ẋ_i c + ż_i s,               b_t,i = −ẋ_i s + ż_i c.
+
+Lagrange. L = Σ ½ m_i (Ẋ_i² + Ż_i²) + ½ Θ φ̇² − Σ m_i g Z_i. Because the position
+of every mass is linear in (X, Z) with Jacobian columns ∂/∂z = (0, 1) and
+∂/∂φ = (b_i, −a_i), d/dt ∂L/∂q̇ − ∂L/∂q = Q_q is the same as projecting Newton's
+law m_i (Ẍ_i, Z̈_i) = F_i onto those columns:
+    z:  Σ m_i Z̈_i                     = −M g + F_0 + F_1
+    φ:  Σ m_i (b_i Ẍ_i − a_i Z̈_i) + Θ φ̈ = g Σ m_i a_i − Σ_feet F_j a_j + T_stab
+(gravity −m_i g and the vertical contact forces F_j enter through ∂Z/∂q; T_stab is
+a generalised torque on φ). Differentiating once more,
+    Ẍ_i = (ẍ_i c + z̈_i s) + 2 φ̇ b_t,i − a_i φ̇² + b_i φ̈
+    Z̈_i = z̈ + (−ẍ_i s + z̈_i c) − 2 φ̇ a_t,i − b_i φ̇² − a_i φ̈.
+Inserting, the φ̇² terms cancel in the φ row and what remains is rotation
+invariant (b(ẍc+z̈s) − a(−ẍs+z̈c) = zẍ − xz̈, b b_t + a a_t = xẋ + zż):
+    [ M   −A ] [z̈]   [ −M g + F_0 + F_1 − (−s S_ax + c S_az) + 2 φ̇ A_t + B φ̇² ]
+    [ −A   J ] [φ̈] = [ g A − F_0 a_0 − F_1 a_1 + T_stab − S_h − 2 φ̇ S_xv       ]
+with the pattern sums (pattern.py)  S_x = Σ m x, S_z = Σ m z, S_vx, S_vz, S_ax, S_az
+(velocities, accelerations), J = Σ m (x²+z²) + Θ, S_xv = Σ m (x ẋ + z ż),
+S_h = Σ m (z ẍ − x z̈), S_l = Σ m (z ẋ − x ż), and
+    A = c S_x + s S_z = Σ m a,   B = −s S_x + c S_z = Σ m b,   A_t = c S_vx + s S_vz.
+det = M J − A² > 0 by Cauchy–Schwarz (M Σ m a² ≥ (Σ m a)²) and Θ > 0.
+
+Contacts. Foot j (point contact, the paper's vertical spring-damper): height
+Z_j, penetration δ_j = ground_j − Z_j, F_j = max(0, k_c δ_j − d_c Ż_j) if δ_j > 0
+else 0 — unilateral, it never pulls.
+
+Stabiliser. T_stab = sat(−K_p φ − K_d φ̇), limit (sole/2)(m_b+2m_f)g while any
+foot touches and 0 in flight ("weight" mode, Table I), or (sole/2)·ΣF ("force"
+mode: the CoP stays under the sole).
+
+Angular momentum about the ground point under P (fixed in the co-moving inertial
+frame):  L0 = Σ m (Z Ẋ − X Ż) + Θ φ̇ = z (A_t + φ̇ B) + S_l + φ̇ J − ż A, and
+dL0/dt = g A − Σ F_j a_j + T_stab + z H with H = Σ m Ẍ the horizontal force the
+prescribed horizontal motion needs (a test checks this balance).
+
+Integration: classic RK4 at fixed dt (Table I: 1.5 ms), ground heights held over
+a step. Kernels are ``nogil`` and cached; ``simulate_lanes`` integrates many
+ground offsets ("lanes") side by side so the compiler vectorises across them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ground_height_corrector.model import pattern as pt
+
+# Parameter vector (float64) handed to every kernel.
+(P_MASS, P_G, P_K, P_D, P_KP, P_KD, P_TLIM, P_FORCE_MODE, P_HALF_SOLE, P_PHI_LIM,
+ P_ZMAX, P_PHDMAX) = range(12)
+N_PARAMS = 12
+
+# Per-lane accumulators (rows of the (N_ACC, lanes) array), the raw indicators.
+(A_PHI_MAX, A_PHI_MIN, A_CON1, A_CON2, A_L0_MIN, A_L0_MAX, A_TSAT, A_COP_MIN, A_T_MIN,
+ A_T_MAX, A_FELL, A_REASON, A_FALL_TIME, A_EVENTS, A_ARMED0, A_ARMED1) = range(16)
+N_ACC = 16
+
+# Fall reasons stored in A_REASON.
+FALL_NONE, FALL_TILT, FALL_TOE_STUB, FALL_DIVERGED = 0, 1, 2, 3
+FALL_REASONS = ('none', 'tilt', 'toe_stub', 'diverged')
+
+# Columns of a trace (one row per integrator sample).
+(TR_T, TR_Z, TR_ZD, TR_PHI, TR_PHID, TR_F0, TR_F1, TR_T_STAB, TR_L0, TR_FOOT0_Z,
+ TR_FOOT1_Z, TR_GROUND0, TR_GROUND1, TR_SAT) = range(14)
+N_TRACE = 14
+
+# Kernel options: release the GIL, cache the machine code, and NumPy's error model
+# (x/0 gives inf instead of raising) so no exception branch stops vectorisation.
+KERNEL = dict(nogil=True, cache=True, error_model='numpy')
+# Helpers are inlined into the kernels at numba-IR level: numba compiles every
+# function into its own LLVM module, so a call would reach the loop vectoriser as
+# an opaque call and keep the lane loop scalar.
+INLINE = dict(inline='always', **KERNEL)
+
+# Lanes integrated together by one thread; a compile-time constant so that the
+# chunk buffer's row stride is known and the lane loop needs no alias checks.
+CHUNK = 16
+# Rows of a chunk buffer (flat, row r of lane j at r * CHUNK + j).
+B_Z, B_ZD, B_PHI, B_PHID, B_OFFSET, B_ACC = 0, 1, 2, 3, 4, 5
+B_ROWS = B_ACC + N_ACC
+
+
+def parameter_vector(config) -> np.ndarray:
+    """The kernel parameter vector of a Config."""
+    from ground_height_corrector.model.params import GRAVITY
+    prm = np.zeros(N_PARAMS)
+    prm[P_MASS] = config.total_mass
+    prm[P_G] = GRAVITY
+    prm[P_K] = config.contact.stiffness
+    prm[P_D] = config.contact.damping
+    prm[P_KP] = config.stabilizer.kp
+    prm[P_KD] = config.stabilizer.kd
+    prm[P_TLIM] = config.torque_limit
+    prm[P_FORCE_MODE] = 1.0 if config.stabilizer.limit_mode == 'force' else 0.0
+    prm[P_HALF_SOLE] = 0.5 * config.robot.sole_length
+    prm[P_PHI_LIM] = config.falls.phi_limit
+    prm[P_ZMAX] = config.falls.max_vertical_offset
+    prm[P_PHDMAX] = config.falls.max_pitch_rate
+    return prm
+
+
+def new_accumulators(n_lanes: int) -> np.ndarray:
+    """Accumulators before the first sample: empty extrema, no events, no fall."""
+    acc = np.zeros((N_ACC, n_lanes))
+    acc[[A_PHI_MAX, A_L0_MAX, A_T_MAX]] = -np.inf
+    acc[[A_PHI_MIN, A_L0_MIN, A_COP_MIN, A_T_MIN]] = np.inf
+    acc[[A_CON1, A_CON2, A_FALL_TIME]] = np.nan
+    return acc
+
+
+@njit(**INLINE)
+def sincos(x):
+    """sin x, cos x by Taylor polynomials: < 3e-16 error for |x| <= 1 rad, vectorisable.
+
+    Every state the model keeps integrating has |φ| below the fall limit (<= 1 rad),
+    so this is exact to round-off where it is used, and unlike libm calls it lets
+    the compiler vectorise the lane loop.
+    """
+    x2 = x * x
+    # Horner form of Σ (−1)^k x^(2k+1)/(2k+1)! (k <= 8) and Σ (−1)^k x^(2k)/(2k)! (k <= 9).
+    s = 1.0 / 355687428096000.0
+    s = s * x2 - 1.0 / 1307674368000.0
+    s = s * x2 + 1.0 / 6227020800.0
+    s = s * x2 - 1.0 / 39916800.0
+    s = s * x2 + 1.0 / 362880.0
+    s = s * x2 - 1.0 / 5040.0
+    s = s * x2 + 1.0 / 120.0
+    s = s * x2 - 1.0 / 6.0
+    s = (s * x2 + 1.0) * x
+    c = -1.0 / 6402373705728000.0
+    c = c * x2 + 1.0 / 20922789888000.0
+    c = c * x2 - 1.0 / 87178291200.0
+    c = c * x2 + 1.0 / 479001600.0
+    c = c * x2 - 1.0 / 3628800.0
+    c = c * x2 + 1.0 / 40320.0
+    c = c * x2 - 1.0 / 720.0
+    c = c * x2 + 1.0 / 24.0
+    c = c * x2 - 0.5
+    c = c * x2 + 1.0
+    return s, c
+
+
+@njit(**INLINE)
+def pattern_row(table, i):
+    """Row i of the pattern table as a tuple (a value: no aliasing, stays in registers)."""
+    t = table[i]
+    return (t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], t[11],
+            t[12], t[13], t[14], t[15], t[16], t[17])
+
+
+@njit(**INLINE)
+def param_tuple(prm):
+    """The parameter vector as a tuple."""
+    return (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9],
+            prm[10], prm[11])
+
+
+@njit(**INLINE)
+def _contact(z, zd, phd, s, c, fx, fz, fvx, fvz, ground, p):
+    """Force, lever a_j, penetration and height of one point contact."""
+    a = fx * c + fz * s
+    height = z - fx * s + fz * c
+    rate = zd - fvx * s + fvz * c - a * phd
+    pen = ground - height
+    # Two plain selects: LLVM if-converts these, but not max() inside a
+    # conditional expression, which would keep the lane loop scalar.
+    force = p[P_K] * pen - p[P_D] * rate
+    force = force if force > 0.0 else 0.0
+    force = force if pen > 0.0 else 0.0
+    return force, a, pen, height
+
+
+@njit(**INLINE)
+def evaluate(z, zd, ph, phd, r, g0, g1, p):
+    """Accelerations and contact quantities at one state and pattern row tuple ``r``.
+
+    Returns (z̈, φ̈, F0, F1, T_stab, saturated, L0, pen0, pen1, height0, height1).
+    """
+    s, c = sincos(ph)
+    a_sum = c * r[pt.SX] + s * r[pt.SZ]
+    b_sum = -s * r[pt.SX] + c * r[pt.SZ]
+    at_sum = c * r[pt.SVX] + s * r[pt.SVZ]
+    f0, a0, pen0, h0 = _contact(z, zd, phd, s, c, r[pt.F0X], r[pt.F0Z], r[pt.F0VX],
+                                r[pt.F0VZ], g0, p)
+    f1, a1, pen1, h1 = _contact(z, zd, phd, s, c, r[pt.F1X], r[pt.F1Z], r[pt.F1VX],
+                                r[pt.F1VZ], g1, p)
+    f_sum = f0 + f1
+    t_raw = -p[P_KP] * ph - p[P_KD] * phd
+    weight_limit = p[P_TLIM] if f_sum > 0.0 else 0.0
+    limit = p[P_HALF_SOLE] * f_sum if p[P_FORCE_MODE] > 0.0 else weight_limit
+    t_stab = t_raw if t_raw < limit else limit
+    t_stab = t_stab if t_stab > -limit else -limit
+    saturated = 1.0 if ((f_sum > 0.0) & (abs(t_raw) > limit)) else 0.0
+    mass = p[P_MASS]
+    grav = p[P_G]
+    inertia = r[pt.INERTIA]
+    rz = (-mass * grav + f_sum - (-s * r[pt.SAX] + c * r[pt.SAZ])
+          + 2.0 * phd * at_sum + b_sum * phd * phd)
+    rp = grav * a_sum - f0 * a0 - f1 * a1 + t_stab - r[pt.SH] - 2.0 * phd * r[pt.SXV]
+    inv_det = 1.0 / (mass * inertia - a_sum * a_sum)
+    zdd = (inertia * rz + a_sum * rp) * inv_det
+    phdd = (a_sum * rz + mass * rp) * inv_det
+    l0 = z * (at_sum + phd * b_sum) + r[pt.SL] + phd * inertia - zd * a_sum
+    return zdd, phdd, f0, f1, t_stab, saturated, l0, pen0, pen1, h0, h1
+
+
+@njit(**INLINE)
+def rk4_step(z, zd, ph, phd, r0, r1, r2, g0, g1, dt, p):
+    """One RK4 step (pattern rows at t, t + dt/2, t + dt); also returns k1's quantities."""
+    h = 0.5 * dt
+    k1 = evaluate(z, zd, ph, phd, r0, g0, g1, p)
+    zd2 = zd + h * k1[0]
+    phd2 = phd + h * k1[1]
+    k2 = evaluate(z + h * zd, zd2, ph + h * phd, phd2, r1, g0, g1, p)
+    zd3 = zd + h * k2[0]
+    phd3 = phd + h * k2[1]
+    k3 = evaluate(z + h * zd2, zd3, ph + h * phd2, phd3, r1, g0, g1, p)
+    zd4 = zd + dt * k3[0]
+    phd4 = phd + dt * k3[1]
+    k4 = evaluate(z + dt * zd3, zd4, ph + dt * phd3, phd4, r2, g0, g1, p)
+    z_new = z + dt / 6.0 * (zd + 2.0 * zd2 + 2.0 * zd3 + zd4)
+    ph_new = ph + dt / 6.0 * (phd + 2.0 * phd2 + 2.0 * phd3 + phd4)
+    zd_new = zd + dt / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    phd_new = phd + dt / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    return z_new, zd_new, ph_new, phd_new, k1
+
+
+@njit(**INLINE)
+def _raise(current, value, enabled):
+    """max(current, value) where enabled, as selects (vectorisable)."""
+    higher = value if value > current else current
+    return higher if enabled else current
+
+
+@njit(**INLINE)
+def _lower(current, value, enabled):
+    """min(current, value) where enabled, as selects (vectorisable)."""
+    lower = value if value < current else current
+    return lower if enabled else current
+
+
+@njit(**INLINE)
+def record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p):
+    """Update lane j's indicators in chunk buffer ``buf`` with the sample at time t.
+
+    Returns True while the lane goes on. Branch-free (every store is a select) so
+    the lane loop vectorises; the batch and the trace kernels both use it, so every
+    indicator is defined once. A lane that fell earlier is left untouched.
+    """
+    def at(row):
+        return (B_ACC + row) * CHUNK + j
+
+    active = buf[at(A_FELL)] == 0.0
+    f0 = k1[2]
+    f1 = k1[3]
+    t_stab = k1[4]
+    finite = np.isfinite(z) & np.isfinite(zd) & np.isfinite(ph) & np.isfinite(phd)
+    diverged = (~finite) | (abs(z) > p[P_ZMAX]) | (abs(phd) > p[P_PHDMAX])
+    # Toe stub: the swing foot is below the plate it is passing onto.
+    stub = (arm0 & (k1[7] > 0.0)) | (arm1 & (k1[8] > 0.0))
+    tilt = abs(ph) > p[P_PHI_LIM]
+    reason = FALL_TILT if tilt else FALL_NONE
+    reason = FALL_TOE_STUB if stub else reason
+    reason = FALL_DIVERGED if diverged else reason
+    falls = active & (reason != FALL_NONE)
+    keep = active & (reason == FALL_NONE)
+    buf[at(A_FELL)] = 1.0 if falls else buf[at(A_FELL)]
+    buf[at(A_REASON)] = float(reason) if falls else buf[at(A_REASON)]
+    buf[at(A_FALL_TIME)] = t if falls else buf[at(A_FALL_TIME)]
+    buf[at(A_PHI_MAX)] = _raise(buf[at(A_PHI_MAX)], ph, keep)
+    buf[at(A_PHI_MIN)] = _lower(buf[at(A_PHI_MIN)], ph, keep)
+    buf[at(A_L0_MAX)] = _raise(buf[at(A_L0_MAX)], k1[6], keep)
+    buf[at(A_L0_MIN)] = _lower(buf[at(A_L0_MIN)], k1[6], keep)
+    buf[at(A_T_MAX)] = _raise(buf[at(A_T_MAX)], t_stab, keep)
+    buf[at(A_T_MIN)] = _lower(buf[at(A_T_MIN)], t_stab, keep)
+    buf[at(A_TSAT)] += k1[5] * dt if keep else 0.0
+    f_sum = f0 + f1
+    margin = p[P_HALF_SOLE] - abs(t_stab) / (f_sum if f_sum > 1e-300 else 1e-300)
+    buf[at(A_COP_MIN)] = _lower(buf[at(A_COP_MIN)], margin, keep & (f_sum > 0.0))
+    # Contact events on the changed ground: armed at the plate switch, fired by the
+    # first contact force after it; the 1st and 2nd events give φ_con1, φ_con2.
+    armed0 = (buf[at(A_ARMED0)] > 0.0) | arm0
+    armed1 = (buf[at(A_ARMED1)] > 0.0) | arm1
+    fire0 = keep & armed0 & (f0 > 0.0)
+    fire1 = keep & armed1 & (f1 > 0.0)
+    fired = (1.0 if fire0 else 0.0) + (1.0 if fire1 else 0.0)
+    events = buf[at(A_EVENTS)]
+    first = (events == 0.0) & (fired >= 1.0)
+    second = ((events == 1.0) & (fired >= 1.0)) | ((events == 0.0) & (fired >= 2.0))
+    buf[at(A_CON1)] = ph if first else buf[at(A_CON1)]
+    buf[at(A_CON2)] = ph if second else buf[at(A_CON2)]
+    buf[at(A_EVENTS)] = events + fired
+    buf[at(A_ARMED0)] = (1.0 if (armed0 & ~fire0) else 0.0) if keep else buf[at(A_ARMED0)]
+    buf[at(A_ARMED1)] = (1.0 if (armed1 & ~fire1) else 0.0) if keep else buf[at(A_ARMED1)]
+    return keep
+
+
+@njit(**INLINE)
+def _load_chunk(buf, state, acc, offsets, lo, hi):
+    """Copy lanes lo..hi (at most CHUNK) into a chunk buffer."""
+    for j in range(hi - lo):
+        buf[B_Z * CHUNK + j] = state[0, lo + j]
+        buf[B_ZD * CHUNK + j] = state[1, lo + j]
+        buf[B_PHI * CHUNK + j] = state[2, lo + j]
+        buf[B_PHID * CHUNK + j] = state[3, lo + j]
+        buf[B_OFFSET * CHUNK + j] = offsets[lo + j]
+        for r in range(N_ACC):
+            buf[(B_ACC + r) * CHUNK + j] = acc[r, lo + j]
+
+
+@njit(**INLINE)
+def _store_chunk(buf, state, acc, lo, hi):
+    for j in range(hi - lo):
+        state[0, lo + j] = buf[B_Z * CHUNK + j]
+        state[1, lo + j] = buf[B_ZD * CHUNK + j]
+        state[2, lo + j] = buf[B_PHI * CHUNK + j]
+        state[3, lo + j] = buf[B_PHID * CHUNK + j]
+        for r in range(N_ACC):
+            acc[r, lo + j] = buf[(B_ACC + r) * CHUNK + j]
+
+
+@njit(**INLINE)
+def _lanes_step(buf, width, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p):
+    """One time step of lanes 0..width of ``buf``; returns how many are still walking."""
+    alive = 0
+    for j in range(width):   # the vectorised loop: only buf is touched
+        z = buf[B_Z * CHUNK + j]
+        zd = buf[B_ZD * CHUNK + j]
+        ph = buf[B_PHI * CHUNK + j]
+        phd = buf[B_PHID * CHUNK + j]
+        off = buf[B_OFFSET * CHUNK + j]
+        zn, zdn, phn, phdn, k1 = rk4_step(z, zd, ph, phd, r0, r1, r2, gb0 + c0 * off,
+                                          gb1 + c1 * off, dt, p)
+        keep = record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p)
+        buf[B_Z * CHUNK + j] = zn if keep else z
+        buf[B_ZD * CHUNK + j] = zdn if keep else zd
+        buf[B_PHI * CHUNK + j] = phn if keep else ph
+        buf[B_PHID * CHUNK + j] = phdn if keep else phd
+        alive += 1 if keep else 0
+    return alive
+
+
+@njit(**INLINE)
+def _advance_chunk(buf, width, table, ground, changed, arm, n0, n1, dt, p):
+    """Integrate the first ``width`` lanes of ``buf`` from n0 to n1 (stops when all fell).
+
+    The row stride CHUNK is a compile-time constant, so the lane loop needs no
+    run-time alias checks; its trip count ``width`` may be anything up to CHUNK.
+    """
+    for n in range(n0, n1):
+        r0 = pattern_row(table, 2 * n)
+        r1 = pattern_row(table, 2 * n + 1)
+        r2 = pattern_row(table, 2 * n + 2)
+        gb0 = ground[n, 0]
+        gb1 = ground[n, 1]
+        c0 = changed[n, 0]
+        c1 = changed[n, 1]
+        arm0 = arm[n, 0] * c0 > 0.0
+        arm1 = arm[n, 1] * c1 > 0.0
+        t = n * dt
+        # Full chunks get a constant trip count (the vectoriser then needs no
+        # remainder loop); a partial chunk runs the same body with its width.
+        if width == CHUNK:
+            alive = _lanes_step(buf, CHUNK, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p)
+        else:
+            alive = _lanes_step(buf, width, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p)
+        if alive == 0:
+            break
+
+
+@njit(**KERNEL)
+def _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, lo, hi):
+    buf = np.empty(B_ROWS * CHUNK)
+    _load_chunk(buf, state, acc, offsets, lo, hi)
+    _advance_chunk(buf, hi - lo, table, ground, changed, arm, n0, n1, dt, param_tuple(prm))
+    _store_chunk(buf, state, acc, lo, hi)
+
+
+@njit(**KERNEL)
+def _interleaved(n_chunks, n_threads):
+    """Chunk order for prange, which hands each thread one contiguous block.
+
+    Neighbouring z̃ fall together (one end of the grid stubs its toe at once), so
+    contiguous blocks would leave one thread idle; dealing chunks round-robin
+    gives every thread a share of each region.
+    """
+    order = np.empty(n_chunks, dtype=np.int64)
+    i = 0
+    for start in range(n_threads):
+        for c in range(start, n_chunks, n_threads):
+            order[i] = c
+            i += 1
+    return order
+
+
+@njit(parallel=True, **KERNEL)
+def simulate_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, n_threads):
+    """Integrate every lane from sample n0 to n1, in place on ``state`` and ``acc``.
+
+    Lane j walks on ground[n, foot] + changed[n, foot] * offsets[j]. ``state`` is
+    (4, lanes): z, ż, φ, φ̇; ``acc`` is (N_ACC, lanes). Chunks of CHUNK lanes run in
+    parallel (prange), each vectorised across its lanes; ``n_threads`` should be
+    numba.get_num_threads() of the caller. Call from one thread only (numba's
+    default workqueue threading layer is not re-entrant).
+    """
+    n_chunks = (offsets.size + CHUNK - 1) // CHUNK
+    order = _interleaved(n_chunks, n_threads)
+    for i in prange(n_chunks):
+        lo = order[i] * CHUNK
+        _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
+                        lo, min(lo + CHUNK, offsets.size))
+
+
+@njit(**KERNEL)
+def simulate_lanes_serial(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
+    """Single-threaded ``simulate_lanes``: safe to call from any thread."""
+    for lo in range(0, offsets.size, CHUNK):
+        _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
+                        lo, min(lo + CHUNK, offsets.size))
+
+
+@njit(**KERNEL)
+def simulate_trace(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offset, trace):
+    """One lane from n0 to n1 logging every sample into ``trace`` (n1 − n0, N_TRACE).
+
+    ``state`` (4,) and ``acc`` (N_ACC, 1) are updated in place. Returns the number
+    of rows written (fewer than n1 − n0 after a fall).
+    """
+    buf = np.empty(B_ROWS * CHUNK)
+    offsets = np.full(1, offset)
+    _load_chunk(buf, state.reshape((4, 1)), acc, offsets, 0, 1)
+    p = param_tuple(prm)
+    rows = n1 - n0
+    for n in range(n0, n1):
+        g0 = ground[n, 0] + changed[n, 0] * offset
+        g1 = ground[n, 1] + changed[n, 1] * offset
+        z = buf[B_Z * CHUNK]
+        zd = buf[B_ZD * CHUNK]
+        ph = buf[B_PHI * CHUNK]
+        phd = buf[B_PHID * CHUNK]
+        zn, zdn, phn, phdn, k1 = rk4_step(z, zd, ph, phd, pattern_row(table, 2 * n),
+                                          pattern_row(table, 2 * n + 1),
+                                          pattern_row(table, 2 * n + 2), g0, g1, dt, p)
+        i = n - n0
+        trace[i, TR_T] = n * dt
+        trace[i, TR_Z] = z
+        trace[i, TR_ZD] = zd
+        trace[i, TR_PHI] = ph
+        trace[i, TR_PHID] = phd
+        trace[i, TR_F0] = k1[2]
+        trace[i, TR_F1] = k1[3]
+        trace[i, TR_T_STAB] = k1[4]
+        trace[i, TR_SAT] = k1[5]
+        trace[i, TR_L0] = k1[6]
+        trace[i, TR_FOOT0_Z] = k1[9]
+        trace[i, TR_FOOT1_Z] = k1[10]
+        trace[i, TR_GROUND0] = g0
+        trace[i, TR_GROUND1] = g1
+        if not record(buf, 0, n * dt, dt, z, zd, ph, phd, k1, arm[n, 0] * changed[n, 0] > 0,
+                      arm[n, 1] * changed[n, 1] > 0, p):
+            rows = i + 1
+            break
+        buf[B_Z * CHUNK] = zn
+        buf[B_ZD * CHUNK] = zdn
+        buf[B_PHI * CHUNK] = phn
+        buf[B_PHID * CHUNK] = phdn
+    _store_chunk(buf, state.reshape((4, 1)), acc, 0, 1)
+    return rows

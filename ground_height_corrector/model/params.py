@@ -1,0 +1,324 @@
+"""Parameters: one YAML file (ROS params-file format) into frozen, validated objects.
+
+The packaged ``config/ground_height_corrector.yaml`` is the single source of the
+default values; this module holds only the *schema* (type, range, unit, meaning)
+of every parameter. A user file is merged over the packaged defaults, so a team
+with another robot writes only the entries it changes. The ROS node declares its
+parameters from the same schema (ranges become parameter descriptors), so the
+node and the ROS-free core can never disagree about a name or a bound.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from typing import Any, Mapping
+
+import yaml
+
+NODE_NAME = 'ground_height_corrector'
+GRAVITY = 9.81  # [m/s^2]
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+class ConfigError(ValueError):
+    """A parameter file or value that cannot be used (missing, wrong type, out of range)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """Schema of one parameter: type, closed range or choices, unit and meaning."""
+
+    kind: type
+    low: float | None = None
+    high: float | None = None
+    unit: str = ''
+    doc: str = ''
+    choices: tuple[str, ...] = ()
+    low_open: bool = False   # True: the value must be strictly above `low`
+
+    def check(self, name: str, value: Any) -> Any:
+        """Return ``value`` converted to the spec's type, or raise ConfigError."""
+        if self.kind is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f'{name}: expected a number, got {value!r}')
+            value = float(value)
+            if not math.isfinite(value):
+                raise ConfigError(f'{name}: must be finite, got {value!r}')
+        elif self.kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f'{name}: expected an integer, got {value!r}')
+        elif self.kind is str:
+            if not isinstance(value, str):
+                raise ConfigError(f'{name}: expected a string, got {value!r}')
+            if self.choices and value not in self.choices:
+                raise ConfigError(f'{name}: {value!r} is not one of {list(self.choices)}')
+            return value
+        elif self.kind is list:
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f'{name}: expected a list, got {value!r}')
+            return tuple(value)
+        if self.low is not None:
+            if self.low_open and not value > self.low:
+                raise ConfigError(f'{name} = {value} must be > {self.low} {self.unit}'.rstrip())
+            if not self.low_open and value < self.low:
+                raise ConfigError(f'{name} = {value} must be >= {self.low} {self.unit}'.rstrip())
+        if self.high is not None and value > self.high:
+            raise ConfigError(f'{name} = {value} must be <= {self.high} {self.unit}'.rstrip())
+        return value
+
+
+# The schema. Group -> field -> Spec. Field order is the dataclass field order.
+SCHEMA: dict[str, dict[str, Spec]] = {
+    'robot': {
+        'body_mass': Spec(float, 0.0, 1000.0, 'kg', 'upper-body point mass m_b', low_open=True),
+        'foot_mass': Spec(float, 0.0, 200.0, 'kg', 'point mass of each leg at the foot',
+                          low_open=True),
+        'body_pitch_inertia': Spec(float, 0.0, 500.0, 'kg m^2', 'upper-body pitch inertia',
+                                   low_open=True),
+        'body_height': Spec(float, 0.0, 3.0, 'm', 'body mass height above the ground plane',
+                            low_open=True),
+        'sole_length': Spec(float, 0.0, 1.0, 'm', 'foot sole length', low_open=True),
+    },
+    'contact': {
+        'stiffness': Spec(float, 0.0, 1e8, 'N/m', 'vertical contact spring per foot',
+                          low_open=True),
+        'damping': Spec(float, 0.0, 1e6, 'N s/m', 'vertical contact damper per foot'),
+    },
+    'stabilizer': {
+        'kp': Spec(float, 0.0, 1e6, 'N m/rad', 'PD stiffness of T_stab'),
+        'kd': Spec(float, 0.0, 1e5, 'N m s/rad', 'PD damping of T_stab'),
+        'limit_mode': Spec(str, unit='', doc='T_stab saturation: weight or contact force',
+                           choices=('weight', 'force')),
+    },
+    'walking': {
+        'step_length': Spec(float, 0.0, 1.5, 'm', 'step length s'),
+        'step_duration': Spec(float, 0.2, 5.0, 's', 'footstep period T'),
+        'swing_height': Spec(float, 0.0, 0.5, 'm', 'swing-foot apex height h', low_open=True),
+        'double_support_ratio': Spec(float, 0.02, 0.6, '-', 'double-support time / T'),
+    },
+    'simulation': {
+        'dt': Spec(float, 1e-5, 0.01, 's', 'fixed RK4 time step'),
+        'horizon': Spec(float, 0.5, 60.0, 's', 'simulated time per run'),
+        'change_footstep': Spec(int, 2, 50, '-', 'first touchdown on the changed ground'),
+        'periodic_tolerance': Spec(float, 1e-14, 1e-3, '-', 'periodic-state residual'),
+        'periodic_max_iterations': Spec(int, 1, 100, '-', 'Newton iterations, periodic state'),
+    },
+    'falls': {
+        'phi_limit': Spec(float, 0.01, 1.0, 'rad', '|φ| beyond this is a fall'),
+        'max_vertical_offset': Spec(float, 0.01, 10.0, 'm', '|z_FoR| beyond this diverged'),
+        'max_pitch_rate': Spec(float, 0.1, 1000.0, 'rad/s', '|φ̇| beyond this diverged'),
+    },
+    'indicator': {
+        'names': Spec(list, doc='indicators combined into K'),
+        'weights': Spec(list, doc='weight of each indicator'),
+        'scales': Spec(list, doc='normalising scale of each indicator'),
+        'fall_penalty': Spec(float, 0.0, 1e6, '-', 'normalised K of a run that falls'),
+    },
+    'solver': {
+        'distribution': Spec(str, doc='height-error distribution',
+                             choices=('truncated_gaussian', 'uniform')),
+        'n_sigma': Spec(float, 0.5, 6.0, '-', 'truncated Gaussian support in σ'),
+        'grid_points': Spec(int, 5, 4001, '-', 'simulated z̃ samples on [-l, l]'),
+        'min_half_width': Spec(float, 1e-4, 1.0, 'm', 'smallest grid half-width l'),
+        'max_half_width': Spec(float, 1e-3, 2.0, 'm', 'largest grid half-width l'),
+        'min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this returns μ'),
+        'num_threads': Spec(int, 0, 256, '-', 'numba threads (0 = all cores)'),
+    },
+    'node': {
+        'surface_topic': Spec(str, doc='surface estimate input topic'),
+        'walking_topic': Spec(str, doc='walking parameter input topic'),
+        'output_topic': Spec(str, doc='corrected surface output topic'),
+        'input_qos_depth': Spec(int, 1, 1000, '-', 'keep-last depth of the subscriptions'),
+        'deadline_fraction': Spec(float, 0.01, 1.0, '-', 'deadline as fraction of T'),
+        'max_variance': Spec(float, 0.0, 100.0, 'm^2', 'largest accepted σ²', low_open=True),
+        'unknown_covariance': Spec(str, doc='covariance[0] == -1 handling',
+                                   choices=('reject', 'passthrough')),
+        'diagnostics_period': Spec(float, 0.05, 60.0, 's', '/diagnostics period'),
+        'warn_rate_limit': Spec(float, 0.0, 600.0, 's', 'repeat period of one warning'),
+        'cache_size': Spec(int, 1, 1024, '-', 'K curves kept'),
+    },
+}
+
+
+def _frozen(group: str):
+    fields = [(name, Any) for name in SCHEMA[group]]
+    return dataclasses.make_dataclass(group.capitalize() + 'Params', fields, frozen=True)
+
+
+RobotParams = _frozen('robot')
+ContactParams = _frozen('contact')
+StabilizerParams = _frozen('stabilizer')
+WalkingParams = _frozen('walking')
+SimulationParams = _frozen('simulation')
+FallParams = _frozen('falls')
+IndicatorParams = _frozen('indicator')
+SolverParams = _frozen('solver')
+NodeParams = _frozen('node')
+
+_GROUP_TYPES = {
+    'robot': RobotParams, 'contact': ContactParams, 'stabilizer': StabilizerParams,
+    'walking': WalkingParams, 'simulation': SimulationParams, 'falls': FallParams,
+    'indicator': IndicatorParams, 'solver': SolverParams, 'node': NodeParams,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Every parameter of the package, validated and immutable."""
+
+    robot: Any
+    contact: Any
+    stabilizer: Any
+    walking: Any
+    simulation: Any
+    falls: Any
+    indicator: Any
+    solver: Any
+    node: Any
+
+    @property
+    def total_mass(self) -> float:
+        """m_b + 2 m_f [kg]."""
+        return self.robot.body_mass + 2.0 * self.robot.foot_mass
+
+    @property
+    def torque_limit(self) -> float:
+        """Weight-based T_stab saturation (sole/2)(m_b + 2 m_f) g [N m]."""
+        return 0.5 * self.robot.sole_length * self.total_mass * GRAVITY
+
+    def replace(self, **groups: Mapping[str, Any]) -> 'Config':
+        """Return a copy with some fields of some groups changed, re-validated."""
+        flat = self.as_dict()
+        for group, values in groups.items():
+            if group not in SCHEMA:
+                raise ConfigError(f'unknown parameter group {group!r}')
+            flat[group] = {**flat[group], **dict(values)}
+        return from_dict(flat)
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        """Nested plain dict, the shape of the YAML's ``ros__parameters``."""
+        return {g: dataclasses.asdict(getattr(self, g)) for g in SCHEMA}
+
+    def flat_items(self) -> dict[str, Any]:
+        """``{'group.name': value}``, the ROS parameter names."""
+        return {f'{g}.{k}': v for g, d in self.as_dict().items() for k, v in d.items()}
+
+
+def default_config_path() -> str:
+    """Path of the packaged YAML (source tree or installed share directory)."""
+    candidates = [os.path.join(_HERE, '..', '..', 'config', 'ground_height_corrector.yaml')]
+    try:  # installed by colcon / ament: share/ground_height_corrector/config
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(os.path.join(get_package_share_directory(NODE_NAME), 'config',
+                                       'ground_height_corrector.yaml'))
+    except Exception:  # noqa: BLE001 - no ament index, or package not installed there
+        pass
+    import sys
+    candidates.append(os.path.join(sys.prefix, 'share', NODE_NAME, 'config',
+                                   'ground_height_corrector.yaml'))
+    for path in candidates:
+        if os.path.isfile(path):
+            return os.path.normpath(path)
+    raise ConfigError('packaged config/ground_height_corrector.yaml not found')
+
+
+def _ros_parameters(doc: Any, path: str) -> dict:
+    """Extract the ``ros__parameters`` mapping for this node from a params file."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f'{path}: not a YAML mapping')
+    for key in (NODE_NAME, '/' + NODE_NAME, '/**'):
+        section = doc.get(key)
+        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+            return section['ros__parameters']
+    raise ConfigError(f'{path}: no "{NODE_NAME}: ros__parameters:" section')
+
+
+def read_yaml(path: str) -> dict:
+    """Read a params file and return its parameter mapping (nested groups)."""
+    try:
+        with open(path, encoding='utf-8') as stream:
+            doc = yaml.safe_load(stream)
+    except OSError as exc:
+        raise ConfigError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'{path}: invalid YAML: {exc}') from None
+    params = _ros_parameters(doc, path)
+    # ROS also accepts dotted keys ("walking.step_length: 0.3"); fold them into groups.
+    nested: dict[str, dict] = {}
+    for key, value in params.items():
+        if isinstance(value, dict):
+            nested.setdefault(key, {}).update(value)
+        elif '.' in key:
+            group, name = key.split('.', 1)
+            nested.setdefault(group, {})[name] = value
+        else:
+            raise ConfigError(f'{path}: parameter {key!r} is outside any group')
+    return nested
+
+
+def from_dict(values: Mapping[str, Mapping[str, Any]]) -> Config:
+    """Validate a complete nested mapping into a Config (no defaults filled in)."""
+    unknown = set(values) - set(SCHEMA)
+    if unknown:
+        raise ConfigError(f'unknown parameter group(s): {sorted(unknown)}')
+    groups = {}
+    for group, specs in SCHEMA.items():
+        given = dict(values.get(group, {}))
+        extra = set(given) - set(specs)
+        if extra:
+            raise ConfigError(f'unknown parameter(s) in {group}: {sorted(extra)}')
+        missing = set(specs) - set(given)
+        if missing:
+            raise ConfigError(f'missing parameter(s) in {group}: {sorted(missing)}')
+        checked = {name: spec.check(f'{group}.{name}', given[name]) for name, spec in specs.items()}
+        groups[group] = _GROUP_TYPES[group](**checked)
+    config = Config(**groups)
+    _check_consistency(config)
+    return config
+
+
+def _check_consistency(config: Config) -> None:
+    ind = config.indicator
+    from ground_height_corrector.model.indicators import COST_INDICATORS
+    if not (len(ind.names) == len(ind.weights) == len(ind.scales)) or not ind.names:
+        raise ConfigError('indicator.names, weights and scales must be non-empty and equally long')
+    for name, weight, scale in zip(ind.names, ind.weights, ind.scales):
+        if name not in COST_INDICATORS:
+            raise ConfigError(f'indicator {name!r} unknown; choose from {sorted(COST_INDICATORS)}')
+        for label, v in (('weight', weight), ('scale', scale)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f'indicator {label} of {name!r} must be a finite number')
+        if weight < 0 or scale <= 0:
+            raise ConfigError(f'indicator {name!r}: weight must be >= 0 and scale > 0')
+    sim = config.simulation
+    walk = config.walking
+    n_steps = sim.horizon / walk.step_duration
+    if n_steps < sim.change_footstep + 1:
+        raise ConfigError(
+            f'simulation.horizon = {sim.horizon} s holds {n_steps:.1f} steps; the change at '
+            f'footstep {sim.change_footstep} needs at least {sim.change_footstep + 1}')
+    if walk.step_duration / sim.dt < 40:
+        raise ConfigError('simulation.dt must resolve a step with at least 40 samples')
+    sol = config.solver
+    if sol.min_half_width > sol.max_half_width:
+        raise ConfigError('solver.min_half_width must not exceed solver.max_half_width')
+
+
+def load_config(path: str | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None
+                ) -> Config:
+    """Load the packaged defaults, merge ``path`` (if given) and ``overrides`` over them."""
+    merged = read_yaml(default_config_path())
+    layers = []
+    if path is not None:
+        layers.append(read_yaml(path))
+    if overrides:
+        layers.append(overrides)
+    for layer in layers:
+        for group, values in layer.items():
+            if not isinstance(values, Mapping):
+                raise ConfigError(f'parameter group {group!r} must be a mapping')
+            merged.setdefault(group, {}).update(values)
+    return from_dict(merged)

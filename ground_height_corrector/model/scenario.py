@@ -1,0 +1,186 @@
+"""Scenarios: ground per footstep, the periodic initial state, single and batched runs.
+
+The paper's experiment (Sec. IV): walk on flat ground in the periodic gait, and
+from touchdown ``change_footstep`` on the real ground is ẑ higher (EC, z̃ > 0)
+or lower (LC, z̃ < 0) than planned. Each foot has its own ground lane, so a
+change never produces a lateral impact; the plate under a swinging foot switches
+when the foot passes its apex (mid swing), and a foot found below the new plate
+at that moment has stubbed its toe (a fall).
+
+The kernel takes per-footstep planned heights (through the pattern) and per-foot
+real heights, so the same code walks a whole terrain profile (``TerrainRun``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numba
+import numpy as np
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model import indicators as ind
+from ground_height_corrector.model.pattern import Gait, Pattern, build_pattern
+
+
+def integer_step_dt(dt: float, step_duration: float) -> float:
+    """dt rounded so that one footstep is a whole number of samples.
+
+    The gait is then sampled identically in every step (1.5 ms at T = 0.8 s becomes
+    0.8/533 = 1.50094 ms), which makes the one-step map used for the periodic
+    state exact and lines up events across runs.
+    """
+    return step_duration / max(1, round(step_duration / dt))
+
+
+def ground_schedule(pattern: Pattern, real_heights: np.ndarray, change_footstep: int):
+    """Per-sample ground arrays for the kernels.
+
+    Returns (ground, changed, arm): ground[n, foot] the real height of the plate
+    under the foot; changed[n, foot] 1 where that plate is foothold >= change_footstep
+    (the plates a lane offset applies to and whose touchdowns are contact events);
+    arm[n, foot] 1 at the sample where the foot's plate switches.
+    """
+    plate = pattern.plate
+    heights = np.zeros(plate.max() + 2)
+    real_heights = np.asarray(real_heights, dtype=float)
+    heights[:min(real_heights.size, heights.size)] = real_heights[:heights.size]
+    ground = heights[plate + 1]
+    changed = (plate >= change_footstep).astype(np.float64)
+    arm = np.zeros_like(changed)
+    arm[1:] = (plate[1:] != plate[:-1]).astype(np.float64)
+    return np.ascontiguousarray(ground), np.ascontiguousarray(changed), np.ascontiguousarray(arm)
+
+
+@dataclasses.dataclass
+class RunResult:
+    """One traced run: time histories and its raw indicators."""
+
+    trace: np.ndarray                 # (rows, dynamics.N_TRACE)
+    indicators: dict[str, float]
+    pattern: Pattern
+
+    @property
+    def fell(self) -> bool:
+        """True if the run ended in a fall."""
+        return bool(self.indicators['fell'])
+
+    @property
+    def fall_reason(self) -> str:
+        """'none', 'tilt', 'toe_stub' or 'diverged'."""
+        return dyn.FALL_REASONS[int(self.indicators['fall_reason'])]
+
+
+class Scenario:
+    """The paper's ground-change experiment for one robot and one gait.
+
+    Construction builds the flat-ground pattern, finds the periodic state and
+    simulates the flat prefix up to the first plate switch onto the changed
+    ground once; ``batch`` then integrates only what differs between offsets.
+    """
+
+    def __init__(self, config, planned_heights: np.ndarray | None = None):
+        self.config = config
+        sim = config.simulation
+        self.gait = Gait.from_config(config)
+        self.dt = integer_step_dt(sim.dt, self.gait.step_duration)
+        self.prm = dyn.parameter_vector(config)
+        self.pattern = build_pattern(self.gait, config.robot, self.dt, sim.horizon,
+                                     planned_heights)
+        self.n_steps = self.pattern.n_steps
+        self.samples_per_step = int(round(self.gait.step_duration / self.dt))
+        self.change_footstep = sim.change_footstep
+        # Real ground = planned ground; offsets are added on the changed plates.
+        self.ground, self.changed, self.arm = ground_schedule(
+            self.pattern, self.pattern.planned, sim.change_footstep)
+        self.initial_state, self.periodic_residual = periodic_state(
+            self.pattern, self.prm, self.dt, self.samples_per_step,
+            sim.periodic_tolerance, sim.periodic_max_iterations)
+        self.split = int(np.argmax(self.changed.any(axis=1)))   # first changed sample
+        state = self.initial_state.reshape(4, 1).copy()
+        acc = dyn.new_accumulators(1)
+        dyn.simulate_lanes_serial(self.pattern.table, self.ground, self.changed, self.arm,
+                                  0, self.split, self.dt, self.prm, state, acc, np.zeros(1))
+        self.prefix_state, self.prefix_acc = state[:, 0].copy(), acc[:, 0].copy()
+        self._reference = None
+
+    def batch(self, offsets: np.ndarray, parallel: bool = True) -> dict[str, np.ndarray]:
+        """Raw indicators of runs with the changed ground at ``offsets`` (z̃) [m]."""
+        offsets = np.ascontiguousarray(offsets, dtype=np.float64)
+        lanes = offsets.size
+        state = np.repeat(self.prefix_state[:, None], lanes, axis=1)
+        acc = np.repeat(self.prefix_acc[:, None], lanes, axis=1)
+        args = (self.pattern.table, self.ground, self.changed, self.arm, self.split,
+                self.n_steps, self.dt, self.prm, state, acc, offsets)
+        if parallel:
+            dyn.simulate_lanes(*args, numba.get_num_threads())
+        else:
+            dyn.simulate_lanes_serial(*args)
+        return ind.raw_indicators(acc)
+
+    @property
+    def reference(self) -> dict[str, np.ndarray]:
+        """Raw indicators of the ideal-contact run (z̃ = 0), one lane."""
+        if self._reference is None:
+            self._reference = self.batch(np.zeros(1), parallel=False)
+        return self._reference
+
+    def cost(self, offsets: np.ndarray, parallel: bool = True):
+        """(K(z̃), raw indicators) over ``offsets`` with the configured indicator."""
+        raw = self.batch(offsets, parallel)
+        k = ind.cost(raw, self.reference, self.config.indicator, self.prm[dyn.P_HALF_SOLE])
+        return k, raw
+
+    def run(self, offset: float) -> RunResult:
+        """One full run with every sample logged (figures, tests, validation)."""
+        state = self.initial_state.copy()
+        acc = dyn.new_accumulators(1)
+        trace = np.empty((self.n_steps, dyn.N_TRACE))
+        rows = dyn.simulate_trace(self.pattern.table, self.ground, self.changed, self.arm,
+                                  0, self.n_steps, self.dt, self.prm, state, acc,
+                                  float(offset), trace)
+        raw = ind.raw_indicators(acc)
+        return RunResult(trace[:rows], {k: float(v[0]) for k, v in raw.items()}, self.pattern)
+
+
+def step_map(pattern, prm, dt, samples, states: np.ndarray) -> np.ndarray:
+    """Flat-ground one-step map S: state at t = 0 -> state at t = T, for many states."""
+    lanes = states.shape[1]
+    out = np.ascontiguousarray(states, dtype=np.float64).copy()
+    acc = dyn.new_accumulators(lanes)
+    zeros = np.zeros((samples + 1, 2))
+    dyn.simulate_lanes_serial(pattern.table, zeros, zeros, zeros, 0, samples, dt, prm, out,
+                              acc, np.zeros(lanes))
+    out[:, acc[dyn.A_FELL] > 0] = np.nan
+    return out
+
+
+def periodic_state(pattern, prm, dt, samples, tolerance=1e-9, max_iterations=12):
+    """Fixed point y* = S(y*) of the one-step map by Newton's method.
+
+    The pattern is periodic with the step period (feet swap, the sagittal dynamics
+    do not see which foot is which), so y* is the state on the periodic orbit at
+    the start of a step. The Jacobian comes from four perturbed lanes integrated
+    together with the nominal one. Start: resting on one spring, upright.
+    Returns (y*, residual |S(y*) − y*|).
+    """
+    weight = prm[dyn.P_MASS] * prm[dyn.P_G]
+    y = np.array([-weight / prm[dyn.P_K], 0.0, 0.0, 0.0])
+    # Per-coordinate scales for the finite differences and the residual norm.
+    scale = np.array([1e-3, 1e-2, 1e-3, 1e-2])
+    eps = 1e-6
+    residual = np.inf
+    for iteration in range(max_iterations):
+        probes = np.repeat(y[:, None], 5, axis=1)
+        probes[np.arange(4), np.arange(1, 5)] += eps * scale
+        mapped = step_map(pattern, prm, dt, samples, probes)
+        f0 = mapped[:, 0] - y
+        residual = float(np.max(np.abs(f0) / scale))
+        if not np.isfinite(residual):
+            raise RuntimeError('the flat-ground gait falls: no periodic state '
+                               '(check the walking and stabiliser parameters)')
+        if residual < tolerance:
+            break
+        jac = (mapped[:, 1:] - mapped[:, :1]) / (eps * scale)[None, :] - np.eye(4)
+        y = y - np.linalg.solve(jac, f0)
+    return y, residual

@@ -1,0 +1,223 @@
+"""Height-error distributions and the optimal expected ground height (paper eq. 5).
+
+    z_exp,opt = argmin_{ẑ ∈ [z_min, z_max]} ∫ p(z) K(z − ẑ) dz
+
+Work in errors relative to the perceived height μ: e = z − μ, offset δ = ẑ − μ.
+Then J(δ) = ∫ p(μ + e) K(e − δ) de, with e and δ on the support [e_lo, e_hi] of
+p, so K is needed on z̃ = e − δ ∈ [−l, l], l = e_hi − e_lo. J is evaluated by
+quadrature over the support with K linearly interpolated from its simulated
+grid, minimised globally on a δ grid as fine as the K grid (K need not be
+convex), and refined by golden-section search in the bracket of the best grid
+point.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from numba import njit
+
+from ground_height_corrector.model.dynamics import KERNEL
+
+
+class Distribution:
+    """p of the height error e = z − μ, as normalised quadrature nodes and weights."""
+
+    def support(self) -> tuple[float, float]:
+        """(e_lo, e_hi): the interval holding the probability mass [m]."""
+        raise NotImplementedError
+
+    def quadrature(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+        """Nodes e_k on the support no further apart than ``spacing``, weights summing to 1."""
+        raise NotImplementedError
+
+    @property
+    def width(self) -> float:
+        """l = e_hi − e_lo, half-width of the z̃ interval K is needed on."""
+        lo, hi = self.support()
+        return hi - lo
+
+
+def _simpson_nodes(lo: float, hi: float, spacing: float):
+    n = max(2, int(math.ceil((hi - lo) / max(spacing, 1e-12))))
+    n += n % 2                                   # Simpson needs an even interval count
+    nodes = np.linspace(lo, hi, n + 1)
+    weights = np.ones(n + 1)
+    weights[1:-1:2] = 4.0
+    weights[2:-1:2] = 2.0
+    return nodes, weights
+
+
+@dataclasses.dataclass(frozen=True)
+class TruncatedGaussian(Distribution):
+    """N(0, σ²) truncated to ±n σ and renormalised (eq. 1)."""
+
+    sigma: float
+    n_sigma: float = 3.0
+
+    def support(self):
+        """±n σ."""
+        half = self.n_sigma * self.sigma
+        return -half, half
+
+    def quadrature(self, spacing):
+        """Simpson nodes weighted by the Gaussian density."""
+        nodes, weights = _simpson_nodes(*self.support(), spacing)
+        weights = weights * np.exp(-0.5 * (nodes / self.sigma) ** 2)
+        return nodes, weights / weights.sum()
+
+
+@dataclasses.dataclass(frozen=True)
+class Uniform(Distribution):
+    """Uniform between bounds (the lower/upper-bound form of elevation maps), relative to μ."""
+
+    lower: float
+    upper: float
+
+    @classmethod
+    def from_sigma(cls, sigma: float) -> 'Uniform':
+        """The uniform distribution of standard deviation σ centred on μ (±√3 σ)."""
+        half = math.sqrt(3.0) * sigma
+        return cls(-half, half)
+
+    def support(self):
+        """[lower, upper]."""
+        return self.lower, self.upper
+
+    def quadrature(self, spacing):
+        """Simpson nodes with a flat density."""
+        nodes, weights = _simpson_nodes(self.lower, self.upper, spacing)
+        return nodes, weights / weights.sum()
+
+
+@dataclasses.dataclass(frozen=True)
+class Empirical(Distribution):
+    """Samples of the error (or histogram bin centres with counts as weights)."""
+
+    samples: tuple
+    counts: tuple | None = None
+
+    def support(self):
+        """[min, max] of the samples."""
+        return float(min(self.samples)), float(max(self.samples))
+
+    def quadrature(self, spacing):
+        """The samples themselves, weighted by their counts."""
+        nodes = np.asarray(self.samples, dtype=float)
+        weights = np.ones_like(nodes) if self.counts is None else np.asarray(self.counts, float)
+        if np.any(weights < 0) or weights.sum() <= 0:
+            raise ValueError('empirical counts must be non-negative with a positive sum')
+        return nodes, weights / weights.sum()
+
+
+@njit(**KERNEL)
+def _interp_uniform(grid_lo, grid_step, values, x):
+    """Linear interpolation on a uniform grid, clamped at the ends."""
+    u = (x - grid_lo) / grid_step
+    n = values.size
+    if u <= 0.0:
+        return values[0]
+    if u >= n - 1:
+        return values[n - 1]
+    i = int(u)
+    f = u - i
+    return values[i] * (1.0 - f) + values[i + 1] * f
+
+
+@njit(**KERNEL)
+def expected_cost(grid_lo, grid_step, k_values, nodes, weights, deltas):
+    """J(δ) = Σ_k w_k K(e_k − δ) for every δ in ``deltas``."""
+    out = np.empty(deltas.size)
+    for i in range(deltas.size):
+        out[i] = _cost_at(grid_lo, grid_step, k_values, nodes, weights, deltas[i])
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Optimum:
+    """Result of eq. 5 for one distribution and one K curve."""
+
+    z_exp: float            # [m] optimal expected ground height
+    offset: float           # [m] z_exp − μ
+    cost: float             # J at the optimum
+    cost_at_mu: float       # J(0): the expected cost of trusting μ
+    deltas: np.ndarray      # δ grid of the global search [m]
+    costs: np.ndarray       # J on that grid
+
+
+def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
+                   k_values: np.ndarray, refine_iterations: int = 40) -> Optimum:
+    """Minimise J over the support of ``distribution`` (eq. 5), given K on a uniform grid.
+
+    ``k_grid`` must be uniform and cover [−l, l] (l = distribution width). Among
+    equal minima the offset closest to 0 (trusting μ) wins.
+    """
+    k_grid = np.asarray(k_grid, dtype=float)
+    k_values = np.ascontiguousarray(k_values, dtype=float)
+    step = float(k_grid[1] - k_grid[0])
+    lo, hi = distribution.support()
+    if hi - lo <= 0.0:
+        return Optimum(mu, 0.0, float(k_values[np.argmin(np.abs(k_grid))]), np.nan,
+                       np.zeros(1), np.zeros(1))
+    width = hi - lo
+    if k_grid[0] > -width + 1e-12 * max(1.0, width) or k_grid[-1] < width - 1e-12 * max(
+            1.0, width):
+        raise ValueError(f'K grid [{k_grid[0]:.4g}, {k_grid[-1]:.4g}] does not cover ±{width:.4g}')
+    nodes, weights = distribution.quadrature(0.5 * step)
+    n_delta = max(3, int(math.ceil(width / step)) + 1)
+    deltas = np.linspace(lo, hi, n_delta)
+    if not np.any(deltas == 0.0) and lo < 0.0 < hi:
+        deltas = np.sort(np.append(deltas, 0.0))
+    costs = expected_cost(float(k_grid[0]), step, k_values, nodes, weights, deltas)
+    best = costs.min()
+    ties = np.nonzero(costs <= best + 1e-12 * max(1.0, abs(best)))[0]
+    i = int(ties[np.argmin(np.abs(deltas[ties]))])
+    a = deltas[max(i - 1, 0)]
+    b = deltas[min(i + 1, deltas.size - 1)]
+    delta, cost = _golden_section(float(k_grid[0]), step, k_values, nodes, weights, a, b,
+                                  refine_iterations)
+    if cost > costs[i]:                        # keep the grid point if refinement lost
+        delta, cost = deltas[i], costs[i]
+    cost_at_mu = float(_cost_at(float(k_grid[0]), step, k_values, nodes, weights, 0.0))
+    return Optimum(mu + delta, float(delta), float(cost), cost_at_mu, deltas, costs)
+
+
+@njit(**KERNEL)
+def _cost_at(lo, step, values, nodes, weights, delta):
+    total = 0.0
+    for k in range(nodes.size):
+        total += weights[k] * _interp_uniform(lo, step, values, nodes[k] - delta)
+    return total
+
+
+@njit(**KERNEL)
+def _golden_section(lo, step, values, nodes, weights, a, b, iterations):
+    """Minimise J on [a, b] (J is unimodal there: the bracket of the best grid point)."""
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    c = b - ratio * (b - a)
+    d = a + ratio * (b - a)
+    fc = _cost_at(lo, step, values, nodes, weights, c)
+    fd = _cost_at(lo, step, values, nodes, weights, d)
+    for _ in range(iterations):
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = _cost_at(lo, step, values, nodes, weights, c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = _cost_at(lo, step, values, nodes, weights, d)
+    if fc <= fd:
+        return c, fc
+    return d, fd
+
+
+def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:
+    """The configured distribution family for a perceived σ."""
+    if kind == 'truncated_gaussian':
+        return TruncatedGaussian(sigma, n_sigma)
+    if kind == 'uniform':
+        return Uniform.from_sigma(sigma)
+    raise ValueError(f'unknown distribution {kind!r}')

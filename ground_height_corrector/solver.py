@@ -1,0 +1,293 @@
+"""From a perceived height (μ, σ) to z_exp,opt: K-curve cache, batching, fallbacks. No ROS.
+
+A solve needs K(z̃) on [−l, l] for the current walking and model parameters.
+Simulating it (``Scenario`` + one batch) is the expensive part; the curve only
+depends on the walking/model parameters and the grid, not on μ or σ, so it is
+cached per walking-parameter set: an estimate with unchanged walking parameters
+costs one eq.-5 optimisation. A larger σ than any cached curve covers extends the
+grid outward at the same spacing (only the new points are simulated).
+
+Threading: ``solve`` may run numba's parallel batch kernel and must be called
+from one thread only (the node's worker). ``fallback`` and ``solve_cached``
+never simulate and are safe from any thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import threading
+import time
+from typing import Any
+
+import numba
+import numpy as np
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model import indicators as ind
+from ground_height_corrector.model.scenario import Scenario
+from ground_height_corrector.optimize import Optimum, make_distribution, optimal_height
+
+WALKING_FIELDS = ('step_length', 'step_duration', 'swing_height', 'double_support_ratio')
+
+
+def walking_key(walking) -> tuple:
+    """Hashable identity of a walking-parameter set (a WalkingParams or a mapping)."""
+    if isinstance(walking, dict):
+        return tuple(float(walking[f]) for f in WALKING_FIELDS)
+    return tuple(float(getattr(walking, f)) for f in WALKING_FIELDS)
+
+
+@dataclasses.dataclass(frozen=True)
+class KCurve:
+    """K(z̃) on a uniform grid for one walking-parameter set (immutable)."""
+
+    walking: tuple
+    z: np.ndarray                       # uniform z̃ grid [m], ascending
+    k: np.ndarray                       # K(z̃)
+    raw: dict                           # raw indicators per grid point
+    reference: dict                     # raw indicators of the ideal-contact run
+
+    @property
+    def spacing(self) -> float:
+        """Grid spacing [m]."""
+        return float(self.z[1] - self.z[0])
+
+    @property
+    def half_width(self) -> float:
+        """Smallest |end| of the grid [m]: K is known on [−half_width, half_width]."""
+        return float(min(-self.z[0], self.z[-1]))
+
+    def covers(self, half_width: float, spacing: float) -> bool:
+        """True if this curve spans ±half_width at least as finely as 2 × spacing."""
+        return (self.half_width >= half_width * (1.0 - 1e-9)
+                and self.spacing <= 2.0 * spacing * (1.0 + 1e-9))
+
+
+@dataclasses.dataclass(frozen=True)
+class Solution:
+    """One answer: the expected ground height to plan with, and how it was obtained."""
+
+    mu: float
+    sigma: float
+    z_exp: float
+    offset: float
+    source: str            # 'simulated', 'extended', 'cache', 'last_offset', 'mu'
+    simulated: int         # z̃ points simulated for this answer
+    compute_ms: float      # wall time of this answer (simulation + optimisation)
+    curve: KCurve | None = None
+    optimum: Optimum | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary."""
+        return {'mu': self.mu, 'sigma': self.sigma, 'z_exp': self.z_exp, 'offset': self.offset,
+                'source': self.source, 'grid': self.simulated,
+                'compute_ms': self.compute_ms}
+
+
+class LatencyStats:
+    """Rolling window of durations [ms] with percentiles (thread-safe)."""
+
+    def __init__(self, window: int = 500):
+        self._values = collections.deque(maxlen=window)
+        self._lock = threading.Lock()
+        self.last = math.nan
+        self.count = 0
+
+    def add(self, ms: float) -> None:
+        """Record one duration."""
+        with self._lock:
+            self._values.append(ms)
+            self.last = ms
+            self.count += 1
+
+    def percentile(self, q: float) -> float:
+        """q-th percentile of the window (NaN if empty)."""
+        with self._lock:
+            if not self._values:
+                return math.nan
+            return float(np.percentile(np.fromiter(self._values, float), q))
+
+
+class Solver:
+    """Eq. 5 for a stream of estimates, with a K-curve cache per walking-parameter set."""
+
+    def __init__(self, config, num_threads: int | None = None):
+        self.config = config
+        sol = config.solver
+        self.grid_points = sol.grid_points
+        threads = sol.num_threads if num_threads is None else num_threads
+        self.num_threads = threads if threads > 0 else numba.config.NUMBA_NUM_THREADS
+        self._curves: collections.OrderedDict[tuple, KCurve] = collections.OrderedDict()
+        self._scenarios: collections.OrderedDict[tuple, Scenario] = collections.OrderedDict()
+        self._last_offset: dict[tuple, float] = {}
+        self._lock = threading.Lock()
+        self.cache_size = config.node.cache_size
+        self.cache_hits = 0
+        self.cache_misses = 0
+        self.extensions = 0
+        self.half_sole = 0.5 * config.robot.sole_length
+
+    # -- sizing -----------------------------------------------------------------------
+    def distribution(self, sigma: float):
+        """The configured p for a perceived σ."""
+        return make_distribution(self.config.solver.distribution, sigma,
+                                 self.config.solver.n_sigma)
+
+    def half_width(self, sigma: float) -> float:
+        """l for σ: the width of p's support, clamped to the configured range."""
+        sol = self.config.solver
+        return float(np.clip(self.distribution(sigma).width, sol.min_half_width,
+                             sol.max_half_width))
+
+    def spacing(self, half_width: float) -> float:
+        """Grid spacing giving ``grid_points`` samples on [−l, l]."""
+        return 2.0 * half_width / (self.grid_points - 1)
+
+    # -- simulation ---------------------------------------------------------------------
+    def warm_up(self) -> float:
+        """Compile (or load from cache) every kernel the solver and node use; seconds taken."""
+        start = time.perf_counter()
+        numba.set_num_threads(self.num_threads)
+        scenario = Scenario(self.config)
+        offsets = np.linspace(-0.01, 0.01, dyn.CHUNK + 1)
+        scenario.batch(offsets, parallel=True)
+        scenario.batch(offsets[:2], parallel=False)
+        scenario.run(0.0)
+        curve = self._simulate(scenario, walking_key(self.config.walking),
+                               np.linspace(-0.01, 0.01, 5))
+        optimal_height(0.0, self.distribution(0.001), curve.z, curve.k)
+        return time.perf_counter() - start
+
+    def scenario(self, walking) -> Scenario:
+        """The (cached) Scenario of a walking-parameter set."""
+        key = walking_key(walking)
+        with self._lock:
+            scenario = self._scenarios.get(key)
+            if scenario is not None:
+                self._scenarios.move_to_end(key)
+                return scenario
+        values = dict(zip(WALKING_FIELDS, key))
+        scenario = Scenario(self.config.replace(walking=values))
+        with self._lock:
+            self._scenarios[key] = scenario
+            while len(self._scenarios) > self.cache_size:
+                self._scenarios.popitem(last=False)
+        return scenario
+
+    def _simulate(self, scenario: Scenario, key: tuple, z: np.ndarray) -> KCurve:
+        numba.set_num_threads(self.num_threads)
+        k, raw = scenario.cost(z, parallel=True)
+        return KCurve(key, z, k, raw, scenario.reference)
+
+    def _extend(self, scenario: Scenario, curve: KCurve, half_width: float) -> tuple[KCurve, int]:
+        """Grow ``curve`` outward at its spacing until it spans ±half_width."""
+        h = curve.spacing
+        n_left = max(0, int(math.ceil((half_width + curve.z[0]) / h - 1e-9)))
+        n_right = max(0, int(math.ceil((half_width - curve.z[-1]) / h - 1e-9)))
+        left = curve.z[0] - h * np.arange(n_left, 0, -1)
+        right = curve.z[-1] + h * np.arange(1, n_right + 1)
+        new_z = np.concatenate([left, right])
+        part = self._simulate(scenario, curve.walking, new_z)
+        z = np.concatenate([left, curve.z, right])
+        k = np.concatenate([part.k[:n_left], curve.k, part.k[n_left:]])
+        raw = {name: np.concatenate([part.raw[name][:n_left], curve.raw[name],
+                                     part.raw[name][n_left:]]) for name in curve.raw}
+        return KCurve(curve.walking, z, k, raw, curve.reference), new_z.size
+
+    def curve(self, walking, half_width: float, use_cache: bool = True
+              ) -> tuple[KCurve, int, str]:
+        """K on ±half_width for ``walking``: (curve, points simulated now, source)."""
+        key = walking_key(walking)
+        spacing = self.spacing(half_width)
+        cached = self._cached_curve(key) if use_cache else None
+        if cached is not None and cached.covers(half_width, spacing):
+            self.cache_hits += 1
+            return cached, 0, 'cache'
+        self.cache_misses += 1
+        scenario = self.scenario(walking) if use_cache else Scenario(
+            self.config.replace(walking=dict(zip(WALKING_FIELDS, key))))
+        if cached is not None and cached.spacing <= 2.0 * spacing * (1.0 + 1e-9):
+            curve, simulated = self._extend(scenario, cached, half_width)
+            source = 'extended'
+            self.extensions += 1
+        else:
+            z = np.linspace(-half_width, half_width, self.grid_points)
+            curve, simulated, source = self._simulate(scenario, key, z), z.size, 'simulated'
+        if use_cache:
+            with self._lock:
+                self._curves[key] = curve
+                self._curves.move_to_end(key)
+                while len(self._curves) > self.cache_size:
+                    self._curves.popitem(last=False)
+        return curve, simulated, source
+
+    def _cached_curve(self, key: tuple) -> KCurve | None:
+        with self._lock:
+            curve = self._curves.get(key)
+            if curve is not None:
+                self._curves.move_to_end(key)
+            return curve
+
+    # -- answers --------------------------------------------------------------------------
+    def _passthrough(self, mu, sigma, start, source='mu', offset=0.0):
+        return Solution(mu, sigma, mu + offset, offset, source, 0,
+                        1e3 * (time.perf_counter() - start))
+
+    def solve(self, mu: float, sigma: float, walking=None, use_cache: bool = True) -> Solution:
+        """Full answer: simulate what the cache lacks, then eq. 5. Worker thread only."""
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        half_width = self.half_width(sigma)
+        curve, simulated, source = self.curve(walking, half_width, use_cache)
+        return self._optimise(mu, sigma, curve, simulated, source, start)
+
+    def solve_cached(self, mu: float, sigma: float, walking=None) -> Solution | None:
+        """Answer from a cached curve that covers σ, or None. Never simulates."""
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        half_width = self.half_width(sigma)
+        curve = self._cached_curve(walking_key(walking))
+        if curve is None or not curve.covers(half_width, self.spacing(half_width)):
+            return None
+        return self._optimise(mu, sigma, curve, 0, 'cache', start)
+
+    def fallback(self, mu: float, sigma: float, walking=None) -> Solution:
+        """Best answer without simulating: cached curve, else μ + last offset, else μ."""
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        cached = self.solve_cached(mu, sigma, walking)
+        if cached is not None:
+            return cached
+        last = self._last_offset.get(walking_key(walking))
+        if last is not None:
+            return self._passthrough(mu, sigma, start, 'last_offset', last)
+        return self._passthrough(mu, sigma, start)
+
+    def _optimise(self, mu, sigma, curve, simulated, source, start) -> Solution:
+        optimum = optimal_height(mu, self.distribution(sigma), curve.z, curve.k)
+        self._last_offset[curve.walking] = optimum.offset
+        return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,
+                        1e3 * (time.perf_counter() - start), curve, optimum)
+
+    def indicator_label(self) -> str:
+        """Human-readable name of the configured K."""
+        names = self.config.indicator.names
+        if len(names) == 1:
+            return names[0]
+        return '+'.join(f'{w:g}*{n}' for n, w in zip(names, self.config.indicator.weights))
+
+
+def cost_curve(config, offsets: np.ndarray, walking=None) -> tuple[np.ndarray, dict, dict]:
+    """K, raw indicators and the ideal-contact reference over ``offsets`` (no cache)."""
+    if walking is not None:
+        config = config.replace(walking=walking)
+    scenario = Scenario(config)
+    raw = scenario.batch(offsets)
+    k = ind.cost(raw, scenario.reference, config.indicator, 0.5 * config.robot.sole_length)
+    return k, raw, scenario.reference
