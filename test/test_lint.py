@@ -35,11 +35,13 @@ def test_flake8_plugins_loaded():
 def test_flake8():
     """Pycodestyle and pyflakes errors (ament_flake8): line length 99, ROS 2 style."""
     result = _flake8('--extend-ignore=D', *LINT_PATHS)
-    assert result.returncode == 0, _report(result, 'flake8')
+    if result.returncode != 0:
+        pytest.fail(_report(result, 'flake8'), pytrace=False)
 
 
 @pytest.mark.linter
 def test_pep257():
     """Docstring conventions (ament_pep257): pep257 without the missing-docstring codes."""
     result = _flake8('--select=D', *LINT_PATHS)
-    assert result.returncode == 0, _report(result, 'pep257')
+    if result.returncode != 0:
+        pytest.fail(_report(result, 'pep257'), pytrace=False)
