@@ -143,6 +143,14 @@ def test_pins_are_exact():
                     f'{name}:{number}: {line!r} is not pinned with ==')
 
 
+def test_ros_traffic_is_confined_to_loopback():
+    """Conftest set the ROS isolation variables before any test could import rclpy."""
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 0 <= int(os.environ['ROS_DOMAIN_ID']) <= 101
+    for name in ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER'):
+        assert name not in os.environ, name
+
+
 # ---------------------------------------------------------------------------------------
 # What `pip install` and `colcon build` actually install.
 
