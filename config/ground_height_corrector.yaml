@@ -62,10 +62,11 @@ ground_height_corrector:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"
       output_topic: "corrected_surface"
-      input_qos_depth: 10        # [-] best-effort keep-last depth of both subscriptions
+      input_qos_depth: 10        # [-] best-effort keep-last depth of both subscriptions (>= 5)
       deadline_fraction: 0.5     # [-] answer within this fraction of step_duration
       max_variance: 0.01         # [m^2] σ² above this (σ > 0.1 m) is rejected
       unknown_covariance: "reject"  # covariance[0] == -1 (unknown): "reject" or "passthrough"
       diagnostics_period: 1.0    # [s] /diagnostics publishing period
       warn_rate_limit: 2.0       # [s] same warning at most once per this period
       cache_size: 16             # [-] K curves kept (one per walking/model parameter set)
+      warm_up_sigma: 0.01        # [m] σ of the K curve cached at start for `walking` (0: none)

@@ -131,7 +131,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
         'walking_topic': Spec(str, doc='walking parameter input topic'),
         'output_topic': Spec(str, doc='corrected surface output topic'),
-        'input_qos_depth': Spec(int, 1, 1000, '-', 'keep-last depth of the subscriptions'),
+        'input_qos_depth': Spec(int, 5, 1000, '-', 'keep-last depth of the subscriptions'),
         'deadline_fraction': Spec(float, 0.01, 1.0, '-', 'deadline as fraction of T'),
         'max_variance': Spec(float, 0.0, 100.0, 'm^2', 'largest accepted σ²', low_open=True),
         'unknown_covariance': Spec(str, doc='covariance[0] == -1 handling',
@@ -139,6 +139,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'diagnostics_period': Spec(float, 0.05, 60.0, 's', '/diagnostics period'),
         'warn_rate_limit': Spec(float, 0.0, 600.0, 's', 'repeat period of one warning'),
         'cache_size': Spec(int, 1, 1024, '-', 'K curves kept'),
+        'warm_up_sigma': Spec(float, 0.0, 1.0, 'm',
+                              'σ whose K curve for the configured walking is cached at start'),
     },
 }
 
