@@ -39,7 +39,7 @@ ground_height_corrector:
       periodic_tolerance: 1.0e-9 # [-] fixed-point residual accepted for the periodic initial state
       periodic_max_iterations: 12
     falls:
-      phi_limit: 0.3             # [rad] |φ| beyond this is a fall (tilt)
+      phi_limit: 0.2             # [rad] |φ| beyond this is a fall (tilt, ≈ 11.5°)
       max_vertical_offset: 0.5   # [m] |z_FoR| beyond this is divergence
       max_pitch_rate: 20.0       # [rad/s] |φ̇| beyond this is divergence
     indicator:
@@ -48,7 +48,7 @@ ground_height_corrector:
       #        L0_min_drop, t_sat, cop_margin_loss.
       names: ["abs_phi_max"]
       weights: [1.0]
-      scales: [0.3]              # same units as each indicator (rad, kg m^2/s, s, m)
+      scales: [0.2]              # same units as each indicator (rad, kg m^2/s, s, m)
       fall_penalty: 1.0          # [-] normalised K assigned to a run that falls
     solver:
       distribution: "truncated_gaussian"  # or "uniform" (bounds μ ± sqrt(3)σ)
