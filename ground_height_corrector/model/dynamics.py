@@ -98,7 +98,7 @@ B_ROWS = B_ACC + N_ACC
 
 
 def parameter_vector(config) -> np.ndarray:
-    """The kernel parameter vector of a Config."""
+    """Build the kernel parameter vector of a Config."""
     from ground_height_corrector.model.params import GRAVITY
     prm = np.zeros(N_PARAMS)
     prm[P_MASS] = config.total_mass
@@ -127,7 +127,7 @@ def new_accumulators(n_lanes: int) -> np.ndarray:
 
 @njit(**INLINE)
 def sincos(x):
-    """sin x, cos x by Taylor polynomials: < 3e-16 error for |x| <= 1 rad, vectorisable.
+    """Return sin x and cos x from Taylor polynomials (< 3e-16 error for |x| <= 1 rad).
 
     Every state the model keeps integrating has |φ| below the fall limit (<= 1 rad),
     so this is exact to round-off where it is used, and unlike libm calls it lets
@@ -167,7 +167,7 @@ def pattern_row(table, i):
 
 @njit(**INLINE)
 def param_tuple(prm):
-    """The parameter vector as a tuple."""
+    """Return the parameter vector as a tuple."""
     return (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9],
             prm[10], prm[11])
 

@@ -275,7 +275,8 @@ def from_dict(values: Mapping[str, Mapping[str, Any]]) -> Config:
         missing = set(specs) - set(given)
         if missing:
             raise ConfigError(f'missing parameter(s) in {group}: {sorted(missing)}')
-        checked = {name: spec.check(f'{group}.{name}', given[name]) for name, spec in specs.items()}
+        checked = {name: spec.check(f'{group}.{name}', given[name])
+                   for name, spec in specs.items()}
         groups[group] = _GROUP_TYPES[group](**checked)
     config = Config(**groups)
     _check_consistency(config)

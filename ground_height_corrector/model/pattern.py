@@ -217,6 +217,31 @@ def _body_z(gait: Gait, t: np.ndarray, planned: np.ndarray):
     return (gait.body_height + z0 + (z1 - z0) * q, (z1 - z0) * q1 / T, (z1 - z0) * q2 / T**2)
 
 
+def bodies_at(gait: Gait, t, planned: np.ndarray | None = None, gravity: float = GRAVITY):
+    """Trajectories of the three masses at arbitrary times ``t`` (any shape).
+
+    Returns (bodies, plate): bodies[..., mass, 6] with mass 0 = body, 1/2 = feet and
+    columns x, z, ẋ, ż, ẍ, z̈; plate[..., foot] the foothold under each foot. Used
+    where the sampled table is not enough (continuous-time reference integration).
+    """
+    t = np.asarray(t, dtype=float)
+    n_footholds = int(np.ceil(np.max(t, initial=0.0) / gait.step_duration)) + 5
+    heights = np.zeros(n_footholds + 1)
+    if planned is not None:
+        planned = np.asarray(planned, dtype=float)
+        heights[:min(planned.size, heights.size)] = planned[:heights.size]
+    flat = t.reshape(-1)
+    bodies = np.empty((flat.size, 3, 6))
+    bx, bxd, bxdd = body_x(gait, flat, gravity)
+    bz, bzd, bzdd = _body_z(gait, flat, heights)
+    bodies[:, 0] = np.stack([bx, bz, bxd, bzd, bxdd, bzdd], axis=-1)
+    plates = []
+    for foot in (0, 1):
+        bodies[:, 1 + foot], plate = _feet(gait, flat, heights, foot)
+        plates.append(plate)
+    return bodies.reshape(t.shape + (3, 6)), np.stack(plates, axis=-1).reshape(t.shape + (2,))
+
+
 def build_pattern(gait: Gait, robot, dt: float, horizon: float,
                   planned: np.ndarray | None = None, gravity: float = GRAVITY) -> Pattern:
     """Sample the ideal trajectories for ``horizon`` seconds.

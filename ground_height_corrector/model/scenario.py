@@ -24,7 +24,7 @@ from ground_height_corrector.model.pattern import Gait, Pattern, build_pattern
 
 
 def integer_step_dt(dt: float, step_duration: float) -> float:
-    """dt rounded so that one footstep is a whole number of samples.
+    """Round dt so that one footstep is a whole number of samples.
 
     The gait is then sampled identically in every step (1.5 ms at T = 0.8 s becomes
     0.8/533 = 1.50094 ms), which makes the one-step map used for the periodic
@@ -156,7 +156,7 @@ def step_map(pattern, prm, dt, samples, states: np.ndarray) -> np.ndarray:
 
 
 def periodic_state(pattern, prm, dt, samples, tolerance=1e-9, max_iterations=12):
-    """Fixed point y* = S(y*) of the one-step map by Newton's method.
+    """Find the fixed point y* = S(y*) of the one-step map by Newton's method.
 
     The pattern is periodic with the step period (feet swap, the sagittal dynamics
     do not see which foot is which), so y* is the state on the periodic orbit at
