@@ -5,10 +5,10 @@
 Work in errors relative to the perceived height μ: e = z − μ, offset δ = ẑ − μ.
 Then J(δ) = ∫ p(μ + e) K(e − δ) de, with e and δ on the support [e_lo, e_hi] of
 p, so K is needed on z̃ = e − δ ∈ [−l, l], l = e_hi − e_lo. J is evaluated by
-quadrature over the support with K linearly interpolated from its simulated
-grid, minimised globally on a δ grid as fine as the K grid (K need not be
-convex), and refined by golden-section search in the bracket of the best grid
-point.
+quadrature over the support with K interpolated (cubic Hermite, limited at the
+jumps to the fall penalty) from its simulated grid, minimised globally on a δ
+grid as fine as the K grid (K need not be convex), and refined by golden-section
+search in the bracket of the best grid point.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class Distribution:
 
     @property
     def width(self) -> float:
-        """l = e_hi − e_lo, half-width of the z̃ interval K is needed on."""
+        """Return l = e_hi − e_lo, the half-width of the z̃ interval K is needed on."""
         lo, hi = self.support()
         return hi - lo
 
@@ -78,7 +78,7 @@ class Uniform(Distribution):
 
     @classmethod
     def from_sigma(cls, sigma: float) -> 'Uniform':
-        """The uniform distribution of standard deviation σ centred on μ (±√3 σ)."""
+        """Make the uniform distribution of standard deviation σ centred on μ (±√3 σ)."""
         half = math.sqrt(3.0) * sigma
         return cls(-half, half)
 
@@ -104,7 +104,7 @@ class Empirical(Distribution):
         return float(min(self.samples)), float(max(self.samples))
 
     def quadrature(self, spacing):
-        """The samples themselves, weighted by their counts."""
+        """Use the samples themselves as nodes, weighted by their counts."""
         nodes = np.asarray(self.samples, dtype=float)
         weights = np.ones_like(nodes) if self.counts is None else np.asarray(self.counts, float)
         if np.any(weights < 0) or weights.sum() <= 0:
@@ -113,8 +113,36 @@ class Empirical(Distribution):
 
 
 @njit(**KERNEL)
-def _interp_uniform(grid_lo, grid_step, values, x):
-    """Linear interpolation on a uniform grid, clamped at the ends."""
+def hermite_slopes(values, step):
+    """Node slopes for a cubic Hermite interpolant of K on a uniform grid.
+
+    Central differences make the interpolant exact for quadratics (so the
+    sub-grid optimum is not pulled towards grid points, as linear interpolation
+    would); where a neighbouring secant is much flatter — next to the jump to the
+    fall penalty — the slope is limited to three times that secant (the
+    Fritsch–Carlson bound), which keeps the curve from overshooting the jump.
+    """
+    n = values.size
+    slopes = np.empty(n)
+    if n < 2:
+        slopes[:] = 0.0
+        return slopes
+    slopes[0] = (values[1] - values[0]) / step
+    slopes[n - 1] = (values[n - 1] - values[n - 2]) / step
+    for i in range(1, n - 1):
+        left = (values[i] - values[i - 1]) / step
+        right = (values[i + 1] - values[i]) / step
+        m = 0.5 * (left + right)
+        if left * right > 0.0:
+            bound = 3.0 * min(abs(left), abs(right))
+            m = min(max(m, -bound), bound)
+        slopes[i] = m
+    return slopes
+
+
+@njit(**KERNEL)
+def interpolate(grid_lo, grid_step, values, slopes, x):
+    """Cubic Hermite interpolation on a uniform grid, clamped at the ends."""
     u = (x - grid_lo) / grid_step
     n = values.size
     if u <= 0.0:
@@ -122,17 +150,50 @@ def _interp_uniform(grid_lo, grid_step, values, x):
     if u >= n - 1:
         return values[n - 1]
     i = int(u)
-    f = u - i
-    return values[i] * (1.0 - f) + values[i + 1] * f
+    t = u - i
+    t2 = t * t
+    t3 = t2 * t
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * values[i] + (t3 - 2.0 * t2 + t) * grid_step * slopes[i]
+            + (-2.0 * t3 + 3.0 * t2) * values[i + 1] + (t3 - t2) * grid_step * slopes[i + 1])
 
 
 @njit(**KERNEL)
-def expected_cost(grid_lo, grid_step, k_values, nodes, weights, deltas):
+def _cost_at(lo, step, values, slopes, nodes, weights, delta):
+    total = 0.0
+    for k in range(nodes.size):
+        total += weights[k] * interpolate(lo, step, values, slopes, nodes[k] - delta)
+    return total
+
+
+@njit(**KERNEL)
+def expected_cost(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas):
     """J(δ) = Σ_k w_k K(e_k − δ) for every δ in ``deltas``."""
     out = np.empty(deltas.size)
     for i in range(deltas.size):
-        out[i] = _cost_at(grid_lo, grid_step, k_values, nodes, weights, deltas[i])
+        out[i] = _cost_at(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas[i])
     return out
+
+
+@njit(**KERNEL)
+def _golden_section(lo, step, values, slopes, nodes, weights, a, b, iterations):
+    """Minimise J on [a, b] (the bracket of the best grid point, where J is unimodal)."""
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    c = b - ratio * (b - a)
+    d = a + ratio * (b - a)
+    fc = _cost_at(lo, step, values, slopes, nodes, weights, c)
+    fd = _cost_at(lo, step, values, slopes, nodes, weights, d)
+    for _ in range(iterations):
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = _cost_at(lo, step, values, slopes, nodes, weights, c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = _cost_at(lo, step, values, slopes, nodes, weights, d)
+    if fc <= fd:
+        return c, fc
+    return d, fd
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,56 +227,28 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
             1.0, width):
         raise ValueError(f'K grid [{k_grid[0]:.4g}, {k_grid[-1]:.4g}] does not cover ±{width:.4g}')
     nodes, weights = distribution.quadrature(0.5 * step)
+    slopes = hermite_slopes(k_values, step)
     n_delta = max(3, int(math.ceil(width / step)) + 1)
     deltas = np.linspace(lo, hi, n_delta)
     if not np.any(deltas == 0.0) and lo < 0.0 < hi:
         deltas = np.sort(np.append(deltas, 0.0))
-    costs = expected_cost(float(k_grid[0]), step, k_values, nodes, weights, deltas)
+    grid_lo = float(k_grid[0])
+    costs = expected_cost(grid_lo, step, k_values, slopes, nodes, weights, deltas)
     best = costs.min()
     ties = np.nonzero(costs <= best + 1e-12 * max(1.0, abs(best)))[0]
     i = int(ties[np.argmin(np.abs(deltas[ties]))])
     a = deltas[max(i - 1, 0)]
     b = deltas[min(i + 1, deltas.size - 1)]
-    delta, cost = _golden_section(float(k_grid[0]), step, k_values, nodes, weights, a, b,
+    delta, cost = _golden_section(grid_lo, step, k_values, slopes, nodes, weights, a, b,
                                   refine_iterations)
     if cost > costs[i]:                        # keep the grid point if refinement lost
         delta, cost = deltas[i], costs[i]
-    cost_at_mu = float(_cost_at(float(k_grid[0]), step, k_values, nodes, weights, 0.0))
+    cost_at_mu = float(_cost_at(grid_lo, step, k_values, slopes, nodes, weights, 0.0))
     return Optimum(mu + delta, float(delta), float(cost), cost_at_mu, deltas, costs)
 
 
-@njit(**KERNEL)
-def _cost_at(lo, step, values, nodes, weights, delta):
-    total = 0.0
-    for k in range(nodes.size):
-        total += weights[k] * _interp_uniform(lo, step, values, nodes[k] - delta)
-    return total
-
-
-@njit(**KERNEL)
-def _golden_section(lo, step, values, nodes, weights, a, b, iterations):
-    """Minimise J on [a, b] (J is unimodal there: the bracket of the best grid point)."""
-    ratio = (np.sqrt(5.0) - 1.0) / 2.0
-    c = b - ratio * (b - a)
-    d = a + ratio * (b - a)
-    fc = _cost_at(lo, step, values, nodes, weights, c)
-    fd = _cost_at(lo, step, values, nodes, weights, d)
-    for _ in range(iterations):
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - ratio * (b - a)
-            fc = _cost_at(lo, step, values, nodes, weights, c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + ratio * (b - a)
-            fd = _cost_at(lo, step, values, nodes, weights, d)
-    if fc <= fd:
-        return c, fc
-    return d, fd
-
-
 def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:
-    """The configured distribution family for a perceived σ."""
+    """Make the configured distribution family for a perceived σ."""
     if kind == 'truncated_gaussian':
         return TruncatedGaussian(sigma, n_sigma)
     if kind == 'uniform':

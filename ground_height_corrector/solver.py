@@ -60,7 +60,7 @@ class KCurve:
         return float(min(-self.z[0], self.z[-1]))
 
     def covers(self, half_width: float, spacing: float) -> bool:
-        """True if this curve spans ±half_width at least as finely as 2 × spacing."""
+        """Tell whether this curve spans ±half_width at least as finely as 2 × spacing."""
         return (self.half_width >= half_width * (1.0 - 1e-9)
                 and self.spacing <= 2.0 * spacing * (1.0 + 1e-9))
 
@@ -131,12 +131,12 @@ class Solver:
 
     # -- sizing -----------------------------------------------------------------------
     def distribution(self, sigma: float):
-        """The configured p for a perceived σ."""
+        """Make the configured p for a perceived σ."""
         return make_distribution(self.config.solver.distribution, sigma,
                                  self.config.solver.n_sigma)
 
     def half_width(self, sigma: float) -> float:
-        """l for σ: the width of p's support, clamped to the configured range."""
+        """Return l for σ: the width of p's support, clamped to the configured range."""
         sol = self.config.solver
         return float(np.clip(self.distribution(sigma).width, sol.min_half_width,
                              sol.max_half_width))
@@ -161,7 +161,7 @@ class Solver:
         return time.perf_counter() - start
 
     def scenario(self, walking) -> Scenario:
-        """The (cached) Scenario of a walking-parameter set."""
+        """Return the (cached) Scenario of a walking-parameter set."""
         key = walking_key(walking)
         with self._lock:
             scenario = self._scenarios.get(key)
@@ -181,11 +181,25 @@ class Solver:
         k, raw = scenario.cost(z, parallel=True)
         return KCurve(key, z, k, raw, scenario.reference)
 
-    def _extend(self, scenario: Scenario, curve: KCurve, half_width: float) -> tuple[KCurve, int]:
-        """Grow ``curve`` outward at its spacing until it spans ±half_width."""
+    @staticmethod
+    def _extension_counts(curve: KCurve, half_width: float) -> tuple[int, int]:
         h = curve.spacing
-        n_left = max(0, int(math.ceil((half_width + curve.z[0]) / h - 1e-9)))
-        n_right = max(0, int(math.ceil((half_width - curve.z[-1]) / h - 1e-9)))
+        return (max(0, int(math.ceil((half_width + curve.z[0]) / h - 1e-9))),
+                max(0, int(math.ceil((half_width - curve.z[-1]) / h - 1e-9))))
+
+    def _extension_size(self, curve: KCurve, half_width: float) -> int:
+        """Points an extension to ±half_width simulates (inf if the grid is too coarse)."""
+        if curve.spacing > 2.0 * self.spacing(half_width) * (1.0 + 1e-9):
+            return np.iinfo(np.int64).max
+        return sum(self._extension_counts(curve, half_width))
+
+    def _extend(self, scenario: Scenario, curve: KCurve, half_width: float) -> tuple[KCurve, int]:
+        """Grow ``curve`` outward at its spacing until it spans ±half_width.
+
+        Used when that simulates fewer points than a fresh grid would.
+        """
+        h = curve.spacing
+        n_left, n_right = self._extension_counts(curve, half_width)
         left = curve.z[0] - h * np.arange(n_left, 0, -1)
         right = curve.z[-1] + h * np.arange(1, n_right + 1)
         new_z = np.concatenate([left, right])
@@ -208,7 +222,7 @@ class Solver:
         self.cache_misses += 1
         scenario = self.scenario(walking) if use_cache else Scenario(
             self.config.replace(walking=dict(zip(WALKING_FIELDS, key))))
-        if cached is not None and cached.spacing <= 2.0 * spacing * (1.0 + 1e-9):
+        if cached is not None and self._extension_size(cached, half_width) < self.grid_points:
             curve, simulated = self._extend(scenario, cached, half_width)
             source = 'extended'
             self.extensions += 1
