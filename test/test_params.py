@@ -1,0 +1,75 @@
+"""Parameter file loading and validation."""
+
+import dataclasses
+import textwrap
+
+import pytest
+
+from ground_height_corrector.model.params import (SCHEMA, ConfigError, default_config_path,
+                                                  load_config, read_yaml)
+
+
+def _write(tmp_path, text):
+    path = tmp_path / 'params.yaml'
+    path.write_text(textwrap.dedent(text))
+    return str(path)
+
+
+def test_packaged_file_defines_every_parameter_once():
+    values = read_yaml(default_config_path())
+    assert set(values) == set(SCHEMA)
+    for group, specs in SCHEMA.items():
+        assert set(values[group]) == set(specs), group
+
+
+def test_defaults_are_frozen():
+    config = load_config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.robot.body_mass = 1.0
+
+
+def test_user_file_overrides_only_what_it_names(tmp_path):
+    path = _write(tmp_path, """
+        ground_height_corrector:
+          ros__parameters:
+            robot:
+              body_mass: 40.0
+            walking.step_length: 0.3
+        """)
+    config = load_config(path)
+    assert config.robot.body_mass == 40.0
+    assert config.walking.step_length == 0.3
+    assert config.robot.foot_mass == load_config().robot.foot_mass
+
+
+@pytest.mark.parametrize('text, message', [
+    ('robot: {body_mass: -1.0}', 'robot.body_mass = -1.0 must be > 0.0'),
+    ('robot: {body_mass: .nan}', 'must be finite'),
+    ('robot: {body_mass: "heavy"}', 'expected a number'),
+    ('walking: {step_duration: 0.0}', 'walking.step_duration'),
+    ('robot: {wings: 2}', 'unknown parameter'),
+    ('stabilizer: {limit_mode: "magic"}', 'not one of'),
+    ('simulation: {horizon: 1.0}', 'needs at least'),
+    ('indicator: {names: ["abs_phi_max"], weights: [1.0, 2.0], scales: [0.2]}', 'equally long'),
+    ('indicator: {names: ["vibes"], weights: [1.0], scales: [0.2]}', 'unknown'),
+])
+def test_invalid_values_are_rejected_with_the_reason(tmp_path, text, message):
+    path = _write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n    ' + text + '\n')
+    with pytest.raises(ConfigError, match=message.replace('.', r'\.').replace('(', r'\(')):
+        load_config(path)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match='cannot read'):
+        load_config(str(tmp_path / 'nope.yaml'))
+    with pytest.raises(ConfigError, match='invalid YAML'):
+        load_config(_write(tmp_path, 'a: [1, 2'))
+    with pytest.raises(ConfigError, match='ros__parameters'):
+        load_config(_write(tmp_path, 'something_else: {}'))
+
+
+def test_replace_revalidates():
+    config = load_config()
+    assert config.replace(walking={'step_length': 0.4}).walking.step_length == 0.4
+    with pytest.raises(ConfigError):
+        config.replace(walking={'swing_height': 0.0})
