@@ -1,0 +1,104 @@
+"""The paper's Section IV study: indicators over z_real for several step lengths (no ROS)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import sys
+import time
+
+import numpy as np
+
+from ground_height_corrector.model.scenario import Scenario
+
+CSV_COLUMNS = ('step_length', 'z_real', 'phi_max', 'phi_min', 'abs_phi_max', 'phi_con1',
+               'phi_con2', 'L0_min', 'L0_max', 't_sat', 'cop_margin_min', 'tstab_min',
+               'tstab_max', 'fell', 'fall_reason', 'fall_time')
+
+
+@dataclasses.dataclass
+class Study:
+    """Raw indicators per step length over a common z_real grid."""
+
+    z_real: np.ndarray
+    step_lengths: tuple
+    raw: dict            # step_length -> {indicator: array over z_real}
+    reference: dict      # step_length -> raw indicators of the ideal-contact run
+    scenarios: dict      # step_length -> Scenario (for traced example runs)
+    seconds: float
+
+
+class Progress:
+    """A one-line text progress bar on stderr (silent when not a terminal unless forced)."""
+
+    def __init__(self, total: int, label: str, stream=None, width: int = 30):
+        self.total = max(1, total)
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.done = 0
+
+    def advance(self, n: int = 1, note: str = '') -> None:
+        """Count n more units of work and redraw."""
+        self.done = min(self.total, self.done + n)
+        filled = int(self.width * self.done / self.total)
+        bar = '#' * filled + '.' * (self.width - filled)
+        end = '\n' if self.done == self.total else ''
+        self.stream.write(f'\r{self.label} [{bar}] {100 * self.done // self.total:3d}% {note}'
+                          f'{end}')
+        self.stream.flush()
+
+
+def run_study(config, step_lengths, z_real, progress: Progress | None = None) -> Study:
+    """Simulate every (step_length, z_real) pair; the batch kernel runs one s at a time."""
+    start = time.perf_counter()
+    raw, reference, scenarios = {}, {}, {}
+    for s in step_lengths:
+        scenario = Scenario(config.replace(walking={'step_length': float(s)}))
+        raw[s] = scenario.batch(np.asarray(z_real, dtype=float))
+        reference[s] = scenario.reference
+        scenarios[s] = scenario
+        if progress is not None:
+            progress.advance(1, f's = {s:.2f} m')
+    return Study(np.asarray(z_real, dtype=float), tuple(step_lengths), raw, reference, scenarios,
+                 time.perf_counter() - start)
+
+
+def write_csv(study: Study, path: str) -> None:
+    """One row per (step_length, z_real), SI units, ``fell`` as 0/1."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, 'w', newline='', encoding='utf-8') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(CSV_COLUMNS)
+        for s in study.step_lengths:
+            raw = study.raw[s]
+            for i, z in enumerate(study.z_real):
+                row = [f'{s:.4f}', f'{z:.5f}']
+                for name in CSV_COLUMNS[2:]:
+                    value = raw[name][i]
+                    if name in ('fell', 'fall_reason'):
+                        row.append(str(int(value)))
+                    else:
+                        row.append('' if not np.isfinite(value) else f'{value:.6g}')
+                writer.writerow(row)
+
+
+def read_csv(path: str) -> list[dict]:
+    """Rows of an indicators.csv as dicts of floats (empty cells become NaN)."""
+    with open(path, newline='', encoding='utf-8') as stream:
+        return [{k: (float(v) if v != '' else float('nan')) for k, v in row.items()}
+                for row in csv.DictReader(stream)]
+
+
+def parse_floats(text: str) -> tuple:
+    """'0.25,0.3' -> (0.25, 0.3)."""
+    return tuple(float(x) for x in text.split(',') if x.strip())
+
+
+def z_grid(z_min: float, z_max: float, z_step: float) -> np.ndarray:
+    """Inclusive grid from z_min to z_max with spacing z_step (rounded to 1e-9 m)."""
+    if z_step <= 0 or z_max < z_min:
+        raise ValueError('need z_step > 0 and z_max >= z_min')
+    n = int(np.floor((z_max - z_min) / z_step + 1e-9)) + 1
+    return np.round(z_min + z_step * np.arange(n), 9)

@@ -1,0 +1,178 @@
+"""Command line: ``ground-height-corrector {optimize,analyze,demo,validate,bench}``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+
+from ground_height_corrector.model.params import ConfigError, load_config
+
+
+def _config(args, **groups):
+    config = load_config(args.config)
+    return config.replace(**groups) if groups else config
+
+
+def cmd_optimize(args) -> int:
+    """Eq. 5 for one perceived height: print one JSON object."""
+    from ground_height_corrector.model.indicators import COST_INDICATORS
+    from ground_height_corrector.solver import Solver
+    walking = {'step_length': args.step_length}
+    for name in ('step_duration', 'swing_height', 'double_support_ratio'):
+        if getattr(args, name) is not None:
+            walking[name] = getattr(args, name)
+    groups = {'walking': walking}
+    if args.indicator:
+        if args.indicator not in COST_INDICATORS:
+            raise ConfigError(f'--indicator {args.indicator!r}: choose from '
+                              f'{sorted(COST_INDICATORS)}')
+        base = load_config(args.config).indicator
+        scale = {'t_sat': 0.5, 'L0_min_drop': 20.0, 'cop_margin_loss': 0.136}.get(
+            args.indicator, base.scales[0])
+        groups['indicator'] = {'names': [args.indicator], 'weights': [1.0], 'scales': [scale]}
+    if args.grid is not None:
+        groups['solver'] = {'grid_points': args.grid}
+    if args.distribution:
+        groups.setdefault('solver', {})['distribution'] = args.distribution
+    config = _config(args, **groups)
+    solver = Solver(config)
+    startup_s = solver.warm_up()      # JIT / cache loading is never part of compute_ms
+    times, solution = [], None
+    for _ in range(max(1, args.repeat)):
+        # Walking parameters treated as new every time: no cached K curve.
+        solution = solver.solve(args.height, args.sigma, config.walking, use_cache=False)
+        times.append(solution.compute_ms)
+    out = solution.as_dict()
+    out.update({'indicator': solver.indicator_label(), 'step_length': config.walking.step_length,
+                'distribution': config.solver.distribution,
+                'compute_ms': statistics.median(times), 'repeat': len(times),
+                'startup_s': startup_s})
+    if solution.optimum is not None:
+        out.update({'expected_cost': solution.optimum.cost,
+                    'expected_cost_at_mu': solution.optimum.cost_at_mu})
+    print(json.dumps(out))
+    return 0
+
+
+def cmd_analyze(args) -> int:
+    """Run the paper's Sec. IV study: CSV and figures."""
+    from ground_height_corrector import analysis
+    from ground_height_corrector.solver import Solver
+    config = _config(args)
+    step_lengths = analysis.parse_floats(args.step_lengths)
+    z_real = analysis.z_grid(args.z_min, args.z_max, args.z_step)
+    progress = analysis.Progress(len(step_lengths), 'simulating')
+    study = analysis.run_study(config, step_lengths, z_real, progress)
+    os.makedirs(args.out, exist_ok=True)
+    csv_path = os.path.join(args.out, 'indicators.csv')
+    analysis.write_csv(study, csv_path)
+    runs = len(step_lengths) * z_real.size
+    print(f'{runs} runs of {config.simulation.horizon} s in {study.seconds:.2f} s '
+          f'-> {csv_path}')
+    if not args.no_figures:
+        from ground_height_corrector import figures
+        names, solutions = figures.all_figures(study, Solver(config), args.out)
+        print('figures: ' + ', '.join(names))
+        for sol in solutions:
+            print(f'  sigma = {sol.sigma * 1000:4.1f} mm: z_exp,opt - mu = '
+                  f'{sol.offset * 1000:+.2f} mm ({sol.optimum.cost:.4f} vs '
+                  f'{sol.optimum.cost_at_mu:.4f} at mu)')
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Closed-loop demo over ROS topics."""
+    from ground_height_corrector.sim import demo
+    return demo.main(args)
+
+
+def cmd_validate(args) -> int:
+    """Multibody (MuJoCo) validation of the reduced model."""
+    from ground_height_corrector.validation import cli as validation_cli
+    return validation_cli.main(args)
+
+
+def cmd_bench(args) -> int:
+    """Benchmarks, side by side in one process."""
+    from ground_height_corrector import bench
+    return bench.main(args.bench_args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the argument parser of all subcommands."""
+    parser = argparse.ArgumentParser(
+        prog='ground-height-corrector',
+        description='Optimal expected ground height for biped walking under perception '
+                    'uncertainty (three-mass model, eq. 5).')
+    parser.add_argument('--config', default=None,
+                        help='parameter file (ROS params-file format) merged over the defaults')
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    opt = sub.add_parser('optimize', help='z_exp,opt for one perceived height (JSON)')
+    opt.add_argument('--height', type=float, required=True, help='perceived height mu [m]')
+    opt.add_argument('--sigma', type=float, required=True, help='its standard deviation [m]')
+    opt.add_argument('--step-length', type=float, required=True, help='step length s [m]')
+    opt.add_argument('--step-duration', type=float, default=None, help='T [s]')
+    opt.add_argument('--swing-height', type=float, default=None, help='h [m]')
+    opt.add_argument('--double-support-ratio', type=float, default=None)
+    opt.add_argument('--indicator', default=None, help='cost indicator K (default: config)')
+    opt.add_argument('--distribution', choices=('truncated_gaussian', 'uniform'), default=None)
+    opt.add_argument('--grid', type=int, default=None, help='z-tilde points simulated')
+    opt.add_argument('--repeat', type=int, default=1,
+                     help='report the median compute_ms of R solves (JIT always excluded)')
+    opt.set_defaults(func=cmd_optimize)
+
+    ana = sub.add_parser('analyze', help="the paper's Section IV study: CSV and figures")
+    ana.add_argument('--step-lengths', default='0.25,0.3,0.35,0.4,0.45')
+    ana.add_argument('--z-min', type=float, default=-0.05)
+    ana.add_argument('--z-max', type=float, default=0.03)
+    ana.add_argument('--z-step', type=float, default=0.001)
+    ana.add_argument('--out', required=True, help='output directory')
+    ana.add_argument('--no-figures', action='store_true')
+    ana.set_defaults(func=cmd_analyze)
+
+    demo = sub.add_parser('demo', help='closed-loop walking demo over ROS topics')
+    try:
+        from ground_height_corrector.sim.demo import add_arguments as add_demo
+    except ImportError:   # the demo's ROS dependencies are missing: say so when run
+        add_demo = None
+    if add_demo is not None:
+        add_demo(demo)
+    demo.set_defaults(func=cmd_demo)
+
+    val = sub.add_parser('validate', help='compare with a MuJoCo multibody biped (Fig. 9)')
+    try:
+        from ground_height_corrector.validation.cli import add_arguments as add_validation
+    except ImportError:
+        add_validation = None
+    if add_validation is not None:
+        add_validation(val)
+    val.set_defaults(func=cmd_validate)
+
+    bench = sub.add_parser('bench', help='benchmarks, side by side in one process')
+    bench.add_argument('bench_args', nargs=argparse.REMAINDER)
+    bench.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``ground-height-corrector`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f'ground-height-corrector: error: {exc}', file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f'ground-height-corrector: {args.command} is not available: {exc}',
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""The ground-height-corrector command line (no ROS)."""
+
+import csv
+import json
+
+import pytest
+
+from ground_height_corrector.cli import main
+
+
+def test_optimize_prints_one_json_object(capsys):
+    assert main(['optimize', '--height', '0.1', '--sigma', '0.01', '--step-length', '0.35',
+                 '--repeat', '3']) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ('z_exp', 'offset', 'indicator', 'grid', 'compute_ms'):
+        assert key in out
+    assert out['z_exp'] > 0.1 and out['offset'] == pytest.approx(out['z_exp'] - 0.1)
+    assert out['grid'] == 161 and out['indicator'] == 'abs_phi_max'
+    assert out['repeat'] == 3 and out['compute_ms'] > 0.0
+
+
+def test_optimize_options_change_the_solve(capsys):
+    assert main(['optimize', '--height', '0.0', '--sigma', '0.005', '--step-length', '0.3',
+                 '--grid', '41', '--indicator', 'phi_range']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['grid'] == 41 and out['indicator'] == 'phi_range'
+
+
+def test_bad_values_are_a_clear_error_not_a_traceback(capsys):
+    assert main(['optimize', '--height', '0.0', '--sigma', '0.01', '--step-length', '-1']) == 2
+    assert 'walking.step_length' in capsys.readouterr().err
+    assert main(['optimize', '--height', '0', '--sigma', '0.01', '--step-length', '0.3',
+                 '--indicator', 'nonsense']) == 2
+
+
+def test_analyze_writes_the_csv_and_figures(tmp_path, capsys):
+    out = tmp_path / 'study'
+    assert main(['analyze', '--step-lengths', '0.3,0.35', '--z-min', '-0.02', '--z-max', '0.02',
+                 '--z-step', '0.01', '--out', str(out)]) == 0
+    with open(out / 'indicators.csv', newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 2 * 5
+    required = ('step_length,z_real,phi_max,phi_min,abs_phi_max,phi_con1,phi_con2,L0_min,'
+                'L0_max,t_sat,fell').split(',')
+    assert set(required) <= set(rows[0])
+    assert {r['fell'] for r in rows} <= {'0', '1'}
+    ic = [r for r in rows if float(r['z_real']) == 0.0 and float(r['step_length']) == 0.35][0]
+    assert float(ic['t_sat']) == 0.0 and -0.02 < float(ic['phi_min']) < 0.0
+    for name in ('fig3_early_contact', 'fig4_late_contact', 'fig6_L0_min_max', 'fig7_t_sat',
+                 'fig8_indicators', 'fig9_phi_extrema', 'eq5_expected_cost'):
+        png = out / f'{name}.png'
+        assert png.stat().st_size > 10000, name
+        assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
