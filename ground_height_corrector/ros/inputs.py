@@ -1,0 +1,137 @@
+"""Checks of the two input messages; each problem has a reason key and a clear message.
+
+The reason keys are the names of the ``rejected.*`` and ``passthrough.*``
+counters in the node's diagnostics. Pure functions: no node, no executor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from ground_height_corrector.solver import WALKING_FIELDS
+
+# An estimate that is dropped: nothing is published for it.
+REJECT_REASONS = (
+    'empty_frame_id', 'stamp_backwards', 'non_finite_height', 'non_finite_pose',
+    'non_finite_variance', 'non_finite_covariance', 'unknown_covariance', 'negative_variance',
+    'variance_too_large',
+)
+# An estimate answered with μ unchanged (no simulation).
+PASSTHROUGH_REASONS = ('zero_variance', 'covariance_all_zero', 'unknown_covariance')
+# A walking_parameters message that is ignored (the previous walking parameters stay).
+WALKING_REASONS = (
+    'walking_wrong_size', 'walking_missing_label', 'walking_unknown_label',
+    'walking_duplicate_label', 'walking_out_of_range',
+)
+REQUIRED_WALKING = ('step_length', 'step_duration', 'swing_height')
+
+Z_Z = 14          # index of the z–z variance in the row-major 6×6 pose covariance
+
+
+@dataclasses.dataclass(frozen=True)
+class Rejection:
+    """Why an input was not used: a counter key and a message for the log."""
+
+    reason: str
+    message: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A usable estimate: μ, σ and, if μ is to be passed through, why."""
+
+    mu: float
+    sigma: float
+    stamp_ns: int
+    passthrough: str | None = None       # a PASSTHROUGH_REASONS key, or None: solve
+
+
+def stamp_ns(stamp) -> int:
+    """Convert a builtin_interfaces/Time to integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
+                   last_stamp_ns: int | None) -> Estimate | Rejection:
+    """Validate a PoseWithCovarianceStamped surface estimate."""
+    frame = msg.header.frame_id
+    if not frame:
+        return Rejection('empty_frame_id', 'surface estimate with an empty header.frame_id')
+    stamp = stamp_ns(msg.header.stamp)
+    if last_stamp_ns is not None and stamp < last_stamp_ns:
+        return Rejection('stamp_backwards',
+                         f'surface estimate stamped {stamp * 1e-9:.9f} s, before the previous '
+                         f'one ({last_stamp_ns * 1e-9:.9f} s)')
+    pose = msg.pose.pose
+    mu = pose.position.z
+    if not math.isfinite(mu):
+        return Rejection('non_finite_height', f'surface estimate height (position.z) is {mu}')
+    others = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
+              pose.orientation.z, pose.orientation.w)
+    if not all(math.isfinite(v) for v in others):
+        return Rejection('non_finite_pose',
+                         'surface estimate has a non-finite position.x/y or orientation')
+    cov = [float(v) for v in msg.pose.covariance]
+    variance = cov[Z_Z]
+    if not math.isfinite(variance):
+        return Rejection('non_finite_variance',
+                         f'surface estimate variance (covariance[14]) is {variance}')
+    if not all(math.isfinite(v) for v in cov):
+        return Rejection('non_finite_covariance',
+                         'surface estimate covariance has non-finite entries')
+    if cov[0] == -1.0:
+        if unknown_covariance == 'passthrough':
+            return Estimate(mu, 0.0, stamp, 'unknown_covariance')
+        return Rejection('unknown_covariance',
+                         'surface estimate covariance unknown (covariance[0] == -1); '
+                         'set node.unknown_covariance to "passthrough" to forward μ unchanged')
+    if not any(cov):
+        return Estimate(mu, 0.0, stamp, 'covariance_all_zero')
+    if variance < 0.0:
+        return Rejection('negative_variance',
+                         f'surface estimate variance (covariance[14]) is negative: {variance}')
+    if variance > max_variance:
+        return Rejection('variance_too_large',
+                         f'surface estimate variance {variance:g} m^2 (σ = '
+                         f'{math.sqrt(variance):.3g} m) exceeds node.max_variance = '
+                         f'{max_variance:g} m^2')
+    if variance == 0.0:
+        return Estimate(mu, 0.0, stamp, 'zero_variance')
+    return Estimate(mu, math.sqrt(variance), stamp)
+
+
+def parse_walking(msg, current: dict) -> dict | Rejection:
+    """Read walking parameters from a labelled Float64MultiArray, merged over ``current``.
+
+    One ``layout.dim`` per value, label = name, in the same order as ``data``.
+    ``step_length``, ``step_duration`` and ``swing_height`` are required;
+    ``double_support_ratio`` keeps its current value when absent. Ranges are not
+    checked here: the result goes through the parameter validation.
+    """
+    dims = list(msg.layout.dim)
+    data = [float(v) for v in msg.data]
+    if len(dims) != len(data):
+        return Rejection('walking_wrong_size',
+                         f'walking_parameters: {len(dims)} labels (layout.dim) but '
+                         f'{len(data)} values (data); expected one dim per value')
+    if msg.layout.data_offset != 0 or any(d.size > 1 for d in dims):
+        return Rejection('walking_wrong_size',
+                         'walking_parameters: expected data_offset 0 and one dim of size 1 '
+                         'per value')
+    labels = [d.label for d in dims]
+    unknown = [label for label in labels if label not in WALKING_FIELDS]
+    if unknown:
+        return Rejection('walking_unknown_label',
+                         f'walking_parameters: unknown label(s) {unknown}; expected '
+                         f'{list(WALKING_FIELDS)}')
+    if len(set(labels)) != len(labels):
+        return Rejection('walking_duplicate_label',
+                         f'walking_parameters: repeated label(s) in {labels}')
+    missing = [name for name in REQUIRED_WALKING if name not in labels]
+    if missing:
+        return Rejection('walking_missing_label',
+                         f'walking_parameters: missing label(s) {missing}')
+    values = dict(current)
+    values.update(zip(labels, data))
+    return values
