@@ -1,0 +1,660 @@
+"""The node in-process: its own rclpy Context, executors in threads, real DDS on loopback.
+
+A probe node publishes surface estimates and walking parameters and records
+``corrected_surface`` and ``/diagnostics``; the node under test spins in its own
+single-threaded executor, as ``main`` runs it. Every wait has a timeout.
+"""
+
+import os
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
+os.environ.setdefault('ROS_DOMAIN_ID', '58')
+
+import contextlib  # noqa: E402
+import math  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
+import pytest  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+
+from ground_height_corrector.node import FaultInjection, GroundHeightCorrector  # noqa: E402
+from ground_height_corrector.ros.diagnostics import STATUS_NAME  # noqa: E402
+
+pytestmark = [pytest.mark.ros]
+
+MU, SIGMA = 0.10, 0.01
+TIMEOUT = 10.0
+
+
+def estimate(mu=MU, variance=SIGMA ** 2, *, stamp=(1, 0), frame='odom', x=1.25, y=-0.5,
+             covariance=None):
+    """Build a surface estimate with a distinctive header, pose and covariance."""
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+    msg.pose.pose.position.x = x
+    msg.pose.pose.position.y = y
+    msg.pose.pose.position.z = mu
+    msg.pose.pose.orientation.z = 0.6
+    msg.pose.pose.orientation.w = 0.8
+    if covariance is None:
+        covariance = [0.001 * (i + 1) for i in range(36)]
+        covariance[14] = variance
+    msg.pose.covariance = [float(v) for v in covariance]
+    return msg
+
+
+def walking(step_length=0.35, step_duration=0.8, swing_height=0.03, double_support_ratio=None,
+            *, labels=None, data=None):
+    """Build a labelled Float64MultiArray of walking parameters (or from labels/data)."""
+    if labels is None:
+        labels = ['step_length', 'step_duration', 'swing_height']
+        data = [step_length, step_duration, swing_height]
+        if double_support_ratio is not None:
+            labels.append('double_support_ratio')
+            data.append(double_support_ratio)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
+    msg.data = [float(v) for v in data]
+    return msg
+
+
+class Probe:
+    """Test-side node: publishers for the inputs, recorders for the outputs."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('ghc_probe', context=context)
+        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
+                                                    'surface_estimate', 10)
+        self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
+        self.cond = threading.Condition()
+        self.outputs = []          # (receive time, msg)
+        self.statuses = []
+        self.node.create_subscription(PoseWithCovarianceStamped, 'corrected_surface',
+                                      self._on_output, 10)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                                      best_effort)
+
+    def _on_output(self, msg):
+        with self.cond:
+            self.outputs.append((time.monotonic(), msg))
+            self.cond.notify_all()
+
+    def _on_diag(self, msg):
+        with self.cond:
+            self.statuses.extend(s for s in msg.status if s.name == STATUS_NAME)
+            self.cond.notify_all()
+
+    def wait_for(self, predicate, timeout=TIMEOUT):
+        """Wait until ``predicate()`` (called under the lock) is truthy; return it."""
+        end = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f'timed out after {timeout} s')
+                self.cond.wait(left)
+
+    def output_for(self, stamp, timeout=TIMEOUT):
+        """Wait for the corrected surface with this header stamp."""
+        def find():
+            for _, msg in self.outputs:
+                if (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp:
+                    return msg
+        return self.wait_for(find, timeout)
+
+    def stamps(self):
+        with self.cond:
+            return [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in self.outputs]
+
+
+class Graph:
+    """The node under test in its own executor, a probe in another, one Context."""
+
+    def __init__(self, faults=None, overrides=None):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = None
+        self.threads = []
+        try:
+            self.node = GroundHeightCorrector(
+                context=self.context, faults=faults or FaultInjection(),
+                parameter_overrides=[Parameter(k, value=v) for k, v in (overrides or {}).items()])
+            self.probe = Probe(self.context)
+            self.node_executor = SingleThreadedExecutor(context=self.context)
+            self.node_executor.add_node(self.node)
+            self.probe_executor = SingleThreadedExecutor(context=self.context)
+            self.probe_executor.add_node(self.probe.node)
+            for executor in (self.node_executor, self.probe_executor):
+                thread = threading.Thread(target=executor.spin, daemon=True)
+                thread.start()
+                self.threads.append(thread)
+            self._wait_matched()
+        except BaseException:
+            self.close()
+            raise
+
+    def _wait_matched(self):
+        end = time.monotonic() + TIMEOUT
+        while time.monotonic() < end:
+            if (self.probe.estimates.get_subscription_count() >= 1
+                    and self.probe.walking.get_subscription_count() >= 1
+                    and self.node._output.get_subscription_count() >= 1):
+                return
+            time.sleep(0.02)
+        raise AssertionError('probe and node did not discover each other')
+
+    def send(self, msg, stamp=None):
+        """Publish an estimate (or walking parameters) and return its stamp."""
+        if isinstance(msg, Float64MultiArray):
+            self.probe.walking.publish(msg)
+            return None
+        self.probe.estimates.publish(msg)
+        return (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+    def set_walking(self, **values):
+        """Publish walking parameters; wait until the node has handled them."""
+        handled = self.diag()['walking_messages']
+        self.send(walking(**values))
+        self.wait_counter('walking_messages', handled + 1)
+        w = self.node._config.walking
+        assert all(math.isclose(getattr(w, k), v) for k, v in values.items()), (w, values)
+
+    def diag(self):
+        return self.node.diagnostic_values()
+
+    def wait_counter(self, key, at_least, timeout=TIMEOUT):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.diag()[key] >= at_least:
+                return self.diag()[key]
+            time.sleep(0.005)
+        raise AssertionError(f'{key} stayed at {self.diag()[key]} < {at_least}')
+
+    def close(self):
+        for executor in (getattr(self, 'node_executor', None),
+                         getattr(self, 'probe_executor', None)):
+            if executor is not None:
+                executor.shutdown(timeout_sec=2.0)
+        if self.node is not None:
+            assert self.node.close(), 'worker did not stop'
+            self.node.destroy_node()
+        if hasattr(self, 'probe'):
+            self.probe.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        for thread in self.threads:
+            thread.join(2.0)
+            assert not thread.is_alive(), 'executor thread did not stop'
+
+
+@contextlib.contextmanager
+def graph(**kwargs):
+    g = Graph(**kwargs)
+    try:
+        yield g
+    finally:
+        g.close()
+
+
+class Stamps:
+    """Strictly increasing header stamps."""
+
+    def __init__(self, start=100):
+        self.sec = start
+
+    def __call__(self):
+        self.sec += 1
+        return (self.sec, 500)
+
+
+@pytest.fixture(scope='module')
+def shared():
+    """One node for the tests that only add to counters (bad input, walking topic)."""
+    with graph() as g:
+        g.stamps = Stamps()
+        yield g
+
+
+def assert_finite(msg):
+    pose = msg.pose.pose
+    values = [pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
+              pose.orientation.y, pose.orientation.z, pose.orientation.w, *msg.pose.covariance]
+    assert all(math.isfinite(v) for v in values), msg
+
+
+# -- contract ------------------------------------------------------------------------------
+def test_contract_z_above_mu_and_fields_copied():
+    with graph() as g:
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        sent = estimate(stamp=(42, 123456789))
+        out = g.probe.output_for(g.send(sent))
+        assert out.header.frame_id == 'odom'
+        assert (out.header.stamp.sec, out.header.stamp.nanosec) == (42, 123456789)
+        assert out.pose.pose.position.x == sent.pose.pose.position.x
+        assert out.pose.pose.position.y == sent.pose.pose.position.y
+        assert out.pose.pose.orientation == sent.pose.pose.orientation
+        assert list(out.pose.covariance) == list(sent.pose.covariance)
+        z = out.pose.pose.position.z
+        assert MU < z < MU + 3 * SIGMA, z          # plan a little higher than perceived
+        d = g.diag()
+        assert d['published'] == 1 and d['deadline_misses'] == 0 and d['fallbacks'] == 0
+        assert d['last_z_exp_m'] == z and math.isclose(d['last_offset_m'], z - MU)
+        # The warm-up cached K for the configured walking parameters: no simulation here.
+        assert d['last_source'] == 'cache'
+
+
+def test_changed_walking_parameters_are_simulated_by_the_worker():
+    with graph() as g:
+        g.set_walking(step_length=0.3, step_duration=0.8, swing_height=0.03)
+        out = g.probe.output_for(g.send(estimate(stamp=(5, 0))))
+        assert out.pose.pose.position.z > MU
+        d = g.diag()
+        assert d['last_source'] == 'simulated' and d['deadline_misses'] == 0
+        assert d['simulation_ms_last'] > 0 and d['cache_misses'] >= 1
+        # Same walking parameters again: answered from the cache.
+        out2 = g.probe.output_for(g.send(estimate(stamp=(6, 0))))
+        assert out2.pose.pose.position.z == pytest.approx(out.pose.pose.position.z, abs=1e-9)
+        assert g.diag()['last_source'] == 'cache'
+
+
+def test_diagnostics_content_and_levels():
+    with graph(overrides={'node.diagnostics_period': 0.1}) as g:
+        g.probe.output_for(g.send(estimate(stamp=(1, 0))))
+        status = g.probe.wait_for(
+            lambda: next((s for s in reversed(g.probe.statuses)
+                          if dict((kv.key, kv.value) for kv in s.values)['published'] == '1'),
+                         None))
+        values = {kv.key: kv.value for kv in status.values}
+        for key in ('solve_ms_last', 'solve_ms_p99', 'simulation_ms_p99', 'latency_ms_p99',
+                    'deadline_misses', 'fallbacks', 'superseded', 'rejected_total',
+                    'rejected.non_finite_height', 'rejected.walking_unknown_label',
+                    'cache_hits', 'last_offset_m', 'threads', 'warm_up_s', 'deadline_ms'):
+            assert key in values, key
+        assert float(values['solve_ms_last']) < 50.0
+        assert int(values['threads']) >= 1 and float(values['warm_up_s']) > 0
+        assert float(values['deadline_ms']) == pytest.approx(400.0)
+        assert status.level == DiagnosticStatus.OK, status.message
+        # A rejected input makes the next report WARN, and it recovers to OK.
+        g.send(estimate(mu=math.nan, stamp=(2, 0)))
+        g.wait_counter('rejected.non_finite_height', 1)
+        n = len(g.probe.statuses)
+        warn = g.probe.wait_for(lambda: next((s for s in g.probe.statuses[n:]
+                                              if s.level == DiagnosticStatus.WARN), None))
+        assert 'rejected' in warn.message
+        n = len(g.probe.statuses)
+        g.probe.wait_for(lambda: any(s.level == DiagnosticStatus.OK
+                                     for s in g.probe.statuses[n:]))
+
+
+# -- deadline, latest wins, faults ----------------------------------------------------------
+def test_deadline_fallback_is_published_in_time_and_late_result_dropped():
+    slow = FaultInjection(solve_delay=0.6)
+    with graph(faults=slow, overrides={'node.deadline_fraction': 0.05}) as g:   # 40 ms
+        g.set_walking(step_length=0.3)                 # not cached: needs the (slow) worker
+        t0 = time.monotonic()
+        stamp = g.send(estimate(stamp=(7, 0)))
+        out = g.probe.output_for(stamp)
+        elapsed = time.monotonic() - t0
+        assert elapsed < 0.04 + 0.25, elapsed        # the deadline, not the 0.6 s solve
+        # Nothing cached and no offset for these walking parameters yet: μ.
+        assert out.pose.pose.position.z == MU
+        d = g.diag()
+        assert d['deadline_misses'] == 1 and d['fallbacks'] == 1 and d['fallback.mu'] == 1
+        g.wait_counter('late_results', 1, timeout=3.0)
+        time.sleep(0.2)
+        assert g.probe.stamps().count(stamp) == 1     # the late full result never went out
+        # Its curve is cached, so the next estimate is answered at once, corrected.
+        t0 = time.monotonic()
+        out = g.probe.output_for(g.send(estimate(stamp=(8, 0))))
+        assert time.monotonic() - t0 < 0.04 + 0.25
+        assert out.pose.pose.position.z > MU
+        assert g.diag()['deadline_misses'] == 1
+
+
+def test_tiny_deadline_with_real_solves_gives_fallbacks():
+    """2 ms: no full solve with new walking parameters fits; every estimate still answered."""
+    with graph(overrides={'node.deadline_fraction': 0.01, 'walking.step_duration': 0.2,
+                          'node.warm_up_sigma': 0.0}) as g:
+        for i, step in enumerate((0.30, 0.31, 0.32)):
+            g.set_walking(step_length=step, step_duration=0.2)
+            out = g.probe.output_for(g.send(estimate(stamp=(20 + i, 0))))
+            assert_finite(out)
+            assert out.pose.pose.position.z == MU
+        d = g.diag()
+        assert d['deadline_misses'] == 3 and d['fallbacks'] == 3 and d['published'] == 3
+        # A late result is discarded; an answered estimate still queued may be replaced
+        # by a newer one before the worker gets to it.
+        g.wait_counter('late_results', 1)
+        time.sleep(0.1)
+        assert len(g.probe.stamps()) == 3
+
+
+def test_latest_input_wins_and_superseded_is_counted():
+    slow = FaultInjection(solve_delay=0.3)
+    with graph(faults=slow, overrides={'node.deadline_fraction': 1.0}) as g:   # 800 ms
+        g.set_walking(step_length=0.3)
+        first = g.send(estimate(stamp=(1, 0)))
+        time.sleep(0.05)                        # the worker is now busy with the first
+        second = g.send(estimate(stamp=(2, 0)))
+        g.wait_counter('estimates', 2)
+        third = g.send(estimate(stamp=(3, 0)))  # replaces the queued second
+        g.wait_counter('superseded', 1)
+        out1 = g.probe.output_for(first)
+        out3 = g.probe.output_for(third)
+        assert out1.pose.pose.position.z > MU and out3.pose.pose.position.z > MU
+        time.sleep(0.4)
+        assert g.probe.stamps() == [first, third]
+        assert second not in g.probe.stamps()
+        d = g.diag()
+        assert d['superseded'] == 1 and d['deadline_misses'] == 0 and d['published'] == 2
+
+
+def test_cache_answer_supersedes_a_slower_older_estimate():
+    """An older estimate still being simulated must not be published after a newer one."""
+    slow = FaultInjection(solve_delay=0.3)
+    with graph(faults=slow, overrides={'node.deadline_fraction': 1.0}) as g:
+        g.set_walking(step_length=0.3)
+        old = g.send(estimate(stamp=(1, 0)))
+        g.wait_counter('estimates', 1)
+        g.set_walking(step_length=0.35)         # back to the cached defaults
+        new = g.send(estimate(stamp=(2, 0)))
+        g.probe.output_for(new)
+        g.wait_counter('superseded', 1)
+        time.sleep(0.5)
+        assert g.probe.stamps() == [new]
+        assert old not in g.probe.stamps()
+
+
+def test_worker_fault_publishes_fallback_and_restarts_worker():
+    faulty = FaultInjection(fault_every=2)       # the 2nd full solve raises
+    with graph(faults=faulty, overrides={'node.diagnostics_period': 0.1}) as g:
+        g.set_walking(step_length=0.30)
+        out = g.probe.output_for(g.send(estimate(stamp=(1, 0))))
+        assert out.pose.pose.position.z > MU
+        worker = g.node._worker
+        g.set_walking(step_length=0.31)
+        t0 = time.monotonic()
+        out = g.probe.output_for(g.send(estimate(stamp=(2, 0))))
+        assert time.monotonic() - t0 < 0.4            # well before the 400 ms deadline
+        assert out.pose.pose.position.z == MU         # fallback: nothing known for 0.31
+        d = g.diag()
+        assert d['worker_faults'] == 1 and d['worker_restarts'] == 1
+        assert d['fallbacks'] == 1 and 'InjectedFault' in d['last_fault']
+        n = len(g.probe.statuses)
+        error = g.probe.wait_for(lambda: next((s for s in g.probe.statuses[n:]
+                                               if s.level == DiagnosticStatus.ERROR), None))
+        assert 'fault' in error.message
+        # The restarted worker serves the next full solve.
+        g.set_walking(step_length=0.32)
+        out = g.probe.output_for(g.send(estimate(stamp=(3, 0))))
+        assert out.pose.pose.position.z > MU
+        assert g.node._worker is not worker and g.node._worker.is_alive()
+        assert g.diag()['worker_alive'] is True
+
+
+# -- executor responsiveness ----------------------------------------------------------------
+def test_timer_in_the_same_executor_keeps_its_rate_during_solves():
+    period = 0.01
+    with graph(overrides={'node.deadline_fraction': 1.0}) as g:
+        ticks = []
+        timer = g.node.create_timer(period, lambda: ticks.append(time.monotonic()))
+        g.node_executor.wake()
+        time.sleep(0.3)
+        start_sims = len(g.node._simulation_ms._values)
+        t_start = time.monotonic()
+        for i in range(12):                      # each new step length: a full simulation
+            g.set_walking(step_length=round(0.252 + 0.01 * i, 4))
+            g.probe.output_for(g.send(estimate(stamp=(100 + i, 0))))
+        t_end = time.monotonic()
+        timer.cancel()
+        sims = len(g.node._simulation_ms._values) - start_sims
+        assert sims == 12
+        window = [t for t in ticks if t_start <= t <= t_end]
+        gaps = [b - a for a, b in zip(window, window[1:])]
+        duration = t_end - t_start
+        rate = len(gaps) / duration
+        # The worker's simulations kept the process busy for a good part of the window.
+        busy = sum(g.node._simulation_ms._values) * 1e-3
+        assert busy > 0.05
+        assert rate > 0.8 / period, (rate, duration)
+        assert max(gaps) < 8 * period, max(gaps)
+
+
+# -- bad input ------------------------------------------------------------------------------
+def bad_cases():
+    nan, inf = math.nan, math.inf
+    zeros = [0.0] * 36
+    unknown = [0.0] * 36
+    unknown[0] = -1.0
+    cov_nan = [0.001] * 36
+    cov_nan[3] = nan
+    return {
+        'nan_height': (dict(mu=nan), 'rejected.non_finite_height', None),
+        'inf_height': (dict(mu=inf), 'rejected.non_finite_height', None),
+        'nan_variance': (dict(variance=nan), 'rejected.non_finite_variance', None),
+        'inf_variance': (dict(variance=inf), 'rejected.non_finite_variance', None),
+        'negative_variance': (dict(variance=-1e-4), 'rejected.negative_variance', None),
+        'variance_too_large': (dict(variance=0.02), 'rejected.variance_too_large', None),
+        'nan_x': (dict(x=nan), 'rejected.non_finite_pose', None),
+        'nan_other_covariance': (dict(covariance=cov_nan), 'rejected.non_finite_covariance',
+                                 None),
+        'unknown_covariance': (dict(covariance=unknown), 'rejected.unknown_covariance', None),
+        'empty_frame_id': (dict(frame=''), 'rejected.empty_frame_id', None),
+        'zero_variance': (dict(variance=0.0), 'passthrough.zero_variance', 'mu'),
+        'all_zero_covariance': (dict(covariance=zeros), 'passthrough.covariance_all_zero',
+                                'mu'),
+    }
+
+
+@pytest.mark.parametrize('case', sorted(bad_cases()))
+def test_bad_estimate(shared, case):
+    kwargs, counter, output = bad_cases()[case]
+    before = shared.diag()
+    bad = shared.send(estimate(stamp=shared.stamps(), **kwargs))
+    shared.wait_counter(counter, before[counter] + 1)
+    sentinel = shared.send(estimate(stamp=shared.stamps()))
+    assert shared.probe.output_for(sentinel).pose.pose.position.z > MU   # still serving
+    after = shared.diag()
+    if output is None:
+        assert bad not in shared.probe.stamps()
+        assert after['rejected_total'] == before['rejected_total'] + 1
+        assert after['published'] == before['published'] + 1
+    else:
+        out = shared.probe.output_for(bad)
+        assert out.pose.pose.position.z == MU
+        assert_finite(out)
+        assert after['published'] == before['published'] + 2
+    for _, msg in shared.probe.outputs:
+        assert_finite(msg)
+
+
+def test_stamp_going_backwards_is_rejected(shared):
+    newer = shared.stamps()
+    shared.probe.output_for(shared.send(estimate(stamp=newer)))
+    before = shared.diag()
+    older = (newer[0] - 10, 0)
+    shared.send(estimate(stamp=older))
+    shared.wait_counter('rejected.stamp_backwards', before['rejected.stamp_backwards'] + 1)
+    assert older not in shared.probe.stamps()
+    again = shared.send(estimate(stamp=newer))           # equal stamps are accepted
+    shared.probe.wait_for(lambda: shared.probe.stamps().count(again) == 2)
+
+
+def test_unknown_covariance_passthrough_mode(shared):
+    unknown = [0.0] * 36
+    unknown[0] = -1.0
+    result = shared.node.set_parameters(
+        [Parameter('node.unknown_covariance', value='passthrough')])[0]
+    assert result.successful, result.reason
+    try:
+        before = shared.diag()['passthrough.unknown_covariance']
+        out = shared.probe.output_for(shared.send(estimate(stamp=shared.stamps(),
+                                                           covariance=unknown)))
+        assert out.pose.pose.position.z == MU and out.pose.covariance[0] == -1.0
+        assert shared.diag()['passthrough.unknown_covariance'] == before + 1
+    finally:
+        shared.node.set_parameters([Parameter('node.unknown_covariance', value='reject')])
+
+
+def test_estimate_before_any_walking_parameters_uses_the_defaults():
+    with graph() as g:
+        out = g.probe.output_for(g.send(estimate(stamp=(3, 0))))
+        assert out.pose.pose.position.z > MU
+        d = g.diag()
+        assert d['default_walking'] == 1
+        assert 'step_length=0.35' in d['walking']
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        g.probe.output_for(g.send(estimate(stamp=(4, 0))))
+        assert g.diag()['default_walking'] == 1
+
+
+# -- walking parameters topic ---------------------------------------------------------------
+WALKING_BAD = {
+    'missing_label': (dict(labels=['step_length', 'step_duration'], data=[0.3, 0.8]),
+                      'rejected.walking_missing_label'),
+    'unknown_label': (dict(labels=['step_length', 'step_duration', 'swing_height', 'speed'],
+                           data=[0.3, 0.8, 0.03, 1.0]), 'rejected.walking_unknown_label'),
+    'empty_label': (dict(labels=['step_length', '', 'swing_height'], data=[0.3, 0.8, 0.03]),
+                    'rejected.walking_unknown_label'),
+    'duplicate_label': (dict(labels=['step_length', 'step_length', 'step_duration',
+                                     'swing_height'], data=[0.3, 0.3, 0.8, 0.03]),
+                        'rejected.walking_duplicate_label'),
+    'more_values_than_labels': (dict(labels=['step_length', 'step_duration', 'swing_height'],
+                                     data=[0.3, 0.8, 0.03, 0.2]),
+                                'rejected.walking_wrong_size'),
+    'fewer_values_than_labels': (dict(labels=['step_length', 'step_duration', 'swing_height'],
+                                      data=[0.3, 0.8]), 'rejected.walking_wrong_size'),
+    'zero_step_duration': (dict(step_duration=0.0), 'rejected.walking_out_of_range'),
+    'negative_step_duration': (dict(step_duration=-0.8), 'rejected.walking_out_of_range'),
+    'negative_step_length': (dict(step_length=-0.1), 'rejected.walking_out_of_range'),
+    'zero_swing_height': (dict(swing_height=0.0), 'rejected.walking_out_of_range'),
+    'nan_step_length': (dict(step_length=math.nan), 'rejected.walking_out_of_range'),
+    'horizon_too_short': (dict(step_duration=2.0), 'rejected.walking_out_of_range'),
+    'dsr_out_of_range': (dict(double_support_ratio=0.9), 'rejected.walking_out_of_range'),
+}
+
+
+@pytest.mark.parametrize('case', sorted(WALKING_BAD))
+def test_bad_walking_parameters_are_ignored(shared, case):
+    kwargs, counter = WALKING_BAD[case]
+    before_walking = shared.node._config.walking
+    before = shared.diag()
+    shared.send(walking(**kwargs))
+    shared.wait_counter(counter, before[counter] + 1)
+    assert shared.node._config.walking == before_walking
+    assert shared.node.get_parameter('walking.step_length').value == before_walking.step_length
+    # Estimates are still answered with the previous walking parameters.
+    out = shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
+    assert out.pose.pose.position.z > MU
+
+
+def test_walking_topic_updates_the_parameters(shared):
+    before = shared.diag()['walking_updates']
+    try:
+        shared.set_walking(step_length=0.32, step_duration=0.8, swing_height=0.03,
+                           double_support_ratio=0.25)
+        assert shared.node.get_parameter('walking.step_length').value == 0.32
+        assert shared.node.get_parameter('walking.double_support_ratio').value == 0.25
+        # double_support_ratio is optional: it keeps its value.
+        shared.set_walking(step_length=0.33, step_duration=0.8, swing_height=0.03)
+        assert shared.node.get_parameter('walking.double_support_ratio').value == 0.25
+        assert shared.diag()['walking_updates'] == before + 2
+        out = shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
+        assert out.pose.pose.position.z > MU
+    finally:
+        shared.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03,
+                           double_support_ratio=0.2)
+
+
+# -- parameters through the parameter services ----------------------------------------------
+def _value(v):
+    if isinstance(v, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+    if isinstance(v, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+    if isinstance(v, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+
+
+def _call(g, srv_type, name, request):
+    client = g.probe.node.create_client(srv_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=TIMEOUT)
+        future = client.call_async(request)
+        end = time.monotonic() + TIMEOUT
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.005)
+        assert future.done(), f'{name} did not answer'
+        return future.result()
+    finally:
+        g.probe.node.destroy_client(client)
+
+
+def set_remote(g, **values):
+    request = SetParameters.Request(parameters=[
+        ParameterMsg(name=name.replace('__', '.'), value=_value(v)) for name, v in values.items()])
+    return _call(g, SetParameters, '/ground_height_corrector/set_parameters', request).results
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('walking__step_length', -0.1, 'step_length'),
+    ('walking__step_duration', 0.0, 'step_duration'),
+    ('walking__swing_height', 0.0, 'must be > 0'),
+    ('walking__step_duration', 2.0, 'horizon'),
+    ('walking__step_length', 'long', 'type'),
+    ('walking__step_length', 1, 'type'),
+    ('node__deadline_fraction', 0.0, 'deadline_fraction'),
+    ('node__unknown_covariance', 'maybe', 'one of'),
+    ('robot__body_mass', 60.0, 'read-only'),
+    ('solver__grid_points', 81, 'read-only'),
+])
+def test_parameter_service_rejects_invalid_updates(shared, name, value, reason):
+    before = shared.diag()['rejected.parameter_update']
+    dotted = name.replace('__', '.')
+    old = shared.node.get_parameter(dotted).value
+    (result,) = set_remote(shared, **{name: value})
+    assert not result.successful
+    assert reason in result.reason, result.reason
+    assert shared.node.get_parameter(dotted).value == old
+    assert shared.diag()['rejected.parameter_update'] == before + 1
+
+
+def test_parameter_service_accepts_valid_updates(shared):
+    try:
+        results = set_remote(shared, walking__step_length=0.33, node__deadline_fraction=0.25)
+        assert all(r.successful for r in results), [r.reason for r in results]
+        assert shared.node._config.walking.step_length == 0.33
+        assert shared.diag()['deadline_ms'] == pytest.approx(200.0)
+        got = _call(shared, GetParameters, '/ground_height_corrector/get_parameters',
+                    GetParameters.Request(names=['walking.step_length']))
+        assert got.values[0].double_value == 0.33
+        out = shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
+        assert out.pose.pose.position.z > MU
+    finally:
+        set_remote(shared, walking__step_length=0.35, node__deadline_fraction=0.5)
+
+
+def test_parameters_are_declared_with_descriptors(shared):
+    node = shared.node
+    d = node.describe_parameter('walking.step_length')
+    assert not d.read_only and d.floating_point_range[0].to_value == 1.5
+    assert 'm' in d.description
+    assert node.describe_parameter('robot.body_mass').read_only
+    assert node.describe_parameter('solver.grid_points').integer_range[0].from_value == 5
+    assert not node.describe_parameter('node.deadline_fraction').read_only
+    assert node.get_parameter('walking.step_duration').value == 0.8

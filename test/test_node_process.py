@@ -1,0 +1,422 @@
+"""The node as a separate process over real DDS (loopback only), as a user starts it.
+
+``python -m ground_height_corrector.node`` from the source tree, and the
+colcon-installed ``lib/ground_height_corrector/ground_height_corrector_node``
+found through ``ament_index_python.get_package_prefix`` like ``ros2 run`` does.
+The test process talks to it with its own rclpy Context. Every wait is bounded.
+"""
+
+import os
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
+os.environ.setdefault('ROS_DOMAIN_ID', '58')
+
+import contextlib  # noqa: E402
+import math  # noqa: E402
+import pathlib  # noqa: E402
+import shutil  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
+import pytest  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+
+pytestmark = [pytest.mark.ros]
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+PACKAGE = 'ground_height_corrector'
+EXECUTABLE = 'ground_height_corrector_node'
+CONFIG = REPO_ROOT / 'config' / 'ground_height_corrector.yaml'
+STATUS_NAME = 'ground_height_corrector: solver'
+FAULTS_ENV = 'GROUND_HEIGHT_CORRECTOR_TEST_FAULTS'
+READY_TIMEOUT = 45.0       # a cold numba cache compiles for up to ~30 s on 2 cores
+TIMEOUT = 10.0
+SHUTDOWN_LIMIT = 2.0
+MU, SIGMA = 0.10, 0.01
+
+
+def source_env(**extra):
+    """Return this process's environment with the source tree importable."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get('PYTHONPATH')]))
+    env.pop(FAULTS_ENV, None)
+    env.update(extra)
+    return env
+
+
+class NodeProcess:
+    """The node as a child process; stderr collected by a reader thread."""
+
+    def __init__(self, cmd, env, cwd=None):
+        self.proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.lines = []
+        self.cond = threading.Condition()
+        self.readers = [threading.Thread(target=self._read, args=(stream,), daemon=True)
+                        for stream in (self.proc.stdout, self.proc.stderr)]
+        for reader in self.readers:
+            reader.start()
+
+    def _read(self, stream):
+        for line in stream:
+            with self.cond:
+                self.lines.append(line.rstrip('\n'))
+                self.cond.notify_all()
+
+    @property
+    def text(self):
+        with self.cond:
+            return '\n'.join(self.lines)
+
+    def wait_line(self, needle, timeout):
+        """Wait for an output line containing ``needle``; fail if the process exits."""
+        end = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                for line in self.lines:
+                    if needle in line:
+                        return line
+                if self.proc.poll() is not None:
+                    self.cond.wait(0.2)         # let the readers drain
+                    if any(needle in line for line in self.lines):
+                        continue
+                    raise AssertionError(f'node exited ({self.proc.returncode}) before '
+                                         f'{needle!r}:\n{self.text}')
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f'no {needle!r} within {timeout} s:\n{self.text}')
+                self.cond.wait(min(left, 0.2))
+
+    def stop(self, sig=signal.SIGINT, limit=SHUTDOWN_LIMIT):
+        """Send ``sig``; return (exit code, seconds until exit)."""
+        start = time.monotonic()
+        self.proc.send_signal(sig)
+        try:
+            code = self.proc.wait(limit)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise AssertionError(f'no exit within {limit} s of {sig!r}:\n{self.text}')
+        elapsed = time.monotonic() - start
+        for reader in self.readers:
+            reader.join(2.0)
+        return code, elapsed
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+
+
+@contextlib.contextmanager
+def running(cmd, env, cwd=None):
+    node = NodeProcess(cmd, env, cwd)
+    try:
+        yield node
+    finally:
+        node.kill()
+
+
+class Client:
+    """The test side over DDS: publishes inputs, records outputs."""
+
+    def __init__(self):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('ghc_process_probe', context=self.context)
+        self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
+                                                    'surface_estimate', 10)
+        self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
+        self.cond = threading.Condition()
+        self.outputs = []
+        self.statuses = []
+        self.output_sub = self.node.create_subscription(
+            PoseWithCovarianceStamped, 'corrected_surface', self._on_output, 10)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diag,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on_output(self, msg):
+        with self.cond:
+            self.outputs.append((time.monotonic(), msg))
+            self.cond.notify_all()
+
+    def _on_diag(self, msg):
+        with self.cond:
+            self.statuses.extend(s for s in msg.status if s.name == STATUS_NAME)
+            self.cond.notify_all()
+
+    def wait_matched(self, timeout=TIMEOUT):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if (self.estimates.get_subscription_count() >= 1
+                    and self.walking.get_subscription_count() >= 1
+                    and self.output_sub.get_publisher_count() >= 1):
+                return
+            time.sleep(0.02)
+        raise AssertionError('the node process was not discovered')
+
+    def wait_for(self, predicate, timeout=TIMEOUT):
+        end = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f'timed out after {timeout} s')
+                self.cond.wait(left)
+
+    def send_walking(self, step_length=0.35, step_duration=0.8, swing_height=0.03):
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1)
+                          for label in ('step_length', 'step_duration', 'swing_height')]
+        msg.data = [step_length, step_duration, swing_height]
+        self.walking.publish(msg)
+
+    def roundtrip(self, stamp, mu=MU, variance=SIGMA ** 2, timeout=TIMEOUT):
+        """Publish an estimate; return (answer, seconds from publish to receipt)."""
+        msg = PoseWithCovarianceStamped()
+        msg.header.frame_id = 'map'
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        msg.pose.pose.position.x, msg.pose.pose.position.y = 2.0, -1.0
+        msg.pose.pose.position.z = mu
+        msg.pose.pose.orientation.w = 1.0
+        msg.pose.covariance[14] = variance
+        msg.pose.covariance[0] = msg.pose.covariance[7] = 0.0004
+        start = time.monotonic()
+        self.estimates.publish(msg)
+
+        def found():
+            for received, out in self.outputs:
+                if (out.header.stamp.sec, out.header.stamp.nanosec) == stamp:
+                    return received, out
+        received, out = self.wait_for(found, timeout)
+        return out, received - start
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(2.0)
+
+
+@pytest.fixture
+def client():
+    c = Client()
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+def module_cmd(*ros_args):
+    return [sys.executable, '-m', 'ground_height_corrector.node', '--ros-args', *ros_args]
+
+
+def check_contract(client, node):
+    """Run the issue's acceptance case: μ = 0.10 m, σ = 0.01 m, s = 0.35 -> z > μ, in time."""
+    client.wait_matched()
+    client.send_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+    time.sleep(0.2)
+    out, latency = client.roundtrip((10, 0))
+    assert out.header.frame_id == 'map'
+    assert (out.pose.pose.position.x, out.pose.pose.position.y) == (2.0, -1.0)
+    assert out.pose.covariance[14] == SIGMA ** 2 and out.pose.covariance[0] == 0.0004
+    assert MU < out.pose.pose.position.z < MU + 3 * SIGMA
+    assert latency < 0.4, latency                  # within the deadline (0.5 × 0.8 s)
+    status = client.wait_for(lambda: next(
+        (s for s in reversed(client.statuses)
+         if {kv.key: kv.value for kv in s.values}.get('published') == '1'), None), 5.0)
+    values = {kv.key: kv.value for kv in status.values}
+    assert math.isfinite(float(values['solve_ms_last']))
+    assert values['deadline_misses'] == '0' and values['fallbacks'] == '0'
+    assert status.level == DiagnosticStatus.OK
+    return out
+
+
+def assert_clean_exit(node, sig=signal.SIGINT):
+    code, elapsed = node.stop(sig)
+    assert code == 0, node.text
+    assert elapsed < SHUTDOWN_LIMIT
+    assert 'Traceback' not in node.text, node.text
+
+
+# -- python -m, from the source tree -------------------------------------------------------
+def test_module_contract_diagnostics_and_sigint(client):
+    with running(module_cmd('--params-file', str(CONFIG)), source_env()) as node:
+        ready = node.wait_line('ready', READY_TIMEOUT)
+        assert 'warmed up in' in ready
+        check_contract(client, node)
+        assert_clean_exit(node, signal.SIGINT)
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_clean_shutdown_while_the_worker_is_busy(client, sig):
+    env = source_env(**{FAULTS_ENV: 'delay=5.0'})       # every full solve "takes" 5 s
+    with running(module_cmd(), env) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        client.wait_matched()
+        client.send_walking(step_length=0.3)          # not cached: goes to the worker
+        time.sleep(0.2)
+        out, latency = client.roundtrip((1, 0))       # the deadline fallback, in time
+        assert out.pose.pose.position.z == MU and latency < 0.4 + 0.3
+        assert_clean_exit(node, sig)
+
+
+def test_worker_fault_hook_over_dds(client):
+    env = source_env(**{FAULTS_ENV: 'fault=1'})
+    with running(module_cmd(), env) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        client.wait_matched()
+        client.send_walking(step_length=0.3)
+        time.sleep(0.2)
+        out, _ = client.roundtrip((1, 0))
+        assert out.pose.pose.position.z == MU                 # the fallback
+        node.wait_line('solver worker failed', TIMEOUT)
+        client.send_walking(step_length=0.35)                 # cached: no worker needed
+        time.sleep(0.2)
+        out, _ = client.roundtrip((2, 0))
+        assert out.pose.pose.position.z > MU
+        assert node.proc.poll() is None
+        assert_clean_exit(node)
+
+
+def test_bad_inputs_do_not_crash_the_process(client):
+    with running(module_cmd(), source_env()) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        client.wait_matched()
+        msg = Float64MultiArray(data=[1.0, 2.0])             # no labels at all
+        client.walking.publish(msg)
+        for stamp, mu, var in [((1, 0), math.nan, 1e-4), ((2, 0), MU, math.inf),
+                               ((3, 0), MU, -1.0), ((4, 0), MU, 10.0)]:
+            with pytest.raises(AssertionError):
+                client.roundtrip(stamp, mu=mu, variance=var, timeout=0.3)
+        out, _ = client.roundtrip((5, 0))
+        assert out.pose.pose.position.z > MU
+        node.wait_line('(position.z) is nan', 2.0)
+        assert_clean_exit(node)
+
+
+# -- start-up errors -----------------------------------------------------------------------
+BAD_FILES = {
+    'invalid_yaml': ('ground_height_corrector:\n  ros__parameters: [\n', 'invalid YAML'),
+    'out_of_range': ('ground_height_corrector:\n  ros__parameters:\n    walking:\n'
+                     '      step_length: 2.0\n', 'walking.step_length = 2.0 must be <= 1.5'),
+    'wrong_type': ('ground_height_corrector:\n  ros__parameters:\n    walking:\n'
+                   '      step_length: 1\n', 'expected a floating-point number'),
+    'unknown_name': ('ground_height_corrector:\n  ros__parameters:\n    walking:\n'
+                     '      step_lenght: 0.3\n', 'unknown parameter'),
+    'open_bound': ('ground_height_corrector:\n  ros__parameters:\n    walking:\n'
+                   '      swing_height: 0.0\n', 'must be > 0'),
+    'inconsistent': ('ground_height_corrector:\n  ros__parameters:\n    walking:\n'
+                     '      step_duration: 2.0\n', 'horizon'),
+}
+
+
+def _assert_start_fails(cmd, env, expected):
+    result = subprocess.run(cmd, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, timeout=60)
+    text = result.stdout + result.stderr
+    assert result.returncode != 0, text
+    assert 'Traceback' not in text, text
+    fatal = [line for line in text.splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and expected in fatal[0], text
+
+
+def test_missing_params_file_fails_with_one_line(tmp_path):
+    missing = tmp_path / 'nope.yaml'
+    _assert_start_fails(module_cmd('--params-file', str(missing)), source_env(), str(missing))
+
+
+@pytest.mark.parametrize('case', sorted(BAD_FILES))
+def test_invalid_params_file_fails_with_one_line(tmp_path, case):
+    text, expected = BAD_FILES[case]
+    path = tmp_path / f'{case}.yaml'
+    path.write_text(text)
+    _assert_start_fails(module_cmd('--params-file', str(path)), source_env(), expected)
+
+
+# -- the colcon-installed executable, found like `ros2 run` finds it ---------------------------
+def seed_numba_cache(site_packages):
+    """Give the installed copy the source tree's numba cache; return the files copied.
+
+    numba keys its on-disk cache by the source file's path and (mtime, size). The
+    installed copy has another path and an mtime truncated to whole seconds, so its
+    first start compiles every kernel (about a minute on two cores; a user pays this
+    once, the cache is then written next to the installed modules). To stay within
+    its time budget, this test copies the cache files and aligns the mtimes of the
+    installed modules that are byte-identical to the sources.
+    """
+    source_pkg = REPO_ROOT / PACKAGE
+    installed_pkg = pathlib.Path(site_packages) / PACKAGE
+    copied = 0
+    for source in source_pkg.rglob('*.py'):
+        target = installed_pkg / source.relative_to(source_pkg)
+        if not target.is_file() or target.read_bytes() != source.read_bytes():
+            continue
+        stat = source.stat()
+        os.utime(target, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+        cache_dir = source.parent / '__pycache__'
+        for cache in cache_dir.glob(f'{source.stem}.*.nb[ic]'):
+            (target.parent / '__pycache__').mkdir(exist_ok=True)
+            shutil.copy2(cache, target.parent / '__pycache__' / cache.name)
+            copied += 1
+    return copied
+
+
+def sourced_env(prefix):
+    """Return the environment of a sourced workspace, as far as this package is concerned.
+
+    The package's hooks (share/<package>/hook/*.dsv) prepend its prefix to
+    AMENT_PREFIX_PATH and its site-packages to PYTHONPATH; built here directly so the
+    test needs no shell integration of colcon.
+    """
+    env = dict(os.environ)
+    env.pop(FAULTS_ENV, None)
+    env.pop('PYTHONPATH', None)            # not the source tree: the installed modules
+    site_packages = next(pathlib.Path(prefix).glob('lib/python3*/site-packages'))
+    env['PYTHONPATH'] = str(site_packages)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        filter(None, [str(prefix), os.environ.get('AMENT_PREFIX_PATH')]))
+    return env
+
+
+def test_installed_executable_like_ros2_run(colcon_install, client, monkeypatch):
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+    env = sourced_env(colcon_install)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', env['AMENT_PREFIX_PATH'])
+    prefix = pathlib.Path(get_package_prefix(PACKAGE))
+    assert prefix == pathlib.Path(colcon_install)
+    executable = prefix / 'lib' / PACKAGE / EXECUTABLE
+    assert executable.is_file() and os.access(executable, os.X_OK)
+    config = pathlib.Path(get_package_share_directory(PACKAGE)) / 'config' / CONFIG.name
+    assert config.is_file()
+    site_packages = next(prefix.glob('lib/python3*/site-packages'))
+    seeded = seed_numba_cache(site_packages)
+    # The executable imports the installed modules, not the source tree.
+    shebang = executable.read_text().splitlines()[0]
+    assert shebang.startswith('#!'), shebang
+    found = subprocess.run(
+        [shebang[2:].strip(), '-c', f'import {PACKAGE}.node as m; print(m.__file__)'],
+        env=env, cwd=str(colcon_install), stdin=subprocess.DEVNULL,
+        capture_output=True, text=True, timeout=60)
+    assert found.stdout.strip().startswith(str(site_packages)), found
+    cmd = [str(executable), '--ros-args', '--params-file', str(config)]
+    with running(cmd, env, cwd=str(colcon_install.parent.parent)) as node:
+        # Without a seeded cache the first start compiles cold: allow for it.
+        node.wait_line('ready', READY_TIMEOUT if seeded else 3 * READY_TIMEOUT)
+        check_contract(client, node)
+        assert_clean_exit(node, signal.SIGTERM)
