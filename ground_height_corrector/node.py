@@ -148,6 +148,7 @@ class GroundHeightCorrector(Node):
         self._active: Request | None = None
         self._seq = 0
         self._full_solves = 0
+        self._simulation_total_ms = 0.0
         self._last_stamp_ns: int | None = None
         self._walking_received = False
         self._last_answer = (math.nan, math.nan, 'none')     # z_exp, offset, source
@@ -158,7 +159,8 @@ class GroundHeightCorrector(Node):
         self._counters = diag.Counters(
             ['estimates', 'published', 'deadline_misses', 'fallbacks', 'superseded',
              'late_results', 'worker_faults', 'worker_restarts', 'default_walking',
-             'walking_messages', 'walking_updates', 'callback_errors', 'non_finite_results']
+             'walking_messages', 'walking_updates', 'callback_errors', 'non_finite_results',
+             'simulations']
             + [f'rejected.{r}' for r in inputs.REJECT_REASONS + inputs.WALKING_REASONS
                + ('parameter_update',)]
             + [f'passthrough.{r}' for r in inputs.PASSTHROUGH_REASONS])
@@ -509,6 +511,8 @@ class GroundHeightCorrector(Node):
     def _deliver(self, request: Request, solution) -> None:
         if solution.simulated:
             self._simulation_ms.add(solution.compute_ms)
+            self._counters.add('simulations')
+            self._simulation_total_ms += solution.compute_ms
         with self._lock:
             self._active = None
             if self._stop.is_set():
@@ -554,6 +558,8 @@ class GroundHeightCorrector(Node):
             'solve_ms_p99': self._solve_ms.percentile(99),
             'simulation_ms_last': self._simulation_ms.last,
             'simulation_ms_p99': self._simulation_ms.percentile(99),
+            'simulations': counts['simulations'],
+            'simulation_s_total': 1e-3 * self._simulation_total_ms,
             'latency_ms_p50': self._latency_ms.percentile(50),
             'latency_ms_p99': self._latency_ms.percentile(99),
             'deadline_ms': 1e3 * self._deadline_s(self._config),
@@ -622,6 +628,8 @@ class GroundHeightCorrector(Node):
         self._stop.set()
         with self._wake:
             self._wake.notify_all()
+        if not self._ready.is_set():
+            timeout = min(timeout, 0.2)     # a compiling warm-up cannot be interrupted
         end = time.monotonic() + timeout
         while True:
             worker = self._worker
