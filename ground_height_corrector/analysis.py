@@ -30,7 +30,7 @@ class Study:
 
 
 class Progress:
-    """A one-line text progress bar on stderr (silent when not a terminal unless forced)."""
+    """A text progress bar on stderr: redrawn in place on a terminal, else a line per 10 %."""
 
     def __init__(self, total: int, label: str, stream=None, width: int = 30):
         self.total = max(1, total)
@@ -38,16 +38,27 @@ class Progress:
         self.stream = stream if stream is not None else sys.stderr
         self.width = width
         self.done = 0
+        self._tty = bool(getattr(self.stream, 'isatty', lambda: False)())
+        self._last_draw = 0.0
+        self._last_decile = -1
 
     def advance(self, n: int = 1, note: str = '') -> None:
-        """Count n more units of work and redraw."""
+        """Count n more units of work and redraw (at most 10 times a second)."""
         self.done = min(self.total, self.done + n)
+        finished = self.done == self.total
+        percent = 100 * self.done // self.total
         filled = int(self.width * self.done / self.total)
-        bar = '#' * filled + '.' * (self.width - filled)
-        end = '\n' if self.done == self.total else ''
-        self.stream.write(f'\r{self.label} [{bar}] {100 * self.done // self.total:3d}% {note}'
-                          f'{end}')
-        self.stream.flush()
+        text = f'{self.label} [{"#" * filled}{"." * (self.width - filled)}] {percent:3d}% {note}'
+        if self._tty:
+            now = time.monotonic()
+            if finished or now - self._last_draw >= 0.1:
+                self._last_draw = now
+                self.stream.write('\r' + text + ('\n' if finished else ''))
+                self.stream.flush()
+        elif percent // 10 != self._last_decile:
+            self._last_decile = percent // 10
+            self.stream.write(text + '\n')
+            self.stream.flush()
 
 
 def run_study(config, step_lengths, z_real, progress: Progress | None = None) -> Study:

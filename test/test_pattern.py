@@ -113,6 +113,14 @@ def test_sampled_flat_pattern_equals_direct_evaluation():
     np.testing.assert_array_equal(tiled.plate, plate[::2])
 
 
+def test_swing_clears_the_higher_foothold_by_h(gait):
+    planned = np.zeros(12)
+    planned[4:] = 0.05                          # a 5 cm step up onto foothold 3
+    b, plate = bodies_at(gait, np.array([2 * gait.step_duration + 0.5 * gait.t_ss]), planned)
+    assert plate[0, 1] == 3
+    assert b[0, 2, 1] == pytest.approx(0.05 + gait.swing_height)
+
+
 def test_planned_heights_move_feet_and_body(gait):
     config = load_config()
     planned = np.zeros(12)

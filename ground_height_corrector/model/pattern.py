@@ -28,8 +28,9 @@ boundaries plus periodicity give four linear equations for (A1, B1, A2, B2). The
 gait is therefore periodic from t = 0; there is no start-up transient.
 
 Swing foot: x by the quintic Q(q) = 10q³ − 15q⁴ + 6q⁵ between footholds, z by
-z_start + (z_end − z_start) Q(q) + 64 h q³(1−q)³ (apex h at q = 1/2 on flat
-ground); both have zero velocity and acceleration at lift-off and touchdown.
+z_start + Δz Q(q) + (h + |Δz|/2) 64 q³(1−q)³, Δz = z_end − z_start (apex h on
+flat ground, h above the higher foothold at q = 1/2 when stepping up or down);
+both have zero velocity and acceleration at lift-off and touchdown.
 Body height: body_height above the stance foothold, blended with Q over one
 step when the planned foothold height changes.
 """
@@ -199,8 +200,10 @@ def _feet(gait: Gait, t: np.ndarray, planned: np.ndarray, foot: int):
     x_abs = np.where(swinging, (j - 2) * s + 2.0 * s * qx, j * s)
     xd_abs = np.where(swinging, 2.0 * s * qx1 / tss, 0.0)
     xdd = np.where(swinging, 2.0 * s * qx2 / tss**2, 0.0)
-    h = gait.swing_height
     dz = z_to - z_from
+    # Bump height h + |Δz|/2: at mid swing (over the plate edge) the foot is h above
+    # the higher of the two footholds; on flat ground this is the plain h bump.
+    h = gait.swing_height + 0.5 * np.abs(dz)
     z = np.where(swinging, z_from + dz * qx + h * bz, z_to)
     zd = np.where(swinging, (dz * qx1 + h * bz1) / tss, 0.0)
     zdd = np.where(swinging, (dz * qx2 + h * bz2) / tss**2, 0.0)

@@ -1,0 +1,1 @@
+"""Demo simulation: terrain, perception and a walking robot (the plant)."""

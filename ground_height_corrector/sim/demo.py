@@ -1,0 +1,265 @@
+"""The closed-loop demo: perception -> corrector -> walking robot, over real ROS topics.
+
+Three nodes in one process and one multi-threaded executor, talking only over
+topics. The same terrain and sensor noise are walked twice: ``baseline`` plans
+every foothold at the perceived μ, ``corrected`` at the corrector's z_exp,opt.
+The robot (plant) differs from the corrector's internal model by ``--mismatch``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import time
+
+import numpy as np
+
+from ground_height_corrector.analysis import Progress, parse_floats
+from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
+from ground_height_corrector.sim.terrain import Sensor, Terrain
+
+DEFAULT_SEEDS = '1,2,3'
+
+
+def add_arguments(parser) -> None:
+    """Options of ``ground-height-corrector demo``."""
+    parser.add_argument('--steps', type=int, default=300, help='footsteps per run')
+    parser.add_argument('--seed', default=DEFAULT_SEEDS,
+                        help='terrain/noise seed(s), comma separated (default %(default)s)')
+    parser.add_argument('--sigma-range', default='0.002,0.015',
+                        help='claimed sensor σ per foothold, uniform in [lo,hi] m')
+    parser.add_argument('--mismatch', default='default',
+                        help="plant vs internal model: 'default' (masses ×1.1, contact "
+                             "stiffness ×1.5, dt ×0.5), 'none', or mass=,stiffness=,dt=")
+    parser.add_argument('--bias', type=float, default=0.0, help='sensor bias [m]')
+    parser.add_argument('--noise-scale', type=float, default=1.0,
+                        help='real noise / claimed σ (mis-calibrated sensor)')
+    parser.add_argument('--max-step', type=float, default=0.03,
+                        help='largest height change between footholds [m]')
+    parser.add_argument('--step-length', type=float, default=None, help='s [m] (config)')
+    parser.add_argument('--out', default='out/demo', help='output directory for the PNG')
+    parser.add_argument('--no-plot', action='store_true')
+
+
+@dataclasses.dataclass
+class RunSummary:
+    """One walk over one terrain."""
+
+    mode: str
+    seed: int
+    records: list
+    heights: dict           # foothold -> planned height
+    retries: int
+    seconds: float
+
+    @property
+    def abs_phi(self) -> np.ndarray:
+        """max|φ| per step [rad]."""
+        return np.array([r.abs_phi_max for r in self.records])
+
+    def row(self, mu) -> dict:
+        """Summarise the run as one table row."""
+        falls = sum(r.fell for r in self.records)
+        ok = np.array([not r.fell for r in self.records])
+        phi = self.abs_phi[ok] if ok.any() else np.array([np.nan])
+        offsets = [z - mu[j + 1] for j, z in self.heights.items()]
+        return {'run': self.mode, 'seed': self.seed, 'steps': len(self.records), 'falls': falls,
+                'mean': float(np.mean(phi)), 'p95': float(np.percentile(phi, 95)),
+                't_sat': float(sum(r.t_sat for r in self.records)),
+                'offset_mm': 1000 * float(np.mean(offsets)) if offsets else 0.0,
+                'reasons': ','.join(sorted({r.fall_reason for r in self.records if r.fell})),
+                'retries': self.retries, 'seconds': self.seconds}
+
+
+def _loopback_environment() -> None:
+    # The demo is self-contained: keep DDS discovery on this machine unless the user
+    # decided otherwise. Must happen before rclpy is imported.
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class DemoGraph:
+    """One ROS context, one multi-threaded executor and the corrector for the whole demo.
+
+    Each run adds a fresh perception node and robot node (the plant) and removes
+    them afterwards; the corrector keeps running like it would on a robot.
+    """
+
+    def __init__(self, config, args, executor_threads=4):
+        import threading
+
+        import rclpy
+        from rclpy.executors import MultiThreadedExecutor
+
+        from ground_height_corrector.node import GroundHeightCorrector
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        overrides = _overrides(config) if getattr(args, 'config', None) else []
+        self.corrector = GroundHeightCorrector(context=self.context,
+                                               parameter_overrides=overrides)
+        self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
+        self.executor.add_node(self.corrector)
+        self._spinner = threading.Thread(target=self._spin, name='demo-executor', daemon=True)
+        self._spinner.start()
+
+    def _spin(self):
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def walk(self, mode, plant, mu, sigma, steps, seed, progress, timeout):
+        """Walk ``steps`` footsteps in ``mode``; returns a RunSummary."""
+        from ground_height_corrector.sim.nodes import TerrainPerceptionSim, WalkingRobotSim
+        perception = TerrainPerceptionSim(mu, sigma, plant.gait.step_length,
+                                          context=self.context)
+        robot = WalkingRobotSim(plant, steps, mode, context=self.context,
+                                on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'))
+        start = time.perf_counter()
+        self.executor.add_node(perception)
+        self.executor.add_node(robot)
+        try:
+            if not robot.done.wait(timeout):
+                raise RuntimeError(f'{mode} run of seed {seed} stalled at step {plant.step}')
+        finally:
+            self.executor.remove_node(robot)
+            self.executor.remove_node(perception)
+            time.sleep(0.2)                 # let callbacks already dispatched finish
+            robot.destroy_node()
+            perception.destroy_node()
+        return RunSummary(mode, seed, plant.records, dict(robot.heights), robot.retries,
+                          time.perf_counter() - start)
+
+    def close(self):
+        """Stop the executor, the corrector and the context."""
+        import rclpy
+        self.executor.shutdown(timeout_sec=2.0)
+        self.corrector.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self._spinner.join(timeout=2.0)
+
+
+def run_pair(graph, plant_config, seed, args, progress):
+    """Baseline and corrected walks of one seed; returns (summaries, mu, sigma, terrain)."""
+    terrain = Terrain.generate(args.steps + 8, seed, max_step=args.max_step)
+    sensor = Sensor(parse_floats(args.sigma_range), args.bias, args.noise_scale)
+    mu, sigma = sensor.estimates(terrain, seed)
+    summaries = []
+    for mode in ('baseline', 'corrected'):
+        plant = WalkingPlant(plant_config, terrain.heights)
+        summaries.append(graph.walk(mode, plant, mu, sigma, args.steps, seed, progress,
+                                    timeout=60.0 + 0.5 * args.steps))
+    return summaries, mu, sigma, terrain
+
+
+def _overrides(config):
+    from rclpy.parameter import Parameter
+    return [Parameter(name, value=list(v) if isinstance(v, tuple) else v)
+            for name, v in config.flat_items().items()]
+
+
+def format_table(rows) -> str:
+    """Fixed-width table of run rows."""
+    head = (f'{"seed":>4} {"run":9} {"steps":>5} {"falls":>5} {"mean max|φ|":>12} '
+            f'{"p95 max|φ|":>11} {"t_sat [s]":>9} {"offset [mm]":>11}  fall reasons')
+    lines = [head, '-' * len(head)]
+    for r in rows:
+        lines.append(f'{r["seed"]:>4} {r["run"]:9} {r["steps"]:>5} {r["falls"]:>5} '
+                     f'{r["mean"]:>12.4f} {r["p95"]:>11.4f} {r["t_sat"]:>9.2f} '
+                     f'{r["offset_mm"]:>+11.2f}  {r["reasons"]} (retries {r["retries"]}, '
+                     f'{r["seconds"]:.1f} s)')
+    return '\n'.join(lines)
+
+
+def plot(path, pair, mu, terrain, title):
+    """Terrain, μ and corrected heights; max|φ| per step (falls marked); the difference."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    base, corr = pair
+    n = len(base.records)
+    footholds = np.arange(1, n + 1)
+    fig, (ax0, ax1, ax2) = plt.subplots(3, 1, figsize=(11, 9), sharex=True,
+                                        height_ratios=[1.2, 1.2, 0.8])
+    ax0.step(footholds, 1000 * terrain.heights[footholds + 1], where='mid', color='k',
+             label='terrain (real)')
+    ax0.plot(footholds, 1000 * mu[footholds + 1], '.', color='tab:blue', ms=3,
+             label='perceived μ (baseline plan)')
+    zc = np.array([corr.heights.get(j, np.nan) for j in footholds])
+    ax0.plot(footholds, 1000 * zc, 'x', color='tab:orange', ms=3, label='corrected z_exp')
+    ax0.set_ylabel('foothold height [mm]')
+    ax0.legend(fontsize=8, ncol=3)
+    ax0.set_title(title)
+    for summary, color in ((base, 'tab:blue'), (corr, 'tab:orange')):
+        ax1.plot(footholds, summary.abs_phi, color=color, lw=0.8,
+                 label=f'{summary.mode}: {sum(r.fell for r in summary.records)} falls')
+        falls = [r.foothold for r in summary.records if r.fell]
+        ax1.plot(falls, [0.2] * len(falls), 'v', color=color, ms=7)
+    ax1.set_ylabel('max|φ| in the step [rad]')
+    ax1.legend(fontsize=8)
+    diff = corr.abs_phi - base.abs_phi
+    ax2.bar(footholds, diff, color=np.where(diff < 0, 'tab:green', 'tab:red'), width=1.0)
+    ax2.set_ylabel('Δ max|φ| [rad]\n(corrected − baseline)')
+    axo = ax2.twinx()
+    axo.plot(footholds, 1000 * (zc - mu[footholds + 1]), color='0.3', lw=0.8)
+    axo.set_ylabel('z_exp − μ [mm]', color='0.3')
+    ax2.set_xlabel('foothold')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(args) -> int:
+    """Run the demo for every seed; print the tables; write the PNG."""
+    _loopback_environment()
+    config = load_config(getattr(args, 'config', None))
+    if args.step_length is not None:
+        config = config.replace(walking={'step_length': args.step_length})
+    if args.steps < 5:
+        raise ConfigError('--steps must be at least 5')
+    mismatch = Mismatch.parse(args.mismatch)
+    plant_config = mismatch.apply(config)
+    seeds = [int(s) for s in str(args.seed).split(',') if s.strip()]
+    lo, hi = parse_floats(args.sigma_range)
+    if not 0 <= lo <= hi:
+        raise ConfigError('--sigma-range must be lo,hi with 0 <= lo <= hi')
+    print(f'ground_height_corrector demo: {len(seeds)} seed(s) x {args.steps} footsteps, '
+          f'baseline (plan at μ) vs corrected (plan at z_exp,opt), s = '
+          f'{config.walking.step_length} m, σ in [{lo * 1000:g}, {hi * 1000:g}] mm, terrain '
+          f'steps up to ±{args.max_step * 1000:g} mm\n  plant mismatch: {mismatch.describe()}'
+          f'; sensor bias {args.bias * 1000:+g} mm, noise ×{args.noise_scale:g}; '
+          f'ROS discovery: {os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")}', flush=True)
+    progress = Progress(2 * args.steps * len(seeds), 'walking')
+    rows, first = [], None
+    start = time.perf_counter()
+    graph = DemoGraph(config, args)
+    try:
+        for seed in seeds:
+            pair, mu, _, terrain = run_pair(graph, plant_config, seed, args, progress)
+            rows.extend(s.row(mu) for s in pair)
+            if first is None:
+                first = (pair, mu, terrain, seed)
+    finally:
+        graph.close()
+    print(format_table(rows))
+    total = {}
+    for mode in ('baseline', 'corrected'):
+        sel = [r for r in rows if r['run'] == mode]
+        total[mode] = (sum(r['falls'] for r in sel), float(np.mean([r['mean'] for r in sel])))
+        print(f'all seeds, {mode:9s}: {total[mode][0]} falls in {sum(r["steps"] for r in sel)} '
+              f'steps, mean max|φ| {total[mode][1]:.4f} rad')
+    verdict = ('fewer falls' if total['corrected'][0] < total['baseline'][0] else
+               'lower mean max|φ|' if total['corrected'][1] < total['baseline'][1] else
+               'NO improvement')
+    print(f'corrected vs baseline: {verdict}; {time.perf_counter() - start:.1f} s')
+    if not args.no_plot:
+        os.makedirs(args.out, exist_ok=True)
+        pair, mu, terrain, seed = first
+        path = os.path.join(args.out, 'demo.png')
+        plot(path, pair, mu, terrain, f'seed {seed}, plant mismatch: {mismatch.describe()}')
+        print(f'figure: {path}')
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,141 @@
+"""rclpy nodes of the demo: simulated perception and the walking robot.
+
+They talk to each other and to the corrector only over topics:
+
+    walking_robot_sim --footstep_request (PointStamped, x = foothold x)--> terrain_perception_sim
+    terrain_perception_sim --surface_estimate--> ground_height_corrector (and the robot, baseline)
+    ground_height_corrector --corrected_surface--> walking_robot_sim (corrected run)
+    walking_robot_sim --walking_parameters--> ground_height_corrector
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=10)
+BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                         history=HistoryPolicy.KEEP_LAST, depth=10)
+FRAME = 'map'
+FOOT_Y = 0.1      # [m] lateral offset of each foot's lane (planar model, for the message only)
+
+
+def walking_message(gait) -> Float64MultiArray:
+    """Pack walking parameters into a labelled Float64MultiArray (one dim per entry)."""
+    msg = Float64MultiArray()
+    values = {'step_length': gait.step_length, 'step_duration': gait.step_duration,
+              'swing_height': gait.swing_height,
+              'double_support_ratio': gait.double_support_ratio}
+    for label in values:
+        msg.layout.dim.append(MultiArrayDimension(label=label, size=1, stride=1))
+    msg.data = [float(v) for v in values.values()]
+    return msg
+
+
+class TerrainPerceptionSim(Node):
+    """Answers each footstep request with a noisy height estimate and the σ it claims."""
+
+    def __init__(self, mu, sigma, step_length, **kwargs):
+        super().__init__('terrain_perception_sim', **kwargs)
+        self._mu, self._sigma, self._step = mu, sigma, step_length
+        self._pub = self.create_publisher(PoseWithCovarianceStamped, 'surface_estimate',
+                                          RELIABLE)
+        self.create_subscription(PointStamped, 'footstep_request', self._on_request, RELIABLE)
+        self.published = 0
+
+    def _on_request(self, request: PointStamped) -> None:
+        foothold = int(round(request.point.x / self._step))
+        if not 0 <= foothold + 1 < self._mu.size:
+            self.get_logger().warning(f'no terrain under x = {request.point.x:.3f} m')
+            return
+        msg = PoseWithCovarianceStamped()
+        msg.header.stamp = request.header.stamp
+        msg.header.frame_id = FRAME
+        msg.pose.pose.position.x = request.point.x
+        msg.pose.pose.position.y = FOOT_Y if foothold % 2 else -FOOT_Y
+        msg.pose.pose.position.z = float(self._mu[foothold + 1])
+        msg.pose.pose.orientation.w = 1.0
+        cov = [0.0] * 36
+        cov[0] = cov[7] = 1e-6                       # x, y well known
+        cov[14] = float(self._sigma[foothold + 1]) ** 2
+        cov[21] = cov[28] = cov[35] = 1e-4
+        msg.pose.covariance = cov
+        self._pub.publish(msg)
+        self.published += 1
+
+
+class WalkingRobotSim(Node):
+    """The plant: requests the next foothold, plans it at the height it receives, walks.
+
+    ``mode`` 'baseline' plans with the perceived μ (``surface_estimate``),
+    'corrected' with the corrector's ``corrected_surface``.
+    """
+
+    def __init__(self, plant, steps, mode, on_step=None, retry_after=1.0, **kwargs):
+        super().__init__('walking_robot_sim', **kwargs)
+        if mode not in ('baseline', 'corrected'):
+            raise ValueError(mode)
+        self.plant = plant
+        self.steps = steps
+        self.mode = mode
+        self.on_step = on_step
+        self.retry_after = retry_after
+        self.done = threading.Event()
+        self.retries = 0
+        self.heights = {}            # foothold -> height planned with
+        self._lock = threading.Lock()
+        self._request_pub = self.create_publisher(PointStamped, 'footstep_request', RELIABLE)
+        self._walking_pub = self.create_publisher(Float64MultiArray, 'walking_parameters',
+                                                  RELIABLE)
+        topic = 'surface_estimate' if mode == 'baseline' else 'corrected_surface'
+        self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE)
+        self._requested_at = 0.0
+        self.create_timer(0.05, self._watchdog)
+        self._start = self.create_timer(0.2, self._first_request)
+
+    def _first_request(self) -> None:
+        self._start.cancel()
+        self._request()
+
+    def _request(self) -> None:
+        self._walking_pub.publish(walking_message(self.plant.gait))
+        msg = PointStamped()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = FRAME
+        msg.point.x = self.plant.foothold_x(self.plant.next_foothold)
+        self._requested_at = time.monotonic()
+        self._request_pub.publish(msg)
+
+    def _watchdog(self) -> None:
+        if self.done.is_set() or self._requested_at == 0.0:
+            return
+        if time.monotonic() - self._requested_at > self.retry_after:
+            self.retries += 1
+            self._request()
+
+    def _on_height(self, msg: PoseWithCovarianceStamped) -> None:
+        with self._lock:
+            if self.done.is_set():
+                return
+            foothold = self.plant.next_foothold
+            if abs(msg.pose.pose.position.x - self.plant.foothold_x(foothold)) > 1e-6:
+                return                                  # an answer to an old request
+            z = msg.pose.pose.position.z
+            if not math.isfinite(z):
+                self.get_logger().error('received a non-finite height; planning with 0')
+                z = 0.0
+            self.heights[foothold] = z
+            record = self.plant.walk(z)
+            if self.on_step is not None:
+                self.on_step(record)
+            if self.plant.step >= self.steps:
+                self.done.set()
+                return
+            self._request()
