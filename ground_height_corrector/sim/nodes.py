@@ -97,6 +97,8 @@ class WalkingRobotSim(Node):
         topic = 'surface_estimate' if mode == 'baseline' else 'corrected_surface'
         self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE)
         self._requested_at = 0.0
+        self._pending = None
+        self.ignored = 0
         self.create_timer(0.05, self._watchdog)
         self._start = self.create_timer(0.2, self._first_request)
 
@@ -111,6 +113,7 @@ class WalkingRobotSim(Node):
         msg.header.frame_id = FRAME
         msg.point.x = self.plant.foothold_x(self.plant.next_foothold)
         self._requested_at = time.monotonic()
+        self._pending = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         self._request_pub.publish(msg)
 
     def _watchdog(self) -> None:
@@ -125,8 +128,13 @@ class WalkingRobotSim(Node):
             if self.done.is_set():
                 return
             foothold = self.plant.next_foothold
-            if abs(msg.pose.pose.position.x - self.plant.foothold_x(foothold)) > 1e-6:
-                return                                  # an answer to an old request
+            # Perception and the corrector copy the request's header: the stamp says which
+            # request this answers (an old one, or someone else's traffic on the domain).
+            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            if stamp != self._pending or abs(
+                    msg.pose.pose.position.x - self.plant.foothold_x(foothold)) > 1e-6:
+                self.ignored += 1
+                return
             z = msg.pose.pose.position.z
             if not math.isfinite(z):
                 self.get_logger().error('received a non-finite height; planning with 0')
