@@ -1,0 +1,222 @@
+"""The MuJoCo multibody check of the three-mass model (issue 7).
+
+Tolerances (measured at s = 0.35 m with the packaged config/multibody.yaml, then
+given a margin): flat walking φ ∈ [-0.0127, 0.0113] rad vs the reduced model's
+[-0.0111, 0.0112]; on z_real ∈ [-15, 15] mm the Pearson correlation of φ_max and
+of φ_min with the reduced model is 0.99+, and the multibody branch slopes are
+1.2x (LC, φ_max) to 1.45x (EC, φ_min) the reduced model's. The tests ask for
+r >= 0.95 and slope ratios in [0.8, 2.0]: the same trend, nearly proportional.
+"""
+
+import csv
+import math
+import os
+
+import numpy as np
+import pytest
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.model.scenario import Scenario
+
+mujoco = pytest.importorskip('mujoco')
+
+from ground_height_corrector.validation import compare  # noqa: E402
+from ground_height_corrector.validation import run as mbrun  # noqa: E402
+from ground_height_corrector.validation.controller import (  # noqa: E402
+    joint_reference, leg_fk, leg_ik, planned_support)
+from ground_height_corrector.validation.multibody import (  # noqa: E402
+    CompiledBiped, load_multibody_config)
+
+GRID = (-0.015, -0.01, -0.005, 0.0, 0.005, 0.01, 0.015)
+
+
+@pytest.fixture(scope='module')
+def config():
+    return load_config()
+
+
+@pytest.fixture(scope='module')
+def scenario(config):
+    return mbrun.MultibodyScenario(config)
+
+
+@pytest.fixture(scope='module')
+def grid_runs(scenario):
+    """Run the multibody scenario on a coarse z_real grid (the slow part, once)."""
+    return {z: scenario.run(z) for z in GRID}
+
+
+@pytest.fixture(scope='module')
+def reduced(config):
+    return Scenario(config)
+
+
+def test_multibody_masses_match_the_three_mass_model(config):
+    mb = load_multibody_config(config)
+    assert mb.trunk.mass == config.robot.body_mass
+    assert math.isclose(mb.leg_mass, config.robot.foot_mass)
+    assert math.isclose(mb.total_mass, config.total_mass)
+    assert mb.trunk.pitch_inertia == config.robot.body_pitch_inertia
+    assert mb.foot.length == config.robot.sole_length
+    biped = CompiledBiped.build(mb, config, 1e-4, 8)
+    assert math.isclose(float(np.sum(biped.model.body_mass)), config.total_mass)
+
+
+@pytest.mark.parametrize('overrides', [
+    {'thigh': {'mass': 3.0}},                  # leg no longer 5 kg
+    {'trunk': {'mass': 49.0}},
+    {'foot': {'length': 0.3}},                  # sole differs from robot.sole_length
+    {'simulation': {'warmup_steps': 3}},        # odd warm-up swaps the feet
+    {'foot': {'sole_mass': 2.0}},               # more than the foot
+    {'servo': {'hip_kp': -1.0}},
+    {'nonsense': {'x': 1.0}},
+])
+def test_inconsistent_multibody_parameters_are_refused(config, overrides):
+    with pytest.raises(ConfigError):
+        load_multibody_config(config, overrides=overrides)
+
+
+def test_leg_ik_inverts_the_forward_kinematics():
+    rng = np.random.default_rng(3)
+    dx = rng.uniform(-0.2, 0.2, 200)
+    dz = rng.uniform(-0.76, -0.70, 200)
+    hip, knee = leg_ik(dx, dz, 0.4, 0.4)
+    x, z = leg_fk(hip, knee, 0.4, 0.4)
+    np.testing.assert_allclose(x, dx, atol=1e-12)
+    np.testing.assert_allclose(z, dz, atol=1e-12)
+    assert np.all(knee > 0.0)                      # the knee bends forwards
+
+
+def test_joint_rates_are_the_derivative_of_the_joint_angles(config, scenario):
+    _, bodies, ref = scenario._plan(None)
+    h = scenario.h
+    numeric = np.gradient(ref.q, h, axis=0)
+    # Away from the phase switches (where the pattern's accelerations jump).
+    np.testing.assert_allclose(ref.qd[5:-5], numeric[5:-5], atol=2e-3)
+    again = joint_reference(bodies, scenario.mb, h)
+    np.testing.assert_array_equal(again.q, ref.q)
+    assert ref.reach < scenario.mb.simulation.max_reach
+
+
+def test_planned_support_follows_the_zmp(config):
+    from ground_height_corrector.model.pattern import Gait
+    gait = Gait.from_config(config)
+    t = np.array([0.1, gait.t_ss + 0.5 * gait.t_ds, gait.step_duration + 0.1])
+    share = planned_support(t, gait)
+    np.testing.assert_allclose(share, [[1, 0], [0.5, 0.5], [0, 1]], atol=1e-12)
+
+
+def test_indicators_come_from_the_reduced_models_own_accumulator(config, reduced):
+    """The reduced model's own samples through validation.run.accumulate give its indicators.
+
+    The multibody run feeds its samples through this same function, so every raw
+    indicator (extrema, contact events, t_sat, CoP margin, falls) has one definition.
+    """
+    for offset in (0.015, -0.02, 0.03):                # EC, LC and a toe stub
+        result = reduced.run(offset)
+        tr = result.trace
+        n = tr.shape[0]
+        arm = (reduced.arm[:n] * reduced.changed[:n]) > 0
+        samples = np.zeros((n, mbrun.N_SAMPLE))
+        samples[:, mbrun.S_T] = tr[:, dyn.TR_T]
+        samples[:, mbrun.S_DT] = reduced.dt
+        samples[:, mbrun.S_Z] = tr[:, dyn.TR_Z]
+        samples[:, mbrun.S_ZD] = tr[:, dyn.TR_ZD]
+        samples[:, mbrun.S_PHI] = tr[:, dyn.TR_PHI]
+        samples[:, mbrun.S_PHID] = tr[:, dyn.TR_PHID]
+        samples[:, mbrun.S_F0] = tr[:, dyn.TR_F0]
+        samples[:, mbrun.S_F1] = tr[:, dyn.TR_F1]
+        samples[:, mbrun.S_TSTAB] = tr[:, dyn.TR_T_STAB]
+        samples[:, mbrun.S_SAT] = tr[:, dyn.TR_SAT]
+        samples[:, mbrun.S_L0] = tr[:, dyn.TR_L0]
+        samples[:, mbrun.S_PEN0] = tr[:, dyn.TR_GROUND0] - tr[:, dyn.TR_FOOT0_Z]
+        samples[:, mbrun.S_PEN1] = tr[:, dyn.TR_GROUND1] - tr[:, dyn.TR_FOOT1_Z]
+        samples[:, mbrun.S_ARM0] = arm[:, 0]
+        samples[:, mbrun.S_ARM1] = arm[:, 1]
+        raw, _ = mbrun.indicators_of(samples, reduced.prm)
+        for name, value in result.indicators.items():
+            if math.isnan(value):
+                assert math.isnan(raw[name]), name
+            else:
+                assert raw[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+
+
+@pytest.mark.slow
+def test_multibody_walks_ten_flat_steps_like_the_reduced_model(config):
+    long = config.replace(simulation={'horizon': 8.0})      # 10 steps after the warm-up
+    sc = mbrun.MultibodyScenario(long)
+    result = sc.run(0.0)
+    assert not result.fell, result.fall_reason
+    assert result.trace[-1, dyn.TR_T] >= 8.0 - 2 * sc.h
+    steps = sc.steps_per_footstep
+    phi = result.trace[:, dyn.TR_PHI]
+    per_step = np.array([[phi[k * steps:(k + 1) * steps].min(), phi[k * steps:(k + 1) * steps]
+                          .max()] for k in range(10)])
+    # Periodic from the first counted step (the warm-up took the start-up transient).
+    assert np.ptp(per_step, axis=0).max() < 1e-3
+    red = Scenario(long).run(0.0).indicators
+    assert result.indicators['phi_max'] == pytest.approx(red['phi_max'], abs=0.003)
+    assert result.indicators['phi_min'] == pytest.approx(red['phi_min'], abs=0.003)
+    assert result.indicators['t_sat'] < 0.01
+    assert sc.warmup * steps > 0 and result.warmup_phi[0] == pytest.approx(
+        per_step[0, 0], abs=1e-3)
+
+
+@pytest.mark.slow
+def test_sign_convention_ec_lowers_phi_min_lc_raises_phi_max(grid_runs):
+    flat = grid_runs[0.0].indicators
+    ec = grid_runs[0.01].indicators
+    lc = grid_runs[-0.01].indicators
+    assert not (ec['fell'] or lc['fell'])
+    assert ec['phi_min'] < flat['phi_min'] - 0.02         # EC tilts backwards
+    assert ec['phi_max'] == pytest.approx(flat['phi_max'], abs=0.005)
+    assert lc['phi_max'] > flat['phi_max'] + 0.015        # LC tilts forwards
+    assert lc['phi_min'] == pytest.approx(flat['phi_min'], abs=0.005)
+
+
+@pytest.mark.slow
+def test_trend_agrees_with_the_reduced_model(grid_runs, reduced):
+    z = np.array(GRID)
+    mb = {k: np.array([grid_runs[v].indicators[k] for v in GRID])
+          for k in ('phi_max', 'phi_min', 'fell')}
+    red = reduced.batch(z)
+    assert not mb['fell'].any() and not red['fell'].any()
+    for name in ('phi_max', 'phi_min'):
+        assert np.corrcoef(red[name], mb[name])[0, 1] >= 0.95, name
+    ec = z >= 0.0
+    lc = z <= 0.0
+    ratio_ec = np.polyfit(z[ec], mb['phi_min'][ec], 1)[0] / np.polyfit(
+        z[ec], red['phi_min'][ec], 1)[0]
+    ratio_lc = np.polyfit(z[lc], mb['phi_max'][lc], 1)[0] / np.polyfit(
+        z[lc], red['phi_max'][lc], 1)[0]
+    assert 0.8 <= ratio_ec <= 2.0
+    assert 0.8 <= ratio_lc <= 2.0
+
+
+@pytest.mark.slow
+def test_validate_command_writes_csv_png_and_agreement(tmp_path, capsys):
+    from ground_height_corrector.validation import cli
+    parser = cli._standalone_parser()
+    args = parser.parse_args(['--out', str(tmp_path), '--z-min', '-0.005', '--z-max', '0.005',
+                              '--z-step', '0.005', '--no-extend', '--workers', '1',
+                              '--sigmas', '0.005'])
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert 'Pearson r' in out and 'z_exp,opt - mu' in out
+    with open(tmp_path / 'validation.csv', encoding='utf-8') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [float(r['z_real']) for r in rows] == [-0.005, 0.0, 0.005]
+    for key in ('reduced_phi_max', 'reduced_phi_min', 'reduced_fell', 'multibody_phi_max',
+                'multibody_phi_min', 'multibody_fell'):
+        assert key in rows[0]
+    assert os.path.getsize(tmp_path / 'validation.png') > 10000
+    assert (tmp_path / 'agreement.json').is_file()
+
+
+def test_comparison_helpers():
+    np.testing.assert_allclose(compare.grid(-0.01, 0.01, 0.005), [-0.01, -0.005, 0, 0.005, 0.01])
+    loss = compare.balance_loss([-0.03, -0.02, -0.01, 0.0, 0.01, 0.02],
+                                [1, 1, 0, 0, 0, 1])
+    assert loss == {'lc': (-0.02, -0.01), 'ec': (0.02, 0.01)}
+    assert compare.balance_loss([-0.01, 0.0, 0.01], [0, 0, 0]) == {'lc': None, 'ec': None}
