@@ -220,3 +220,26 @@ def test_comparison_helpers():
                                 [1, 1, 0, 0, 0, 1])
     assert loss == {'lc': (-0.02, -0.01), 'ec': (0.02, 0.01)}
     assert compare.balance_loss([-0.01, 0.0, 0.01], [0, 0, 0]) == {'lc': None, 'ec': None}
+
+
+@pytest.mark.slow
+def test_mujoco_plant_walks_step_by_step_like_the_three_mass_plant(config):
+    """The step-wise plant API (demo's --plant mujoco) on flat and on stepped terrain."""
+    from ground_height_corrector.sim.plant import WalkingPlant
+    from ground_height_corrector.validation.plant import MujocoWalkingPlant
+    heights = np.zeros(16)
+    heights[6:] = 0.01                        # one 1 cm step up, planned exactly
+    heights[11:] = 0.0                        # and down again
+    mj = MujocoWalkingPlant(config, heights)
+    red = WalkingPlant(config, heights)
+    for k in range(heights.size - 3):
+        plan = heights[k + 2] + (0.005 if k == 9 else 0.0)     # one 5 mm EC-side error
+        a, b = mj.walk(plan), red.walk(plan)
+        assert a.index == b.index == k and a.foothold == k + 1
+        assert not a.fell and not b.fell
+        assert a.phi_max == pytest.approx(b.phi_max, abs=0.006)
+        assert a.phi_min == pytest.approx(b.phi_min, abs=0.015)
+    assert mj.falls == 0 and mj.next_foothold == heights.size - 2
+    assert not mj.walk(0.0).fell                 # the last foothold of the terrain
+    with pytest.raises(IndexError):
+        mj.walk(0.0)

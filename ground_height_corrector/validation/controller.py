@@ -64,13 +64,17 @@ class JointReference:
     q: np.ndarray            # (n, 6) [rad]
     qd: np.ndarray           # (n, 6) [rad/s]
     reach: float             # largest hip-to-ankle distance / leg length along the run
+    clipped: int = 0         # rows whose target was pulled back to max_reach (clip=True)
 
 
-def joint_reference(bodies: np.ndarray, mb, step: float) -> JointReference:
+def joint_reference(bodies: np.ndarray, mb, step: float, clip: bool = False) -> JointReference:
     """IK of the pattern's ``bodies`` rows (x, z, ẋ, ż, ẍ, z̈ of body, foot 0, foot 1).
 
     ``step`` is the time between rows; q̇ is the exact derivative of the IK map
-    (chain rule through the 2x2 leg Jacobian), not a finite difference.
+    (chain rule through the 2x2 leg Jacobian), not a finite difference. A target
+    beyond ``max_reach`` of the leg is an error, or with ``clip`` (the walking plant
+    on rough terrain: a constant-height pattern stepping up stretches the trailing
+    leg) pulled back along the hip-ankle line, so the foot then stays short of it.
     """
     th, sh = mb.thigh.length, mb.shank.length
     hip_x, hip_z = bodies[:, 0, 0], bodies[:, 0, 1] - mb.trunk.com_above_hip
@@ -79,17 +83,25 @@ def joint_reference(bodies: np.ndarray, mb, step: float) -> JointReference:
     q = np.empty((n, 6))
     qd = np.empty((n, 6))
     reach = 0.0
+    clipped = 0
+    limit = mb.simulation.max_reach * (th + sh)
     for i in (0, 1):
         f = bodies[:, 1 + i]
         dx = f[:, 0] - hip_x
         dz = f[:, 1] + mb.foot.ankle_height - hip_z
         dxd = f[:, 2] - hip_xd
         dzd = f[:, 3] - hip_zd
-        reach = max(reach, float(np.max(np.hypot(dx, dz))) / (th + sh))
-        if reach > mb.simulation.max_reach:
-            raise ConfigError(
-                f'the pattern needs {reach:.3f} of the leg length (max_reach = '
-                f'{mb.simulation.max_reach}); shorten the step or lengthen the legs')
+        dist = np.hypot(dx, dz)
+        reach = max(reach, float(np.max(dist)) / (th + sh))
+        far = dist > limit
+        if far.any():
+            if not clip:
+                raise ConfigError(
+                    f'the pattern needs {reach:.3f} of the leg length (max_reach = '
+                    f'{mb.simulation.max_reach}); shorten the step or lengthen the legs')
+            scale = np.where(far, limit / dist, 1.0)
+            dx, dz, dxd, dzd = dx * scale, dz * scale, dxd * scale, dzd * scale
+            clipped += int(far.sum())
         hip, knee = leg_ik(dx, dz, th, sh)
         # Jacobian of (x, z) = leg_fk(hip, knee) and its inverse applied to (ẋ, ż).
         s1, c1 = np.sin(hip), np.cos(hip)
@@ -108,7 +120,7 @@ def joint_reference(bodies: np.ndarray, mb, step: float) -> JointReference:
         qd[:, 3 * i + 1] = knee_d
         qd[:, 3 * i + 2] = -(hip_d + knee_d)
     del step
-    return JointReference(q, qd, reach)
+    return JointReference(q, qd, reach, clipped)
 
 
 @dataclasses.dataclass

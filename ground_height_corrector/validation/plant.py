@@ -1,0 +1,157 @@
+"""The multibody biped as a step-wise walking plant (the demo's ``--plant mujoco``).
+
+Same interface as ``sim.plant.WalkingPlant``: construct with the real terrain
+(index j + 1 for foothold j >= -1), then call ``walk(planned_next)`` once per
+footstep with the height the planner uses for the next foothold; it returns a
+``sim.plant.StepRecord`` with that step's indicators (computed by the shared
+accumulator from the step's own samples, as in the three-mass plant).
+
+As in the three-mass plant, before step k starts the robot re-anchors its plan on
+the real height of the foot it stands on (Δ = z_real − z_planned added to the
+planned heights of footholds k − 1 and k): this keeps the pattern's relative
+geometry, hence every joint reference, continuous at the step boundary, and the
+next foothold is planned relative to where the robot really stands.
+
+The MuJoCo robot first walks ``warmup_steps`` flat steps at the height of the
+first two footholds (not recorded). After a fall it is counted and put back on
+its ideal configuration (planned = real, φ and φ̇ of the periodic gait) at the
+start of the next step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model.pattern import Gait, bodies_at
+from ground_height_corrector.model.scenario import integer_step_dt
+from ground_height_corrector.sim.plant import StepRecord
+from ground_height_corrector.validation.controller import joint_reference, planned_support
+from ground_height_corrector.validation.multibody import CompiledBiped, load_multibody_config
+from ground_height_corrector.validation.run import FlatGaitFailed, Simulation, indicators_of
+
+
+class MujocoWalkingPlant:
+    """Walks ``real_heights`` one footstep at a time on the MuJoCo biped."""
+
+    def __init__(self, config, real_heights: np.ndarray, keep_trace_every: int = 0, mb=None):
+        self.config = config
+        self.mb = load_multibody_config(config) if mb is None else mb
+        self.gait = Gait.from_config(config)
+        dt = integer_step_dt(config.simulation.dt, self.gait.step_duration)
+        self.h = dt / self.mb.simulation.control_substeps
+        self.per_step = int(round(self.gait.step_duration / self.h))
+        self.warmup = self.mb.simulation.warmup_steps
+        self.real = np.asarray(real_heights, dtype=float)
+        if self.real.size < 3 or np.any(self.real[:2] != self.real[0]):
+            raise ValueError('the robot starts standing on two footholds of one height')
+        w = self.warmup
+        n_footholds = self.real.size + w + 2
+        # Multibody foothold J = j + warmup; index J + 1 as in the pattern's heights.
+        self.real_mb = np.full(n_footholds + 2, self.real[-1])
+        self.real_mb[:w + 1] = self.real[0]
+        self.real_mb[w:w + self.real.size] = self.real
+        self.planned_mb = np.full_like(self.real_mb, np.nan)
+        self.planned_mb[:w + 2] = self.real_mb[:w + 2]
+        n_total = (w + self.real.size) * self.per_step
+        self.biped = CompiledBiped.build(self.mb, config,
+                                         self.h / self.mb.simulation.physics_substeps,
+                                         n_footholds)
+        self.sim = Simulation(self.biped, config, self.h, n_total)
+        self.sim.set_plates(self.real_mb)
+        self.prm = dyn.parameter_vector(config)
+        self.step = 0
+        self.falls = 0
+        self.records: list[StepRecord] = []
+        self.keep_trace_every = keep_trace_every
+        self.trace_chunks: list[np.ndarray] = []
+        self._restart = False
+        self.reach_clipped = 0          # reference samples beyond the leg's reach
+        self._walk_warmup()
+
+    @property
+    def next_foothold(self) -> int:
+        """The foothold whose height the planner needs before the next step starts."""
+        return self.step + 1
+
+    def foothold_x(self, foothold: int) -> float:
+        """World x of a foothold [m] (scenario numbering; the warm-up happens behind 0)."""
+        return foothold * self.gait.step_length
+
+    def _reference(self, step_mb: int, heights: np.ndarray):
+        """Write the references of multibody step ``step_mb`` (one sample before it too)."""
+        n0 = step_mb * self.per_step
+        n = np.arange(max(n0 - 1, 0), n0 + self.per_step + 1)
+        bodies, plate = bodies_at(self.gait, n * self.h, heights)
+        ref = joint_reference(bodies, self.mb, self.h, clip=True)
+        self.reach_clipped += ref.clipped
+        ground = self.real_mb[plate + 1]
+        switched = np.zeros(plate.shape, dtype=bool)
+        switched[1:] = plate[1:] != plate[:-1]
+        skip = 1 if n0 > 0 else 0
+        sl = slice(skip, None)
+
+        class _Ref:
+            q = ref.q[sl]
+            qd = ref.qd[sl]
+        self.sim.set_reference(n0, n0 + self.per_step + 1, bodies[sl], _Ref,
+                               planned_support(n[sl] * self.h, self.gait), ground[sl],
+                               switched[sl])
+        return bodies[sl], _Ref
+
+    def _walk_warmup(self):
+        heights = self.real_mb.copy()
+        for k in range(self.warmup):
+            bodies, ref = self._reference(k, heights)
+            if k == 0:
+                self.sim.start(bodies[0], ref.q[0], ref.qd[0])
+        n_rec = self.warmup * self.per_step
+        self.sim.advance(0, n_rec, record_from=n_rec)
+        if self.sim.warmup_failure is not None:
+            raise FlatGaitFailed(self.sim.warmup_failure)
+        d = self.sim.data
+        self._periodic = (float(d.qpos[2]), float(d.qvel[2]))
+
+    def walk(self, planned_next: float) -> StepRecord:
+        """Simulate step k with foothold k + 1 planned at ``planned_next`` [m]."""
+        k = self.step
+        if k + 3 > self.real.size:
+            raise IndexError('the terrain ends here')
+        if not math.isfinite(planned_next):
+            raise ValueError('planned height must be finite')
+        big_k = k + self.warmup
+        p = self.planned_mb
+        # Re-anchor on the stance foot (multibody foothold K, index K + 1).
+        delta = self.real_mb[big_k + 1] - p[big_k + 1]
+        p[big_k] += delta
+        p[big_k + 1] += delta
+        p[big_k + 2] = planned_next
+        heights = np.nan_to_num(p, nan=planned_next)
+        bodies, ref = self._reference(big_k, heights)
+        n0 = big_k * self.per_step
+        if self._restart:
+            phi, phid = self._periodic
+            self.sim.start(bodies[0], ref.q[0], ref.qd[0], phi, phid, time_index=n0)
+            self.sim.fell = False
+            self._restart = False
+        record_from = self.warmup * self.per_step
+        self.sim.advance(n0, n0 + self.per_step, record_from=record_from)
+        rows = slice(n0 - record_from, self.sim.rows)
+        raw, _ = indicators_of(self.sim.samples[rows], self.prm)
+        fell = bool(raw['fell']) or self.sim.fell
+        if self.keep_trace_every:
+            self.trace_chunks.append(self.sim.trace[rows][::self.keep_trace_every].copy())
+        record = StepRecord(k, k + 1, float(planned_next), float(self.real[k + 2]),
+                            raw['phi_max'], raw['phi_min'], raw['abs_phi_max'], raw['t_sat'],
+                            fell, dyn.FALL_REASONS[int(raw['fall_reason'])]
+                            if raw['fell'] else ('tilt' if fell else 'none'))
+        if fell:
+            self.falls += 1
+            p[big_k + 1] = self.real_mb[big_k + 1]
+            p[big_k + 2] = self.real_mb[big_k + 2]
+            self._restart = True
+        self.records.append(record)
+        self.step += 1
+        return record
