@@ -102,10 +102,12 @@ multibody:
     plate_width: 0.14        # [m] lateral width of a plate (lanes are 2 hip_lateral_offset apart)
   simulation:
     # Control (servo references, T_stab, indicator samples) runs at h = dt / control_substeps
-    # ≈ 0.75 ms, MuJoCo at h / physics_substeps ≈ 0.19 ms (damping · h / mass < 1 for the
-    # sole plate, the foot and the shank; 0.375 ms already rings, measured).
+    # ≈ 0.75 ms, MuJoCo at h / physics_substeps ≈ 94 µs: damping · h / mass < 1 for the sole
+    # plate, the foot and the shank (0.375 ms rings, measured), and φ_max, φ_min are then
+    # within 2 % of a run at 47 µs (0.19 ms: within 6 %). Runs near the balance limit stay
+    # sensitive to anything, the step size included.
     control_substeps: 2      # [-]
-    physics_substeps: 4      # [-]
+    physics_substeps: 8      # [-]
     # Flat footsteps walked before the scenario's t = 0 (even: foothold parity decides
     # which foot is which). From upright rest, φ's step-to-step range settles to 0.3 mrad
     # in two steps (measured).

@@ -1,10 +1,10 @@
 """The MuJoCo multibody check of the three-mass model (issue 7).
 
 Tolerances (measured at s = 0.35 m with the packaged config/multibody.yaml, then
-given a margin): flat walking φ ∈ [-0.0127, 0.0113] rad vs the reduced model's
-[-0.0111, 0.0112]; on z_real ∈ [-15, 15] mm the Pearson correlation of φ_max and
-of φ_min with the reduced model is 0.99+, and the multibody branch slopes are
-1.2x (LC, φ_max) to 1.45x (EC, φ_min) the reduced model's. The tests ask for
+given a margin): flat walking φ ∈ [-0.0131, 0.0114] rad vs the reduced model's
+[-0.0111, 0.0112]; on z_real ∈ [-15, 15] mm the Pearson correlation with the
+reduced model is 0.999 (φ_max) and 0.985 (φ_min), and the multibody branch slopes
+are 1.18x (LC, φ_max) and 1.5x (EC, φ_min) the reduced model's. The tests ask for
 r >= 0.95 and slope ratios in [0.8, 2.0]: the same trend, nearly proportional.
 """
 

@@ -31,6 +31,9 @@ def add_arguments(parser) -> None:
                         help='multibody runs in parallel processes (default: all cores)')
     parser.add_argument('--no-extend', action='store_true',
                         help='do not extend the multibody grid until it falls on both sides')
+    parser.add_argument('--core-range', type=float, default=0.015,
+                        help='also compare on |z_real| <= this, away from the balance '
+                             'limits [m] (default %(default)s)')
     parser.add_argument('--no-plot', action='store_true')
 
 
@@ -47,9 +50,8 @@ def _loss(pair):
     return f'falls at {first * 1000:+.1f} mm (stable at {stable * 1000:+.1f} mm)'
 
 
-def report(agree: dict, optima: dict, extended_to) -> str:
-    """Format the agreement figures as text."""
-    lines = [
+def _figures(agree: dict) -> list:
+    return [
         f'points compared (neither fell): {agree["points_compared"]}',
         f'Pearson r  phi_max: {_fmt(agree["corr_phi_max"])}   '
         f'phi_min: {_fmt(agree["corr_phi_min"])}',
@@ -65,8 +67,17 @@ def report(agree: dict, optima: dict, extended_to) -> str:
         f'proportionality (fit multibody = a * reduced + b): a(phi_max) = '
         f'{_fmt(agree["proportionality_phi_max"], 2)}, a(phi_min) = '
         f'{_fmt(agree["proportionality_phi_min"], 2)}',
-        'balance lost:',
     ]
+
+
+def report(agree: dict, optima: dict, extended_to, core: dict | None = None,
+           core_range: float | None = None) -> str:
+    """Format the agreement figures as text."""
+    lines = ['agreement over the requested range:'] + ['  ' + x for x in _figures(agree)]
+    if core is not None:
+        lines.append(f'agreement on |z_real| <= {core_range * 1000:g} mm:')
+        lines += ['  ' + x for x in _figures(core)]
+    lines.append('balance lost:')
     for label, key in (('reduced (0.5 mm grid)', 'balance_loss_reduced'),
                        ('reduced (multibody grid)', 'balance_loss_reduced_on_mb_grid'),
                        ('multibody', 'balance_loss_multibody')):
@@ -125,13 +136,15 @@ def main(args) -> int:
         print(f'validate: {exc}', file=sys.stderr)
         return 1
     agree = compare.agreement(cmp)
+    core = compare.agreement(cmp, args.core_range) if args.core_range else None
     optima = compare.optimal_offsets(cmp, sigmas)
     elapsed = time.perf_counter() - start
     csv_path = os.path.join(args.out, 'validation.csv')
     compare.write_csv(cmp, csv_path)
     compare.write_json({'step_length': config.walking.step_length,
                         'z_range': list(cmp.z_range), 'multibody_grid': cmp.z_mb.tolist(),
-                        'agreement': agree, 'z_exp_opt_minus_mu': optima,
+                        'agreement': agree, 'core_range': args.core_range,
+                        'agreement_core': core, 'z_exp_opt_minus_mu': optima,
                         'seconds': elapsed}, os.path.join(args.out, 'agreement.json'))
     if not args.no_plot:
         compare.plot(cmp, os.path.join(args.out, 'validation.png'),
@@ -139,7 +152,7 @@ def main(args) -> int:
                      f'{config.walking.step_length:g} m (cf. paper Fig. 9)')
     print(f'step length s = {config.walking.step_length:g} m, '
           f'z_real {args.z_min:+g} .. {args.z_max:+g} m')
-    print(report(agree, optima, cmp.extended_to))
+    print(report(agree, optima, cmp.extended_to, core, args.core_range))
     print(f'wrote {csv_path}' + ('' if args.no_plot else ' and validation.png')
           + f' in {elapsed:.1f} s')
     return 0

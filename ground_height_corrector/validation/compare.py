@@ -153,11 +153,17 @@ def balance_loss(z, fell):
     return out
 
 
-def agreement(cmp: Comparison) -> dict:
-    """Compute correlations, slopes and balance-loss points (see the module docstring)."""
+def agreement(cmp: Comparison, z_limit: float | None = None) -> dict:
+    """Compute correlations, slopes and balance-loss points (see the module docstring).
+
+    ``z_limit`` restricts the comparison to |z_real| <= z_limit (e.g. the range
+    away from the balance limits, where a run is not decided by a hair).
+    """
     z = cmp.z_mb
     mb, red = cmp.mb, cmp.red_at_mb
     lo, hi = cmp.z_range
+    if z_limit is not None:
+        lo, hi = max(lo, -z_limit), min(hi, z_limit)
     both = (mb['fell'] == 0) & (red['fell'] == 0) & (z >= lo - 1e-12) & (z <= hi + 1e-12)
     out = {'points_compared': int(both.sum())}
     for name in ('phi_max', 'phi_min'):
