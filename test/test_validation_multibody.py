@@ -243,3 +243,16 @@ def test_mujoco_plant_walks_step_by_step_like_the_three_mass_plant(config):
     assert not mj.walk(0.0).fell                 # the last foothold of the terrain
     with pytest.raises(IndexError):
         mj.walk(0.0)
+
+
+def test_the_node_never_imports_the_validation_package():
+    """Importing the node pulls in neither mujoco (an optional extra) nor this package."""
+    import subprocess
+    import sys
+    pytest.importorskip('rclpy')
+    code = ('import sys, ground_height_corrector.node, ground_height_corrector.cli; '
+            'bad = [m for m in sys.modules if m == "mujoco" or m.startswith('
+            '"ground_height_corrector.validation")]; print(bad); sys.exit(1 if bad else 0)')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
