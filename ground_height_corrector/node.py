@@ -690,9 +690,12 @@ def main(argv=None) -> int:
         logger.fatal(_one_line(exc))
         code = 1
     except Exception as exc:  # noqa: BLE001 - one line, the traceback at debug level
-        logger.fatal(_one_line(f'unexpected error: {type(exc).__name__}: {exc}'))
-        logger.debug(traceback.format_exc())
-        code = 1
+        if not rclpy.ok():
+            pass        # SIGINT/SIGTERM shut the context down under the executor: clean
+        else:
+            logger.fatal(_one_line(f'unexpected error: {type(exc).__name__}: {exc}'))
+            logger.debug(traceback.format_exc())
+            code = 1
     finally:
         if node is not None:
             node.close()

@@ -10,7 +10,6 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets thes
 os.environ.setdefault('ROS_DOMAIN_ID', '58')
 
 import math  # noqa: E402
-import time  # noqa: E402
 
 import pytest  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -18,7 +17,8 @@ from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 
-from test_node_inprocess import MU, TIMEOUT, assert_finite, estimate, graph, walking  # noqa: E402
+from test_node_inprocess import (  # noqa: E402
+    MU, assert_finite, call_service, estimate, graph, walking)
 
 pytestmark = [pytest.mark.ros]
 
@@ -187,24 +187,11 @@ def _value(v):
     return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
 
 
-def _call(g, srv_type, name, request):
-    client = g.probe.node.create_client(srv_type, name)
-    try:
-        assert client.wait_for_service(timeout_sec=TIMEOUT)
-        future = client.call_async(request)
-        end = time.monotonic() + TIMEOUT
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.005)
-        assert future.done(), f'{name} did not answer'
-        return future.result()
-    finally:
-        g.probe.node.destroy_client(client)
-
-
 def set_remote(g, **values):
     request = SetParameters.Request(parameters=[
         ParameterMsg(name=name.replace('__', '.'), value=_value(v)) for name, v in values.items()])
-    return _call(g, SetParameters, '/ground_height_corrector/set_parameters', request).results
+    return call_service(g, SetParameters, '/ground_height_corrector/set_parameters',
+                        request).results
 
 
 @pytest.mark.parametrize('name, value, reason', [
@@ -231,18 +218,19 @@ def test_parameter_service_rejects_invalid_updates(shared, name, value, reason):
 
 
 def test_parameter_service_accepts_valid_updates(shared):
+    fraction = shared.node.get_parameter('node.deadline_fraction').value
     try:
         results = set_remote(shared, walking__step_length=0.33, node__deadline_fraction=0.25)
         assert all(r.successful for r in results), [r.reason for r in results]
         assert shared.node._config.walking.step_length == 0.33
         assert shared.diag()['deadline_ms'] == pytest.approx(200.0)
-        got = _call(shared, GetParameters, '/ground_height_corrector/get_parameters',
-                    GetParameters.Request(names=['walking.step_length']))
+        got = call_service(shared, GetParameters, '/ground_height_corrector/get_parameters',
+                           GetParameters.Request(names=['walking.step_length']))
         assert got.values[0].double_value == 0.33
         out = shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
         assert out.pose.pose.position.z > MU
     finally:
-        set_remote(shared, walking__step_length=0.35, node__deadline_fraction=0.5)
+        set_remote(shared, walking__step_length=0.35, node__deadline_fraction=fraction)
 
 
 def test_parameters_are_declared_with_descriptors(shared):

@@ -27,6 +27,7 @@ import pytest  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rcl_interfaces.srv import GetParameters  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
 pytestmark = [pytest.mark.ros]
@@ -142,6 +143,8 @@ class Client:
         self.node.create_subscription(
             DiagnosticArray, '/diagnostics', self._on_diag,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.parameters = self.node.create_client(GetParameters,
+                                                  '/ground_height_corrector/get_parameters')
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -162,7 +165,8 @@ class Client:
         while time.monotonic() < end:
             if (self.estimates.get_subscription_count() >= 1
                     and self.walking.get_subscription_count() >= 1
-                    and self.output_sub.get_publisher_count() >= 1):
+                    and self.output_sub.get_publisher_count() >= 1
+                    and self.parameters.service_is_ready()):
                 return
             time.sleep(0.02)
         raise AssertionError('the node process was not discovered')
@@ -180,14 +184,37 @@ class Client:
                 self.cond.wait(left)
 
     def send_walking(self, step_length=0.35, step_duration=0.8, swing_height=0.03):
+        """Publish walking parameters until the node reports them as its parameters.
+
+        The subscription is best effort and the first samples after discovery can be
+        lost, so the message is repeated; the node's get_parameters service (reliable)
+        tells when it has been applied.
+        """
         msg = Float64MultiArray()
         msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1)
                           for label in ('step_length', 'step_duration', 'swing_height')]
         msg.data = [step_length, step_duration, swing_height]
-        self.walking.publish(msg)
+        request = GetParameters.Request(names=['walking.step_length', 'walking.step_duration',
+                                               'walking.swing_height'])
+        end = time.monotonic() + TIMEOUT
+        while time.monotonic() < end:
+            self.walking.publish(msg)
+            future = self.parameters.call_async(request)
+            limit = time.monotonic() + 1.0
+            while not future.done() and time.monotonic() < limit:
+                time.sleep(0.005)
+            values = [v.double_value for v in future.result().values] if future.done() else []
+            if values == list(msg.data):
+                return
+            time.sleep(0.05)
+        raise AssertionError(f'walking parameters {list(msg.data)} not applied')
 
-    def roundtrip(self, stamp, mu=MU, variance=SIGMA ** 2, timeout=TIMEOUT):
-        """Publish an estimate; return (answer, seconds from publish to receipt)."""
+    def roundtrip(self, stamp, mu=MU, variance=SIGMA ** 2, timeout=TIMEOUT, resend=1.0):
+        """Publish an estimate; return (answer, seconds from the last publish to receipt).
+
+        Best effort may drop the first samples after discovery: without an answer
+        the same estimate is published again every ``resend`` seconds.
+        """
         msg = PoseWithCovarianceStamped()
         msg.header.frame_id = 'map'
         msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
@@ -196,15 +223,22 @@ class Client:
         msg.pose.pose.orientation.w = 1.0
         msg.pose.covariance[14] = variance
         msg.pose.covariance[0] = msg.pose.covariance[7] = 0.0004
-        start = time.monotonic()
-        self.estimates.publish(msg)
 
         def found():
             for received, out in self.outputs:
                 if (out.header.stamp.sec, out.header.stamp.nanosec) == stamp:
                     return received, out
-        received, out = self.wait_for(found, timeout)
-        return out, received - start
+
+        end = time.monotonic() + timeout
+        while True:
+            start = time.monotonic()
+            self.estimates.publish(msg)
+            try:
+                received, out = self.wait_for(found, min(resend, end - start))
+                return out, received - start
+            except AssertionError:
+                if time.monotonic() >= end:
+                    raise
 
     def close(self):
         self.executor.shutdown(timeout_sec=2.0)
@@ -230,7 +264,6 @@ def check_contract(client, node):
     """Run the issue's acceptance case: μ = 0.10 m, σ = 0.01 m, s = 0.35 -> z > μ, in time."""
     client.wait_matched()
     client.send_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
-    time.sleep(0.2)
     out, latency = client.roundtrip((10, 0))
     assert out.header.frame_id == 'map'
     assert (out.pose.pose.position.x, out.pose.pose.position.y) == (2.0, -1.0)
@@ -239,7 +272,8 @@ def check_contract(client, node):
     assert latency < 0.4, latency                  # within the deadline (0.5 × 0.8 s)
     status = client.wait_for(lambda: next(
         (s for s in reversed(client.statuses)
-         if {kv.key: kv.value for kv in s.values}.get('published') == '1'), None), 5.0)
+         if int({kv.key: kv.value for kv in s.values}.get('published', '0')) >= 1), None),
+        5.0)
     values = {kv.key: kv.value for kv in status.values}
     assert math.isfinite(float(values['solve_ms_last']))
     assert values['deadline_misses'] == '0' and values['fallbacks'] == '0'
@@ -270,7 +304,6 @@ def test_clean_shutdown_while_the_worker_is_busy(client, sig):
         node.wait_line('ready', READY_TIMEOUT)
         client.wait_matched()
         client.send_walking(step_length=0.3)          # not cached: goes to the worker
-        time.sleep(0.2)
         out, latency = client.roundtrip((1, 0))       # the deadline fallback, in time
         assert out.pose.pose.position.z == MU and latency < 0.4 + 0.3
         assert_clean_exit(node, sig)
@@ -282,12 +315,10 @@ def test_worker_fault_hook_over_dds(client):
         node.wait_line('ready', READY_TIMEOUT)
         client.wait_matched()
         client.send_walking(step_length=0.3)
-        time.sleep(0.2)
         out, _ = client.roundtrip((1, 0))
         assert out.pose.pose.position.z == MU                 # the fallback
         node.wait_line('solver worker failed', TIMEOUT)
         client.send_walking(step_length=0.35)                 # cached: no worker needed
-        time.sleep(0.2)
         out, _ = client.roundtrip((2, 0))
         assert out.pose.pose.position.z > MU
         assert node.proc.poll() is None
@@ -298,15 +329,18 @@ def test_bad_inputs_do_not_crash_the_process(client):
     with running(module_cmd(), source_env()) as node:
         node.wait_line('ready', READY_TIMEOUT)
         client.wait_matched()
-        msg = Float64MultiArray(data=[1.0, 2.0])             # no labels at all
-        client.walking.publish(msg)
-        for stamp, mu, var in [((1, 0), math.nan, 1e-4), ((2, 0), MU, math.inf),
-                               ((3, 0), MU, -1.0), ((4, 0), MU, 10.0)]:
+        client.send_walking(step_length=0.35)            # both input topics are matched now
+        client.roundtrip((1, 0))
+        client.walking.publish(Float64MultiArray(data=[1.0, 2.0]))     # no labels at all
+        for stamp, mu, var in [((2, 0), math.nan, 1e-4), ((3, 0), MU, math.inf),
+                               ((4, 0), MU, -1.0), ((5, 0), MU, 10.0)]:
             with pytest.raises(AssertionError):
-                client.roundtrip(stamp, mu=mu, variance=var, timeout=0.3)
-        out, _ = client.roundtrip((5, 0))
+                client.roundtrip(stamp, mu=mu, variance=var, timeout=0.3, resend=0.3)
+        out, _ = client.roundtrip((6, 0))
         assert out.pose.pose.position.z > MU
-        node.wait_line('(position.z) is nan', 2.0)
+        for needle in ('0 labels (layout.dim) but 2 values', '(position.z) is nan',
+                       '(covariance[14]) is inf', 'is negative', 'exceeds node.max_variance'):
+            node.wait_line(needle, 2.0)
         assert_clean_exit(node)
 
 
