@@ -151,6 +151,7 @@ class GroundHeightCorrector(Node):
         self._simulation_total_ms = 0.0
         self._last_stamp_ns: int | None = None
         self._walking_received = False
+        self._applying_topic = False
         self._last_answer = (math.nan, math.nan, 'none')     # z_exp, offset, source
         self._last_fault = ''
         self._solver: Solver | None = None
@@ -279,8 +280,8 @@ class GroundHeightCorrector(Node):
         if any(name.startswith('walking.') for name, _ in updates):
             self._walking_received = True
             self._counters.add('walking_updates')
-        self.get_logger().info('parameters set: ' + ', '.join(
-            f'{name} = {value}' for name, value in updates))
+        log = self.get_logger().debug if self._applying_topic else self.get_logger().info
+        log('parameters set: ' + ', '.join(f'{name} = {value}' for name, value in updates))
 
     def _count_rejected_update(self, result: SetParametersResult) -> None:
         if not result.successful:
@@ -318,7 +319,11 @@ class GroundHeightCorrector(Node):
                 self._walking_received = True
                 return
             # The parameter path: the same validation as the parameter services.
-            result = super().set_parameters_atomically(changed)
+            self._applying_topic = True
+            try:
+                result = super().set_parameters_atomically(changed)
+            finally:
+                self._applying_topic = False
             if not result.successful:
                 self._reject(inputs.Rejection('walking_out_of_range',
                                               f'walking_parameters rejected: {result.reason}'),
@@ -370,7 +375,11 @@ class GroundHeightCorrector(Node):
             with self._lock:
                 self._publish_locked(request, request.mu, 0.0, 'passthrough', None)
             return
-        cached = self._solver.solve_cached(request.mu, request.sigma, walking)
+        try:
+            cached = self._solver.solve_cached(request.mu, request.sigma, walking)
+        except Exception as exc:  # noqa: BLE001 - let the worker (and its fault path) answer
+            self._callback_error('cached answer', exc)
+            cached = None
         with self._lock:
             if cached is not None:
                 self._publish_locked(request, cached.z_exp, cached.offset, cached.source,
@@ -424,12 +433,18 @@ class GroundHeightCorrector(Node):
         self._last_answer = (float(z_exp), float(offset), source)
 
     def _publish_fallback_locked(self, request: Request, why: str) -> None:
-        solution = self._solver.fallback(request.mu, request.sigma, request.walking)
+        try:
+            solution = self._solver.fallback(request.mu, request.sigma, request.walking)
+            z_exp, offset, source = solution.z_exp, solution.offset, solution.source
+            compute_ms = solution.compute_ms
+        except Exception as exc:  # noqa: BLE001 - the last resort is μ itself
+            self._callback_error('fallback', exc)
+            z_exp, offset, source, compute_ms = request.mu, 0.0, 'mu', None
         self._counters.add('fallbacks')
-        self._counters.add(f'fallback.{solution.source}')
-        self._publish_locked(request, solution.z_exp, solution.offset,
-                             f'fallback_{solution.source}', solution.compute_ms, fallback=True)
-        self._warn(f'fallback.{why}', f'{why}: published the fallback ({solution.source}) for '
+        self._counters.add(f'fallback.{source}')
+        self._publish_locked(request, z_exp, offset, f'fallback_{source}', compute_ms,
+                             fallback=True)
+        self._warn(f'fallback.{why}', f'{why}: published the fallback ({source}) for '
                    f'the estimate μ = {request.mu:.4f} m, σ = {request.sigma:.4f} m')
 
     def _arm_deadline(self) -> None:
