@@ -13,14 +13,17 @@ Control, as in the paper's setting (fixed step timing, no footstep adaptation):
 * Ankles: a swing foot is servoed parallel to the trunk (ankle = -(hip + knee)):
   the pattern's foot is a point, so its orientation is a free choice; parallel to
   the FoR is what tracking the ideal trajectory in the FoR means. A loaded foot's
-  ankle is torque controlled: it applies its load share F_i / (F_0 + F_1) of
-  T_stab = sat(-Kp φ - Kd φ̇), i.e. shifts that foot's CoP, the three-mass model's
-  "stabilisation torque" on φ. The servo part fades out as the normal force rises
-  to ``load_threshold`` (a stiff ankle on a flat-footed stance would otherwise
-  add a ground moment the reduced model does not have).
-* φ and φ̇ come from the trunk (an ideal IMU); the contact forces the stabiliser
-  saturation and the load split use are those of the previous MuJoCo step (a
-  force sensor one step, h ≈ 0.75 ms, old).
+  ankle is torque controlled: it applies its share of T_stab = sat(-Kp φ - Kd φ̇),
+  i.e. shifts that foot's CoP, the three-mass model's "stabilisation torque" on
+  φ. The share follows the planned ZMP (single support: the stance foot; double
+  support: linear hand-over), restricted to loaded feet and to each sole's CoP
+  capacity (``JointController``). The servo part fades out as the normal force
+  rises to ``load_threshold`` (a stiff ankle on a flat-footed stance would add a
+  ground moment the reduced model does not have); a foot-flat feedback, zero
+  while the sole lies flat, keeps a pushed foot from staying tipped on its edge.
+* φ and φ̇ come from the trunk (an ideal IMU); the foot forces are those of the
+  previous control period's first physics step (a force sensor 0.75 ms old),
+  low-pass filtered.
 """
 
 from __future__ import annotations

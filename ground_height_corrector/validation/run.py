@@ -11,7 +11,7 @@ even), touchdowns from foothold ``change_footstep`` on land on ground z̃ higher
 base, positive = forward, nose down). The trunk is the body that stays upright
 in the three-mass model's FoR, and the joints reproduce the pattern's
 configuration in the trunk frame, so with rigid servos the trunk pitch *is*
-φ_FoR; with real servos it also contains the servo deflection (below 2.5 mrad
+φ_FoR; with real servos it also contains the servo deflection (2 to 4 mrad
 measured). It is what an IMU on the trunk measures and what the stabiliser feeds
 back, as on Lola.
 
