@@ -55,7 +55,6 @@ from ground_height_corrector.solver import LatencyStats, Solver, WALKING_FIELDS
 NODE_NAME = params.NODE_NAME
 FAULTS_ENV = 'GROUND_HEIGHT_CORRECTOR_TEST_FAULTS'
 OUTPUT_QOS_DEPTH = 10
-MIN_INPUT_QOS_DEPTH = 5
 JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker at shutdown
 
 
@@ -120,8 +119,9 @@ class Request:
 
 
 def _qos_in(depth: int) -> QoSProfile:
-    # Best effort + volatile: matches reliable and best-effort publishers alike.
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(MIN_INPUT_QOS_DEPTH, depth),
+    # Best effort + volatile: matches reliable and best-effort publishers alike. The
+    # schema keeps node.input_qos_depth >= 5.
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
 

@@ -187,6 +187,15 @@ def test_explain_rejection_in_the_schema_words():
     assert 'rclpy text' in rosparams.explain_rejection('walking.step_length', 0.35, None, err)
 
 
+def test_markdown_parameter_table_lists_every_parameter():
+    table = rosparams.markdown_table()
+    lines = table.splitlines()
+    assert len(lines) == 2 + sum(len(specs) for specs in params.SCHEMA.values())
+    assert "| `walking.step_length` | `0.35` | m | >= 0; <= 1.5 | yes |" in table
+    assert "| `robot.body_mass` |" in table and "| no |" in table
+    assert all(line.count('|') - line.count('\\|') == 7 for line in lines)   # escaped pipes
+
+
 # -- diagnostics helpers ---------------------------------------------------------------------
 def test_rate_limited_warner_counts_suppressed_repeats():
     now = [0.0]

@@ -143,3 +143,23 @@ def explain_rejection(name: str, default: Any, given: Any, exc: Exception) -> st
 
 
 _KIND_NAMES = {float: 'floating-point number', int: 'integer', str: 'string', list: 'list'}
+
+
+def markdown_table(config: params.Config | None = None) -> str:
+    """Render every node parameter as a Markdown table (for the README).
+
+    Default, unit, range and meaning come from the packaged YAML and the schema,
+    so the table cannot drift from what the node declares.
+    """
+    config = params.load_config() if config is None else config
+    rows = ['| parameter | default | unit | allowed | set at run time | meaning |',
+            '|---|---|---|---|---|---|']
+    for name, value, descriptor in declarations(config):
+        group, field = name.split('.', 1)
+        spec = params.SCHEMA[group][field]
+        shown = ', '.join(map(str, value)) if isinstance(value, list) else repr(value)
+        rows.append(f'| `{name}` | `{shown}` | {spec.unit or "-"} '
+                    f'| {descriptor.additional_constraints or "-"} '
+                    f'| {"no" if descriptor.read_only else "yes"} '
+                    f'| {spec.doc.replace("|", chr(92) + "|")} |')
+    return '\n'.join(rows) + '\n'
