@@ -89,6 +89,13 @@ KERNEL = dict(nogil=True, cache=True, error_model='numpy')
 # an opaque call and keep the lane loop scalar.
 INLINE = dict(inline='always', **KERNEL)
 
+# Columns of externally produced samples fed to ``record_samples`` (e.g. by the
+# multibody validation): time, step, state, contact forces, T_stab, saturation flag,
+# L0, penetrations and plate-switch flags of both feet.
+(S_T, S_DT, S_Z, S_ZD, S_PHI, S_PHID, S_F0, S_F1, S_TSTAB, S_SAT, S_L0, S_PEN0, S_PEN1,
+ S_ARM0, S_ARM1) = range(15)
+N_SAMPLE = 15
+
 # Lanes integrated together by one thread; a compile-time constant so that the
 # chunk buffer's row stride is known and the lane loop needs no alias checks.
 CHUNK = 16
@@ -482,4 +489,30 @@ def simulate_trace(table, ground, changed, arm, n0, n1, dt, prm, state, acc, off
         buf[B_PHI * CHUNK] = phn
         buf[B_PHID * CHUNK] = phdn
     _store_chunk(buf, state.reshape((4, 1)), acc, 0, 1)
+    return rows
+
+
+@njit(**KERNEL)
+def record_samples(acc, samples, prm):
+    """Feed ``samples`` (rows, N_SAMPLE) into one accumulator column ``acc`` (N_ACC,).
+
+    The same ``record`` as the kernels, for samples produced by another model, so
+    every indicator keeps one definition. Returns the rows consumed (fewer after a fall).
+    """
+    buf = np.empty(B_ROWS * CHUNK)
+    for r in range(N_ACC):
+        buf[(B_ACC + r) * CHUNK] = acc[r]
+    p = param_tuple(prm)
+    rows = samples.shape[0]
+    for i in range(samples.shape[0]):
+        s = samples[i]
+        # record reads the k1 entries 2..8 of evaluate's result.
+        k1 = (0.0, 0.0, s[S_F0], s[S_F1], s[S_TSTAB], s[S_SAT], s[S_L0], s[S_PEN0], s[S_PEN1],
+              0.0, 0.0)
+        if not record(buf, 0, s[S_T], s[S_DT], s[S_Z], s[S_ZD], s[S_PHI], s[S_PHID], k1,
+                      s[S_ARM0] > 0.0, s[S_ARM1] > 0.0, p):
+            rows = i + 1
+            break
+    for r in range(N_ACC):
+        acc[r] = buf[(B_ACC + r) * CHUNK]
     return rows

@@ -126,7 +126,7 @@ class WalkingPlant:
     def walk(self, planned_next: float) -> StepRecord:
         """Simulate step k with foothold k + 1 planned at ``planned_next`` [m]."""
         k = self.step
-        if k + 3 > self.real.size:
+        if k + 4 > self.real.size:
             raise IndexError('the terrain ends here')
         if not np.isfinite(planned_next):
             raise ValueError('planned height must be finite')

@@ -36,7 +36,6 @@ import dataclasses
 import math
 
 import numpy as np
-from numba import njit
 
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
@@ -47,10 +46,12 @@ from ground_height_corrector.validation.controller import (JointController, join
                                                            planned_support)
 from ground_height_corrector.validation.multibody import CompiledBiped, load_multibody_config
 
-# Columns of the per-sample input to the shared accumulator.
+# Columns of the per-sample input to the shared accumulator (defined by the core).
 (S_T, S_DT, S_Z, S_ZD, S_PHI, S_PHID, S_F0, S_F1, S_TSTAB, S_SAT, S_L0, S_PEN0, S_PEN1,
- S_ARM0, S_ARM1) = range(15)
-N_SAMPLE = 15
+ S_ARM0, S_ARM1) = (dyn.S_T, dyn.S_DT, dyn.S_Z, dyn.S_ZD, dyn.S_PHI, dyn.S_PHID, dyn.S_F0,
+                    dyn.S_F1, dyn.S_TSTAB, dyn.S_SAT, dyn.S_L0, dyn.S_PEN0, dyn.S_PEN1,
+                    dyn.S_ARM0, dyn.S_ARM1)
+N_SAMPLE = dyn.N_SAMPLE
 
 # Extra trace columns of the multibody model (after the dynamics.TR_* ones): horizontal
 # offset of the trunk from its ideal place in the FoR, pitch of each sole to the world,
@@ -63,33 +64,14 @@ STUB_NORMAL_Z = math.cos(math.radians(45.0))
 STUB_FORCE = 1.0   # [N]
 
 
-@njit(cache=True)
 def accumulate(acc, samples, prm):
     """Feed ``samples`` (rows, N_SAMPLE) into accumulator column ``acc`` (N_ACC,), in place.
 
-    A thin loop around ``dynamics.record``, the kernels' own indicator update, so
-    the multibody run and the three-mass model share every indicator definition.
+    ``dynamics.record_samples``: the kernels' own indicator update, so the
+    multibody run and the three-mass model share every indicator definition.
     Returns the number of rows consumed (fewer after a fall).
     """
-    buf = np.empty(dyn.B_ROWS * dyn.CHUNK)
-    for r in range(dyn.N_ACC):
-        buf[(dyn.B_ACC + r) * dyn.CHUNK] = acc[r]
-    p = dyn.param_tuple(prm)
-    rows = samples.shape[0]
-    for i in range(samples.shape[0]):
-        s = samples[i]
-        # k1 layout of dynamics.evaluate: (z̈, φ̈, F0, F1, T_stab, sat, L0, pen0, pen1, h0, h1);
-        # record reads entries 2..8 only.
-        k1 = (0.0, 0.0, s[S_F0], s[S_F1], s[S_TSTAB], s[S_SAT], s[S_L0], s[S_PEN0],
-              s[S_PEN1], 0.0, 0.0)
-        keep = dyn.record(buf, 0, s[S_T], s[S_DT], s[S_Z], s[S_ZD], s[S_PHI], s[S_PHID], k1,
-                          s[S_ARM0] > 0.0, s[S_ARM1] > 0.0, p)
-        if not keep:
-            rows = i + 1
-            break
-    for r in range(dyn.N_ACC):
-        acc[r] = buf[(dyn.B_ACC + r) * dyn.CHUNK]
-    return rows
+    return dyn.record_samples(acc, samples, prm)
 
 
 def indicators_of(samples: np.ndarray, prm: np.ndarray, acc: np.ndarray | None = None):
