@@ -38,7 +38,9 @@ EXECUTABLE = 'ground_height_corrector_node'
 CONFIG = REPO_ROOT / 'config' / 'ground_height_corrector.yaml'
 STATUS_NAME = 'ground_height_corrector: solver'
 FAULTS_ENV = 'GROUND_HEIGHT_CORRECTOR_TEST_FAULTS'
-READY_TIMEOUT = 45.0       # a cold numba cache compiles for up to ~30 s on 2 cores
+# Start-up takes ~1 s with numba's on-disk cache; after a change to the numerical
+# core the first start compiles every kernel (about a minute on 2 cores).
+READY_TIMEOUT = 150.0
 TIMEOUT = 10.0
 SHUTDOWN_LIMIT = 2.0
 MU, SIGMA = 0.10, 0.01
@@ -439,7 +441,7 @@ def test_installed_executable_like_ros2_run(colcon_install, client, monkeypatch)
     config = pathlib.Path(get_package_share_directory(PACKAGE)) / 'config' / CONFIG.name
     assert config.is_file()
     site_packages = next(prefix.glob('lib/python3*/site-packages'))
-    seeded = seed_numba_cache(site_packages)
+    seed_numba_cache(site_packages)
     # The executable imports the installed modules, not the source tree.
     shebang = executable.read_text().splitlines()[0]
     assert shebang.startswith('#!'), shebang
@@ -450,7 +452,6 @@ def test_installed_executable_like_ros2_run(colcon_install, client, monkeypatch)
     assert found.stdout.strip().startswith(str(site_packages)), found
     cmd = [str(executable), '--ros-args', '--params-file', str(config)]
     with running(cmd, env, cwd=str(colcon_install.parent.parent)) as node:
-        # Without a seeded cache the first start compiles cold: allow for it.
-        node.wait_line('ready', READY_TIMEOUT if seeded else 3 * READY_TIMEOUT)
+        node.wait_line('ready', READY_TIMEOUT)
         check_contract(client, node)
         assert_clean_exit(node, signal.SIGTERM)
