@@ -39,6 +39,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--max-step', type=float, default=0.03,
                         help='largest height change between footholds [m]')
     parser.add_argument('--step-length', type=float, default=None, help='s [m] (config)')
+    parser.add_argument('--plant', choices=('three-mass', 'mujoco'), default='three-mass',
+                        help='the walking robot: the three-mass model with --mismatch, or the '
+                             'MuJoCo multibody biped (needs pip install .[validation]; '
+                             '~0.3 s per step)')
     parser.add_argument('--out', default='out/demo', help='output directory for the PNG')
     parser.add_argument('--no-plot', action='store_true')
 
@@ -141,6 +145,14 @@ class DemoGraph:
         self._spinner.join(timeout=2.0)
 
 
+def make_plant(kind, plant_config, heights):
+    """Make the robot that walks the terrain: the three-mass model or the MuJoCo biped."""
+    if kind == 'mujoco':
+        from ground_height_corrector.validation.plant import MujocoWalkingPlant
+        return MujocoWalkingPlant(plant_config, heights)
+    return WalkingPlant(plant_config, heights)
+
+
 def run_pair(graph, plant_config, seed, args, progress):
     """Baseline and corrected walks of one seed; returns (summaries, mu, sigma, terrain)."""
     terrain = Terrain.generate(args.steps + 8, seed, max_step=args.max_step)
@@ -148,9 +160,10 @@ def run_pair(graph, plant_config, seed, args, progress):
     mu, sigma = sensor.estimates(terrain, seed)
     summaries = []
     for mode in ('baseline', 'corrected'):
-        plant = WalkingPlant(plant_config, terrain.heights)
+        plant = make_plant(args.plant, plant_config, terrain.heights)
         summaries.append(graph.walk(mode, plant, mu, sigma, args.steps, seed, progress,
-                                    timeout=60.0 + 0.5 * args.steps))
+                                    timeout=60.0 + (2.0 if args.plant == 'mujoco' else 0.5)
+                                    * args.steps))
     return summaries, mu, sigma, terrain
 
 
@@ -219,8 +232,14 @@ def main(args) -> int:
         config = config.replace(walking={'step_length': args.step_length})
     if args.steps < 5:
         raise ConfigError('--steps must be at least 5')
-    mismatch = Mismatch.parse(args.mismatch)
-    plant_config = mismatch.apply(config)
+    if args.plant == 'mujoco':
+        # The multibody biped is its own mismatch: distributed masses, servos, soles.
+        mismatch, plant_config = None, config
+    else:
+        mismatch = Mismatch.parse(args.mismatch)
+        plant_config = mismatch.apply(config)
+    plant_text = (mismatch.describe() if mismatch is not None
+                  else 'MuJoCo multibody biped (its own model)')
     seeds = [int(s) for s in str(args.seed).split(',') if s.strip()]
     lo, hi = parse_floats(args.sigma_range)
     if not 0 <= lo <= hi:
@@ -228,7 +247,7 @@ def main(args) -> int:
     print(f'ground_height_corrector demo: {len(seeds)} seed(s) x {args.steps} footsteps, '
           f'baseline (plan at μ) vs corrected (plan at z_exp,opt), s = '
           f'{config.walking.step_length} m, σ in [{lo * 1000:g}, {hi * 1000:g}] mm, terrain '
-          f'steps up to ±{args.max_step * 1000:g} mm\n  plant mismatch: {mismatch.describe()}'
+          f'steps up to ±{args.max_step * 1000:g} mm\n  plant: {plant_text}'
           f'; sensor bias {args.bias * 1000:+g} mm, noise ×{args.noise_scale:g}; '
           f'ROS discovery: {os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}', flush=True)
@@ -259,7 +278,7 @@ def main(args) -> int:
         os.makedirs(args.out, exist_ok=True)
         pair, mu, terrain, seed = first
         path = os.path.join(args.out, 'demo.png')
-        plot(path, pair, mu, terrain, f'seed {seed}, plant mismatch: {mismatch.describe()}')
+        plot(path, pair, mu, terrain, f'seed {seed}, plant: {plant_text}')
         print(f'figure: {path}')
     sys.stdout.flush()
     return 0
