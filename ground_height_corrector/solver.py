@@ -217,9 +217,11 @@ class Solver:
         spacing = self.spacing(half_width)
         cached = self._cached_curve(key) if use_cache else None
         if cached is not None and cached.covers(half_width, spacing):
-            self.cache_hits += 1
+            with self._lock:
+                self.cache_hits += 1
             return cached, 0, 'cache'
-        self.cache_misses += 1
+        with self._lock:
+            self.cache_misses += 1
         scenario = self.scenario(walking) if use_cache else Scenario(
             self.config.replace(walking=dict(zip(WALKING_FIELDS, key))))
         if cached is not None and self._extension_size(cached, half_width) < self.grid_points:
@@ -269,6 +271,8 @@ class Solver:
         curve = self._cached_curve(walking_key(walking))
         if curve is None or not curve.covers(half_width, self.spacing(half_width)):
             return None
+        with self._lock:
+            self.cache_hits += 1
         return self._optimise(mu, sigma, curve, 0, 'cache', start)
 
     def fallback(self, mu: float, sigma: float, walking=None) -> Solution:

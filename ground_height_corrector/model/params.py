@@ -326,31 +326,3 @@ def load_config(path: str | None = None, overrides: Mapping[str, Mapping[str, An
             merged.setdefault(group, {}).update(values)
     return from_dict(merged)
 
-
-def markdown_table(config: Config | None = None) -> str:
-    """Render the parameter reference (name, type, default, range, meaning) as Markdown.
-
-    Generated from SCHEMA and the packaged YAML, so the README cannot drift from
-    the code (a test compares them).
-    """
-    config = load_config() if config is None else config
-    rows = ['| parameter | type | default | range | meaning |', '|---|---|---|---|---|']
-    values = config.as_dict()
-    for group, specs in SCHEMA.items():
-        for name, spec in specs.items():
-            value = values[group][name]
-            if spec.kind is str:
-                kind, shown = 'string', f'"{value}"'
-                allowed = ' \\| '.join(spec.choices) if spec.choices else 'any'
-            elif spec.kind is list:
-                kind, shown, allowed = 'list', ', '.join(str(v) for v in value), 'see text'
-            else:
-                kind = 'double' if spec.kind is float else 'integer'
-                shown = f'{value:g}' if spec.kind is float else str(value)
-                low = '' if spec.low is None else f'{spec.low:g}'
-                high = '' if spec.high is None else f'{spec.high:g}'
-                allowed = f'{"(" if spec.low_open else "["}{low}, {high}]'
-            unit = f' [{spec.unit}]' if spec.unit and spec.unit != '-' else ''
-            rows.append(f'| `{group}.{name}` | {kind} | {shown} | {allowed} | '
-                        f'{spec.doc}{unit} |')
-    return '\n'.join(rows)
