@@ -99,8 +99,11 @@ N_SAMPLE = 15
 # Lanes integrated together by one thread; a compile-time constant so that the
 # chunk buffer's row stride is known and the lane loop needs no alias checks.
 CHUNK = 16
-# Rows of a chunk buffer (flat, row r of lane j at r * CHUNK + j).
-B_Z, B_ZD, B_PHI, B_PHID, B_OFFSET, B_ACC = 0, 1, 2, 3, 4, 5
+# Rows of a chunk buffer (flat, row r of lane j at r * CHUNK + j): state, offset, the
+# quantities evaluated at the current sample (for the trace), then the accumulators.
+(B_Z, B_ZD, B_PHI, B_PHID, B_OFFSET, B_F0, B_F1, B_T_STAB, B_SAT, B_L0, B_FOOT0_Z,
+ B_FOOT1_Z, B_GROUND0, B_GROUND1) = range(14)
+B_ACC = 14
 B_ROWS = B_ACC + N_ACC
 
 
@@ -345,7 +348,10 @@ def _store_chunk(buf, state, acc, lo, hi):
 
 @njit(**INLINE)
 def _lanes_step(buf, width, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p):
-    """One time step of lanes 0..width of ``buf``; returns how many are still walking."""
+    """One time step of lanes 0..width of ``buf``; returns how many are still walking.
+
+    Also leaves the quantities evaluated at this sample in ``buf`` (for traces).
+    """
     alive = 0
     for j in range(width):   # the vectorised loop: only buf is touched
         z = buf[B_Z * CHUNK + j]
@@ -353,9 +359,19 @@ def _lanes_step(buf, width, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p):
         ph = buf[B_PHI * CHUNK + j]
         phd = buf[B_PHID * CHUNK + j]
         off = buf[B_OFFSET * CHUNK + j]
-        zn, zdn, phn, phdn, k1 = rk4_step(z, zd, ph, phd, r0, r1, r2, gb0 + c0 * off,
-                                          gb1 + c1 * off, dt, p)
+        g0 = gb0 + c0 * off
+        g1 = gb1 + c1 * off
+        zn, zdn, phn, phdn, k1 = rk4_step(z, zd, ph, phd, r0, r1, r2, g0, g1, dt, p)
         keep = record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p)
+        buf[B_F0 * CHUNK + j] = k1[2]
+        buf[B_F1 * CHUNK + j] = k1[3]
+        buf[B_T_STAB * CHUNK + j] = k1[4]
+        buf[B_SAT * CHUNK + j] = k1[5]
+        buf[B_L0 * CHUNK + j] = k1[6]
+        buf[B_FOOT0_Z * CHUNK + j] = k1[9]
+        buf[B_FOOT1_Z * CHUNK + j] = k1[10]
+        buf[B_GROUND0 * CHUNK + j] = g0
+        buf[B_GROUND1 * CHUNK + j] = g1
         buf[B_Z * CHUNK + j] = zn if keep else z
         buf[B_ZD * CHUNK + j] = zdn if keep else zd
         buf[B_PHI * CHUNK + j] = phn if keep else ph
@@ -364,40 +380,51 @@ def _lanes_step(buf, width, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p):
     return alive
 
 
-@njit(**INLINE)
-def _advance_chunk(buf, width, table, ground, changed, arm, n0, n1, dt, p):
-    """Integrate the first ``width`` lanes of ``buf`` from n0 to n1 (stops when all fell).
+# Trace columns filled from the chunk buffer rows of lane 0 (the state before the step).
+_TRACE_ROWS = ((TR_F0, B_F0), (TR_F1, B_F1), (TR_T_STAB, B_T_STAB), (TR_SAT, B_SAT),
+               (TR_L0, B_L0), (TR_FOOT0_Z, B_FOOT0_Z), (TR_FOOT1_Z, B_FOOT1_Z),
+               (TR_GROUND0, B_GROUND0), (TR_GROUND1, B_GROUND1))
 
-    The row stride CHUNK is a compile-time constant, so the lane loop needs no
-    run-time alias checks; its trip count ``width`` may be anything up to CHUNK.
+
+@njit(**KERNEL)
+def _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, lo, hi,
+                    trace):
+    """Lanes lo..hi (at most CHUNK) from sample n0 to n1, in place; stops when all fell.
+
+    If ``trace`` has rows, lane lo is logged into it (one row per sample). Returns
+    the number of samples integrated. The one compiled function behind the batch,
+    the serial and the trace kernels.
     """
+    buf = np.empty(B_ROWS * CHUNK)
+    _load_chunk(buf, state, acc, offsets, lo, hi)
+    p = param_tuple(prm)
+    width = hi - lo
+    logging = trace.shape[0] > 0
+    rows = n1 - n0
     for n in range(n0, n1):
         r0 = pattern_row(table, 2 * n)
         r1 = pattern_row(table, 2 * n + 1)
         r2 = pattern_row(table, 2 * n + 2)
-        gb0 = ground[n, 0]
-        gb1 = ground[n, 1]
         c0 = changed[n, 0]
         c1 = changed[n, 1]
-        arm0 = arm[n, 0] * c0 > 0.0
-        arm1 = arm[n, 1] * c1 > 0.0
         t = n * dt
-        # Full chunks get a constant trip count (the vectoriser then needs no
-        # remainder loop); a partial chunk runs the same body with its width.
-        if width == CHUNK:
-            alive = _lanes_step(buf, CHUNK, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p)
-        else:
-            alive = _lanes_step(buf, width, t, dt, r0, r1, r2, gb0, gb1, c0, c1, arm0, arm1, p)
+        if logging:
+            i = n - n0
+            trace[i, TR_T] = t
+            trace[i, TR_Z] = buf[B_Z * CHUNK]
+            trace[i, TR_ZD] = buf[B_ZD * CHUNK]
+            trace[i, TR_PHI] = buf[B_PHI * CHUNK]
+            trace[i, TR_PHID] = buf[B_PHID * CHUNK]
+        alive = _lanes_step(buf, width, t, dt, r0, r1, r2, ground[n, 0], ground[n, 1], c0, c1,
+                            arm[n, 0] * c0 > 0.0, arm[n, 1] * c1 > 0.0, p)
+        if logging:
+            for col, row in _TRACE_ROWS:
+                trace[i, col] = buf[row * CHUNK]
         if alive == 0:
+            rows = n - n0 + 1
             break
-
-
-@njit(**KERNEL)
-def _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, lo, hi):
-    buf = np.empty(B_ROWS * CHUNK)
-    _load_chunk(buf, state, acc, offsets, lo, hi)
-    _advance_chunk(buf, hi - lo, table, ground, changed, arm, n0, n1, dt, param_tuple(prm))
     _store_chunk(buf, state, acc, lo, hi)
+    return rows
 
 
 @njit(**KERNEL)
@@ -429,18 +456,20 @@ def simulate_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, off
     """
     n_chunks = (offsets.size + CHUNK - 1) // CHUNK
     order = _interleaved(n_chunks, n_threads)
+    no_trace = np.empty((0, N_TRACE))
     for i in prange(n_chunks):
         lo = order[i] * CHUNK
         _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
-                        lo, min(lo + CHUNK, offsets.size))
+                        lo, min(lo + CHUNK, offsets.size), no_trace)
 
 
 @njit(**KERNEL)
 def simulate_lanes_serial(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
     """Single-threaded ``simulate_lanes``: safe to call from any thread."""
+    no_trace = np.empty((0, N_TRACE))
     for lo in range(0, offsets.size, CHUNK):
         _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
-                        lo, min(lo + CHUNK, offsets.size))
+                        lo, min(lo + CHUNK, offsets.size), no_trace)
 
 
 @njit(**KERNEL)
@@ -448,48 +477,11 @@ def simulate_trace(table, ground, changed, arm, n0, n1, dt, prm, state, acc, off
     """One lane from n0 to n1 logging every sample into ``trace`` (n1 − n0, N_TRACE).
 
     ``state`` (4,) and ``acc`` (N_ACC, 1) are updated in place. Returns the number
-    of rows written (fewer than n1 − n0 after a fall).
+    of rows written (fewer than n1 − n0 after a fall). Same compiled code as the batch.
     """
-    buf = np.empty(B_ROWS * CHUNK)
-    offsets = np.full(1, offset)
-    _load_chunk(buf, state.reshape((4, 1)), acc, offsets, 0, 1)
-    p = param_tuple(prm)
-    rows = n1 - n0
-    for n in range(n0, n1):
-        g0 = ground[n, 0] + changed[n, 0] * offset
-        g1 = ground[n, 1] + changed[n, 1] * offset
-        z = buf[B_Z * CHUNK]
-        zd = buf[B_ZD * CHUNK]
-        ph = buf[B_PHI * CHUNK]
-        phd = buf[B_PHID * CHUNK]
-        zn, zdn, phn, phdn, k1 = rk4_step(z, zd, ph, phd, pattern_row(table, 2 * n),
-                                          pattern_row(table, 2 * n + 1),
-                                          pattern_row(table, 2 * n + 2), g0, g1, dt, p)
-        i = n - n0
-        trace[i, TR_T] = n * dt
-        trace[i, TR_Z] = z
-        trace[i, TR_ZD] = zd
-        trace[i, TR_PHI] = ph
-        trace[i, TR_PHID] = phd
-        trace[i, TR_F0] = k1[2]
-        trace[i, TR_F1] = k1[3]
-        trace[i, TR_T_STAB] = k1[4]
-        trace[i, TR_SAT] = k1[5]
-        trace[i, TR_L0] = k1[6]
-        trace[i, TR_FOOT0_Z] = k1[9]
-        trace[i, TR_FOOT1_Z] = k1[10]
-        trace[i, TR_GROUND0] = g0
-        trace[i, TR_GROUND1] = g1
-        if not record(buf, 0, n * dt, dt, z, zd, ph, phd, k1, arm[n, 0] * changed[n, 0] > 0,
-                      arm[n, 1] * changed[n, 1] > 0, p):
-            rows = i + 1
-            break
-        buf[B_Z * CHUNK] = zn
-        buf[B_ZD * CHUNK] = zdn
-        buf[B_PHI * CHUNK] = phn
-        buf[B_PHID * CHUNK] = phdn
-    _store_chunk(buf, state.reshape((4, 1)), acc, 0, 1)
-    return rows
+    lo = n0 - n0    # a run-time 0: a literal would make numba compile a second chunk kernel
+    return _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state.reshape((4, 1)),
+                           acc, np.full(1, offset), lo, lo + 1, trace)
 
 
 @njit(**KERNEL)
