@@ -14,6 +14,9 @@ PYTEST_FLAGS ?= -q -ra --timeout=$(PYTEST_TIMEOUT)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 ROS_DOMAIN_ID ?= 57
 export ROS_DOMAIN_ID
+# The test suite gets a domain of its own, so a demo or benchmark running beside it
+# on this machine cannot answer its estimates.
+TEST_ROS_DOMAIN_ID ?= 58
 # Settings that would make DDS contact peers beyond the loopback range.
 unexport ROS_STATIC_PEERS ROS_DISCOVERY_SERVER ROS_LOCALHOST_ONLY
 
@@ -65,7 +68,7 @@ $(STAMP): $(REQUIREMENTS) setup.py setup.cfg package.xml
 venv: $(STAMP)
 
 test: $(STAMP)
-	'$(VPY)' -m pytest $(PYTEST_FLAGS) -m 'not stress' test
+	ROS_DOMAIN_ID=$(TEST_ROS_DOMAIN_ID) '$(VPY)' -m pytest $(PYTEST_FLAGS) -m 'not stress' test
 
 lint: $(STAMP)
 	'$(VPY)' -m flake8 $(LINT_PATHS)
@@ -77,7 +80,7 @@ bench: $(STAMP)
 	'$(VPY)' -m ground_height_corrector.bench
 
 stress: $(STAMP)
-	'$(VPY)' -m pytest $(PYTEST_FLAGS) -m stress test
+	ROS_DOMAIN_ID=$(TEST_ROS_DOMAIN_ID) '$(VPY)' -m pytest $(PYTEST_FLAGS) -m stress test
 
 analyze: $(STAMP)
 	'$(CLI)' analyze --out out/analyze
