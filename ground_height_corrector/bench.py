@@ -306,9 +306,10 @@ def bench_solve(config, opts) -> dict:
 @numba.njit(parallel=True, **dyn.KERNEL)
 def _one_lane_at_a_time(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
     """Run the batch kernel's code in chunks of one lane: scalar, no SIMD across lanes."""
+    no_trace = np.empty((0, dyn.N_TRACE))
     for j in numba.prange(offsets.size):
         dyn._simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
-                            j, j + 1)
+                            j, j + 1, no_trace)
 
 
 def _scalar_batch(scenario, offsets):
