@@ -31,6 +31,22 @@ RAW_INDICATORS = {
 }
 
 
+class FallOutcome:
+    """Mixin for a run result with an ``indicators`` dict: did it fall, and why."""
+
+    indicators: dict
+
+    @property
+    def fell(self) -> bool:
+        """True if the run ended in a fall."""
+        return bool(self.indicators['fell'])
+
+    @property
+    def fall_reason(self) -> str:
+        """'none', 'tilt', 'toe_stub' or 'diverged'."""
+        return dyn.FALL_REASONS[int(self.indicators['fall_reason'])]
+
+
 def raw_indicators(acc: np.ndarray) -> dict[str, np.ndarray]:
     """Named raw indicators (arrays over lanes) of an accumulator array, plus abs_phi_max."""
     out = {name: acc[row].copy() for name, row in RAW_INDICATORS.items()}

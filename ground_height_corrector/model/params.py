@@ -313,16 +313,17 @@ def _check_consistency(config: Config) -> None:
 def load_config(path: str | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None
                 ) -> Config:
     """Load the packaged defaults, merge ``path`` (if given) and ``overrides`` over them."""
-    merged = read_yaml(default_config_path())
-    layers = []
-    if path is not None:
-        layers.append(read_yaml(path))
-    if overrides:
-        layers.append(overrides)
-    for layer in layers:
+    layers = [read_yaml(path)] if path is not None else []
+    return from_dict(merge_layers(read_yaml(default_config_path()), layers, overrides))
+
+
+def merge_layers(base: Mapping, layers, overrides: Mapping | None = None,
+                 what: str = 'parameter') -> dict[str, dict]:
+    """Merge group mappings over ``base``, later layers winning field by field."""
+    merged = {group: dict(values) for group, values in base.items()}
+    for layer in list(layers) + ([overrides] if overrides else []):
         for group, values in layer.items():
             if not isinstance(values, Mapping):
-                raise ConfigError(f'parameter group {group!r} must be a mapping')
+                raise ConfigError(f'{what} group {group!r} must be a mapping')
             merged.setdefault(group, {}).update(values)
-    return from_dict(merged)
-
+    return merged

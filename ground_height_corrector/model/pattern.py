@@ -233,16 +233,8 @@ def bodies_at(gait: Gait, t, planned: np.ndarray | None = None, gravity: float =
     if planned is not None:
         planned = np.asarray(planned, dtype=float)
         heights[:min(planned.size, heights.size)] = planned[:heights.size]
-    flat = t.reshape(-1)
-    bodies = np.empty((flat.size, 3, 6))
-    bx, bxd, bxdd = body_x(gait, flat, gravity)
-    bz, bzd, bzdd = _body_z(gait, flat, heights)
-    bodies[:, 0] = np.stack([bx, bz, bxd, bzd, bxdd, bzdd], axis=-1)
-    plates = []
-    for foot in (0, 1):
-        bodies[:, 1 + foot], plate = _feet(gait, flat, heights, foot)
-        plates.append(plate)
-    return bodies.reshape(t.shape + (3, 6)), np.stack(plates, axis=-1).reshape(t.shape + (2,))
+    bodies, plate = _at_times(gait, t.reshape(-1), heights, gravity)
+    return bodies.reshape(t.shape + (3, 6)), plate.reshape(t.shape + (2,))
 
 
 def build_pattern(gait: Gait, robot, dt: float, horizon: float,
@@ -303,18 +295,23 @@ def _tile_steps(one_table, one_plate, n_rows, n_plates):
     return table, plate
 
 
-def _samples(gait, dt, half_index, heights, gravity):
-    """Bodies at t = i dt/2 for the given half-sample indices, plates at the even ones."""
-    t_half = half_index * (0.5 * dt)
-    bodies = np.empty((t_half.size, 3, 6))
-    bx, bxd, bxdd = body_x(gait, t_half, gravity)
-    bz, bzd, bzdd = _body_z(gait, t_half, heights)
+def _at_times(gait, t, heights, gravity):
+    """Bodies (len(t), 3, 6) and plates (len(t), 2) at the times ``t`` (1-D)."""
+    bodies = np.empty((t.size, 3, 6))
+    bx, bxd, bxdd = body_x(gait, t, gravity)
+    bz, bzd, bzdd = _body_z(gait, t, heights)
     bodies[:, 0] = np.stack([bx, bz, bxd, bzd, bxdd, bzdd], axis=-1)
     plates = []
     for foot in (0, 1):
-        bodies[:, 1 + foot], plate = _feet(gait, t_half, heights, foot)
-        plates.append(plate[::2])
+        bodies[:, 1 + foot], plate = _feet(gait, t, heights, foot)
+        plates.append(plate)
     return bodies, np.stack(plates, axis=-1)
+
+
+def _samples(gait, dt, half_index, heights, gravity):
+    """Bodies at t = i dt/2 for the given half-sample indices, plates at the even ones."""
+    bodies, plate = _at_times(gait, half_index * (0.5 * dt), heights, gravity)
+    return bodies, plate[::2]
 
 
 def pattern_table(bodies: np.ndarray, masses: np.ndarray, inertia: float) -> np.ndarray:

@@ -53,22 +53,12 @@ def ground_schedule(pattern: Pattern, real_heights: np.ndarray, change_footstep:
 
 
 @dataclasses.dataclass
-class RunResult:
+class RunResult(ind.FallOutcome):
     """One traced run: time histories and its raw indicators."""
 
     trace: np.ndarray                 # (rows, dynamics.N_TRACE)
     indicators: dict[str, float]
     pattern: Pattern
-
-    @property
-    def fell(self) -> bool:
-        """True if the run ended in a fall."""
-        return bool(self.indicators['fell'])
-
-    @property
-    def fall_reason(self) -> str:
-        """'none', 'tilt', 'toe_stub' or 'diverged'."""
-        return dyn.FALL_REASONS[int(self.indicators['fall_reason'])]
 
 
 class Scenario:

@@ -31,7 +31,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from ground_height_corrector.model.params import GRAVITY, ConfigError, Spec
+from ground_height_corrector.model.params import ConfigError, GRAVITY, merge_layers, Spec
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -261,18 +261,9 @@ def load_multibody_config(config, path: str | None = None,
                           overrides: Mapping[str, Mapping[str, Any]] | None = None
                           ) -> MultibodyConfig:
     """Load the packaged defaults, merge ``path`` and ``overrides``, validate them."""
-    merged = {g: dict(v) for g, v in _read(default_multibody_path()).items()}
-    layers = []
-    if path is not None:
-        layers.append(_read(path))
-    if overrides:
-        layers.append(overrides)
-    for layer in layers:
-        for group, values in layer.items():
-            if not isinstance(values, Mapping):
-                raise ConfigError(f'multibody group {group!r} must be a mapping')
-            merged.setdefault(group, {}).update(values)
-    return from_dict(merged, config)
+    layers = [_read(path)] if path is not None else []
+    return from_dict(merge_layers(_read(default_multibody_path()), layers, overrides,
+                                  what='multibody'), config)
 
 
 def plate_range(n_footholds: int) -> range:

@@ -84,23 +84,13 @@ def indicators_of(samples: np.ndarray, prm: np.ndarray, acc: np.ndarray | None =
 
 
 @dataclasses.dataclass
-class MultibodyRun:
+class MultibodyRun(ind.FallOutcome):
     """One multibody run: trace (dynamics.TR_* columns + X_* extras) and raw indicators."""
 
     trace: np.ndarray
     indicators: dict[str, float]
     samples: np.ndarray
     warmup_phi: tuple[float, float]    # (min, max) of φ over the last warm-up step
-
-    @property
-    def fell(self) -> bool:
-        """True if the run ended in a fall."""
-        return bool(self.indicators['fell'])
-
-    @property
-    def fall_reason(self) -> str:
-        """'none', 'tilt', 'toe_stub' or 'diverged'."""
-        return dyn.FALL_REASONS[int(self.indicators['fall_reason'])]
 
 
 class FlatGaitFailed(RuntimeError):
