@@ -457,6 +457,15 @@ def bench_node(config, opts) -> dict:
         # The node logs every walking-parameter update at INFO; that happens before each
         # measured estimate, and at 300+ updates per run would only flood the output.
         node.get_logger().set_level(rclpy.logging.LoggingSeverity.WARN)
+        # Observation only: note when the node's estimate callback starts, to split the
+        # latency into delivery + dispatch (publish -> callback) and the node's own part.
+        arrivals = {}
+        for sub in node.subscriptions:
+            if sub.msg_type is PoseWithCovarianceStamped:
+                def noted(msg, inner=sub.callback):
+                    arrivals[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.monotonic()
+                    inner(msg)
+                sub.callback = noted
         executor = (MultiThreadedExecutor(context=context) if kind == 'multi'
                     else SingleThreadedExecutor(context=context))
         executor.add_node(node)
@@ -480,7 +489,7 @@ def bench_node(config, opts) -> dict:
                 while handled() <= before and time.monotonic() < end:
                     time.sleep(0.001)
             send_walking({name: getattr(config.walking, name) for name in WALKING_FIELDS})
-            latencies, lost = [], 0
+            latencies, lost, to_callback, from_callback = [], 0, [], []
             before = node.diagnostic_values()
             total = opts.estimates + opts.node_warmup
             for i in range(total):
@@ -496,6 +505,9 @@ def bench_node(config, opts) -> dict:
                         lost += 1
                     else:
                         latencies.append(got - sent)
+                        if stamp in arrivals:
+                            to_callback.append(arrivals[stamp] - sent)
+                            from_callback.append(got - arrivals[stamp])
                 if i == opts.node_warmup - 1:
                     before = node.diagnostic_values()
                 time.sleep(opts.node_gap)
@@ -510,6 +522,7 @@ def bench_node(config, opts) -> dict:
                         'estimates', 'published', 'deadline_misses', 'superseded',
                         'worker_faults')}
         return {'executor': kind, 'mode': mode, 'latency': summary(latencies), 'lost': lost,
+                'to_callback': summary(to_callback), 'from_callback': summary(from_callback),
                 'counters': {k: v for k, v in counters.items() if v},
                 'node_latency_p50': after.get('latency_ms_p50', math.nan),
                 'node_latency_p99': after.get('latency_ms_p99', math.nan),
@@ -616,6 +629,22 @@ def machine_info() -> dict:
     return info
 
 
+def code_revision() -> str:
+    """Return the git revision of the package and which of its files differ from it."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        def git(*args):
+            return subprocess.run(['git', *args], cwd=here, stdout=subprocess.PIPE,
+                                  stderr=subprocess.DEVNULL, text=True, timeout=10).stdout
+        head = git('rev-parse', '--short', 'HEAD').strip()
+        changed = [line[3:] for line in git('status', '--porcelain', '--', '.').splitlines()]
+    except (OSError, subprocess.SubprocessError):
+        return 'n/a'
+    if not head:
+        return 'n/a'
+    return head + (f" + uncommitted changes in {', '.join(changed)}" if changed else '')
+
+
 def _load() -> str:
     try:
         return ' / '.join(f'{v:.2f}' for v in os.getloadavg())
@@ -689,6 +718,7 @@ def render_markdown(results, info, command, elapsed, opts) -> str:
            f"| CPU | {info.get('cpu')} ({info.get('simd', '')}) |",
            f"| cores | {info.get('cores')} |",
            f"| OS | {info.get('os')} |",
+           f"| code | git {info.get('code')} |",
            f"| Python | {info['python']} |",
            f"| NumPy / SciPy | {info['numpy']} / {info['scipy']} |",
            f"| numba / llvmlite | {info['numba']} / {info['llvmlite']} "
@@ -859,11 +889,14 @@ def _md_node(r):
            'unchanged walking parameters. The node (as `main` builds it, in a namespace of '
            'the run\'s own; its INFO log of each walking update, which precedes the '
            'estimate, silenced) runs in its own executor, the probe in another. Latency = '
-           'probe publish -> probe callback (DDS both ways included); "inside" = the node\'s '
-           'own arrival -> publish (its diagnostics, first unmeasured estimates included).',
-           '',
-           '| executor | walking | p50 [ms] | p99 [ms] | max [ms] | p99 / T | inside p50 / p99 '
-           '[ms] | answers |', '|---|---|---|---|---|---|---|---|']
+           'probe publish -> probe callback (DDS both ways included), split at the start of '
+           'the node\'s estimate callback into "to callback" (DDS delivery + executor '
+           'dispatch) and "callback -> received" (validation, solve, publish, DDS back); '
+           '"inside" = the node\'s own arrival -> publish (its diagnostics, first unmeasured '
+           'estimates included).', '',
+           '| executor | walking | p50 [ms] | p99 [ms] | max [ms] | p99 / T | to callback p50 / '
+           'p99 / max [ms] | callback -> received p50 / p99 / max [ms] | inside p50 / p99 [ms] '
+           '| answers |', '|---|---|---|---|---|---|---|---|---|---|']
     for c in r['combos']:
         lat = c['latency']
         answers = ', '.join(f'{k} {v}' for k, v in sorted(c['counters'].items())
@@ -871,10 +904,17 @@ def _md_node(r):
         lost = f"; **{c['lost']} lost**" if c['lost'] else ''
         out.append(f"| {c['executor']} | {c['mode']} | {_f(lat['median'], 3)} | "
                    f"{_f(lat['p99'], 3)} | {_f(lat['max'], 3)} | "
-                   f"{_f(100 * lat['p99'] / period)} % | {_f(c['node_latency_p50'], 3)} / "
+                   f"{_f(100 * lat['p99'] / period)} % | {_split(c.get('to_callback'))} | "
+                   f"{_split(c.get('from_callback'))} | {_f(c['node_latency_p50'], 3)} / "
                    f"{_f(c['node_latency_p99'], 3)} | {answers}{lost} |")
     out += ['', f'Step period T = {period:.0f} ms.', '', '![latency](latency.png)', '']
     return out
+
+
+def _split(s):
+    if not s or not s.get('n'):
+        return 'n/a'
+    return f"{_f(s['median'], 2)} / {_f(s['p99'], 2)} / {_f(s['max'], 1)}"
 
 
 def _md_start(r):
@@ -1017,6 +1057,7 @@ def main(argv=None) -> int:
     info = machine_info()
     info['date'] = datetime.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')
     info['load_start'] = _load()
+    info['code'] = code_revision()
     log(f'warming up the kernels ({numba.config.NUMBA_NUM_THREADS} threads)')
     Solver(config).warm_up()
     functions = {'1': bench_single_run, '2': bench_solve, '3': bench_numpy_batch,
