@@ -1067,8 +1067,7 @@ def main(argv=None) -> int:
               '4': 'node end to end', '5': 'cold start'}
     results = {}
     failed = False
-    # The start-up subprocesses go before the ROS item, which is the most likely to fail.
-    for item in sorted(items, key=lambda i: ('1', '2', '3', '5', '4').index(i)):
+    for item in sorted(items):
         log(f'item {item}: {titles[item]}')
         try:
             results[item] = functions[item](config, opts)
