@@ -711,6 +711,8 @@ def render_markdown(results, info, command, elapsed, opts) -> str:
            'compared variants are interleaved repetition by repetition, so ratios are measured '
            'under the same machine load. Times are wall-clock (`time.perf_counter`).', '',
            '## Command', '', '```', command, '```', '',
+           ('Run by `make bench`, which runs exactly this with the project venv\'s Python. '
+            if info.get('via_make') else '') + f"ROS: {info.get('ros')}.", '',
            f"Run {info['date']}, {elapsed:.0f} s in total"
            + (' (`--quick`: fewer repetitions)' if opts.quick else '') + '.', '',
            '## Machine and versions', '',
@@ -1058,6 +1060,9 @@ def main(argv=None) -> int:
     info['date'] = datetime.datetime.now().astimezone().strftime('%Y-%m-%d %H:%M %Z')
     info['load_start'] = _load()
     info['code'] = code_revision()
+    info['via_make'] = bool(os.environ.get('MAKELEVEL'))
+    info['ros'] = (f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID')}, discovery "
+                   f"{os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
     log(f'warming up the kernels ({numba.config.NUMBA_NUM_THREADS} threads)')
     Solver(config).warm_up()
     functions = {'1': bench_single_run, '2': bench_solve, '3': bench_numpy_batch,
