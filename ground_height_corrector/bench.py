@@ -1035,6 +1035,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Run the selected benchmarks and write the report; 0 if every item ran."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['--']:      # `ground-height-corrector bench -- --quick ...`
+        argv = argv[1:]
     opts = build_parser().parse_args(argv)
     quick = opts.quick
     opts.reps = opts.reps or (30 if quick else 100)
