@@ -645,6 +645,29 @@ def code_revision() -> str:
     return head + (f" + uncommitted changes in {', '.join(changed)}" if changed else '')
 
 
+def cpu_snapshot() -> tuple:
+    """(wall, busy CPU seconds of the machine, steal seconds, CPU seconds of this process)."""
+    wall = time.perf_counter()
+    t = os.times()
+    own = t.user + t.system + t.children_user + t.children_system
+    try:
+        with open('/proc/stat', encoding='ascii') as stream:
+            v = [int(x) for x in stream.readline().split()[1:]]
+        tick = os.sysconf('SC_CLK_TCK')
+        # user nice system idle iowait irq softirq steal (guest time is inside user/nice)
+        return wall, (v[0] + v[1] + v[2] + v[5] + v[6]) / tick, v[7] / tick, own
+    except (OSError, ValueError, IndexError):
+        return wall, math.nan, math.nan, own
+
+
+def other_load(before, after) -> dict:
+    """Average CPU cores used by other processes (and stolen by the host) in between."""
+    wall = after[0] - before[0]
+    others = (after[1] - before[1]) - (after[3] - before[3])
+    return {'wall_s': wall, 'others': max(0.0, others) / wall,
+            'steal': (after[2] - before[2]) / wall}
+
+
 def _load() -> str:
     try:
         return ' / '.join(f'{v:.2f}' for v in os.getloadavg())
@@ -726,8 +749,17 @@ def render_markdown(results, info, command, elapsed, opts) -> str:
            f"| numba / llvmlite | {info['numba']} / {info['llvmlite']} "
            f"(threading layer {info.get('threading_layer')}, "
            f"{info['numba_threads']} threads max) |",
-           f"| load average (1 / 5 / 15 min) | {info.get('load_start')} at the start, "
-           f"{info.get('load_end')} at the end |", '']
+           f"| load average (1 / 5 / 15 min) at the start | {info.get('load_start')} |", '']
+    loads = info.get('loads') or {}
+    if loads:
+        out += ['The machine is shared. CPU used by other processes while each item ran '
+                '(from /proc/stat, minus this process and its children), and CPU time the '
+                'hypervisor stole, in cores on average (of 2):', '',
+                '| item | duration [s] | other processes [cores] | steal [cores] |',
+                '|---|---|---|---|']
+        out += [f"| {item} | {_f(v['wall_s'], 0)} | {_f(v['others'])} | {_f(v['steal'])} |"
+                for item, v in sorted(loads.items())]
+        out.append('')
     rows = targets(results)
     if rows:
         out += ['## Targets', '', '| target | measured | |', '|---|---|---|']
@@ -1073,17 +1105,21 @@ def main(argv=None) -> int:
               '2': 'full solve: grids x threads x horizons', '3': 'NumPy-vectorised batch',
               '4': 'node end to end', '5': 'cold start'}
     results = {}
+    loads = {}
+    info['loads'] = loads
     failed = False
     for item in sorted(items):
         log(f'item {item}: {titles[item]}')
+        before = cpu_snapshot()
         try:
             results[item] = functions[item](config, opts)
         except Exception as exc:  # noqa: BLE001 - report the failure, keep the others
             failed = True
             results[item] = {'error': f'{type(exc).__name__}: {exc}\n{traceback.format_exc()}'}
             log(f'item {item} failed: {exc}')
+        loads[item] = other_load(before, cpu_snapshot())
+        log(f'  other processes used {loads[item]["others"]:.2f} cores meanwhile')
     info['threading_layer'] = machine_info().get('threading_layer')
-    info['load_end'] = _load()
     elapsed = time.perf_counter() - start
     plots = plot(results, opts.out)
     text = render_markdown(results, info, command, elapsed, opts)
