@@ -170,8 +170,13 @@ class GroundHeightCorrector(Node):
         self._simulation_ms = LatencyStats()     # worker solves that simulated
         self._latency_ms = LatencyStats()        # estimate arrival -> publish
         self._config: params.Config | None = None
-        self._warn = diag.RateLimitedWarner(self.get_logger().warning, self._warn_period)
-        self._error = diag.RateLimitedWarner(self.get_logger().error, self._warn_period)
+        # One logger object per warner: rclpy fixes the severity of a call site (here the
+        # warner's one log call) per logger object and raises ValueError if it changes.
+        name = self.get_logger().name
+        self._warn = diag.RateLimitedWarner(rclpy.logging.get_logger(name).warning,
+                                            self._warn_period)
+        self._error = diag.RateLimitedWarner(rclpy.logging.get_logger(name).error,
+                                             self._warn_period)
         try:
             self._start()
         except BaseException:
@@ -280,8 +285,11 @@ class GroundHeightCorrector(Node):
         if any(name.startswith('walking.') for name, _ in updates):
             self._walking_received = True
             self._counters.add('walking_updates')
-        log = self.get_logger().debug if self._applying_topic else self.get_logger().info
-        log('parameters set: ' + ', '.join(f'{name} = {value}' for name, value in updates))
+        text = 'parameters set: ' + ', '.join(f'{name} = {value}' for name, value in updates)
+        if self._applying_topic:         # two call sites: rclpy fixes the severity of each
+            self.get_logger().debug(text)
+        else:
+            self.get_logger().info(text)
 
     def _count_rejected_update(self, result: SetParametersResult) -> None:
         if not result.successful:

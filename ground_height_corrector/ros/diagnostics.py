@@ -41,7 +41,10 @@ class RateLimitedWarner:
     """At most one log line per key per period; the suppressed repeats are counted.
 
     ``period`` is a callable so that a run-time change of ``node.warn_rate_limit``
-    takes effect at once.
+    takes effect at once. Give each warner the method of its own rclpy logger object
+    (``rclpy.logging.get_logger(name)``): rclpy remembers the severity of every call
+    site per logger object, and this class logs from one call site, so two warners of
+    different severity on one logger object make the second raise ValueError.
     """
 
     def __init__(self, log: Callable[[str], None], period: Callable[[], float],
