@@ -55,7 +55,10 @@ from ground_height_corrector.solver import LatencyStats, Solver, WALKING_FIELDS
 NODE_NAME = params.NODE_NAME
 FAULTS_ENV = 'GROUND_HEIGHT_CORRECTOR_TEST_FAULTS'
 OUTPUT_QOS_DEPTH = 10
-JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker at shutdown
+JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all calls together
+# [s] main's wait for a worker still inside a kernel after SIGINT/SIGTERM: a kernel cannot be
+# interrupted, and its result would not be published any more; the process exits in < 2 s.
+SHUTDOWN_JOIN_TIMEOUT = 0.5
 
 
 class StartupError(Exception):
@@ -157,6 +160,7 @@ class GroundHeightCorrector(Node):
         self._solver: Solver | None = None
         self._warm_up_s = math.nan
         self._deadline_timer = None
+        self._close_end: float | None = None
         self._counters = diag.Counters(
             ['estimates', 'published', 'deadline_misses', 'fallbacks', 'superseded',
              'late_results', 'worker_faults', 'worker_restarts', 'default_walking',
@@ -517,6 +521,8 @@ class GroundHeightCorrector(Node):
             except Exception as exc:  # noqa: BLE001 - fault path: fallback and restart
                 self._worker_fault(request, exc)
                 return
+            if solution is None:         # stopped during the test hook's delay
+                return
             try:
                 self._deliver(request, solution)
             except Exception as exc:  # noqa: BLE001 - keep serving
@@ -525,8 +531,8 @@ class GroundHeightCorrector(Node):
     def _solve(self, request: Request):
         self._full_solves += 1
         faults = self._faults
-        if faults.solve_delay > 0.0:
-            self._stop.wait(faults.solve_delay)
+        if faults.solve_delay > 0.0 and self._stop.wait(faults.solve_delay):
+            return None
         if faults.fault_every > 0 and self._full_solves % faults.fault_every == 0:
             raise InjectedFault(f'injected fault in full solve #{self._full_solves}')
         return self._solver.solve(request.mu, request.sigma, request.walking)
@@ -647,13 +653,21 @@ class GroundHeightCorrector(Node):
 
     # -- shutdown -------------------------------------------------------------------------
     def close(self, timeout: float = JOIN_TIMEOUT) -> bool:
-        """Stop and join the worker (also a restarted one); True if it ended in time."""
+        """Stop and join the worker (also a restarted one); True if it ended in time.
+
+        A kernel that is running cannot be interrupted: the wait is bounded, and a
+        repeated call (``destroy_node`` after ``close``) does not wait again beyond the
+        end of the first one, so shutdown during a long solve stays within its budget.
+        """
         self._stop.set()
         with self._wake:
             self._wake.notify_all()
         if not self._ready.is_set():
             timeout = min(timeout, 0.2)     # a compiling warm-up cannot be interrupted
         end = time.monotonic() + timeout
+        if self._close_end is None:
+            self._close_end = end
+        end = min(end, self._close_end)
         while True:
             worker = self._worker
             if worker is None or worker is threading.current_thread():
@@ -687,8 +701,16 @@ def _one_line(message) -> str:
     return ' '.join(str(message).split())
 
 
-def main(argv=None) -> int:
-    """Run the node until SIGINT/SIGTERM; 0 on a clean shutdown, 1 on a start-up error."""
+def main(argv=None, *, hard_exit: bool = True) -> int:
+    """Run the node until SIGINT/SIGTERM; 0 on a clean shutdown, 1 on a start-up error.
+
+    A signal during a long solve: the worker is waited for at most
+    ``SHUTDOWN_JOIN_TIMEOUT``; if it is still inside a kernel then (which cannot be
+    interrupted, and whose result would not be published any more), the process ends
+    with ``os._exit`` after the ROS shutdown instead of running interpreter
+    finalisation next to a kernel that keeps both cores busy (``hard_exit=False``
+    returns instead, for callers that keep the process).
+    """
     args = list(sys.argv if argv is None else argv)
     logger = rclpy.logging.get_logger(NODE_NAME)
     try:
@@ -702,6 +724,7 @@ def main(argv=None) -> int:
         return 1
     node = None
     code = 0
+    stuck = False
     try:
         node = GroundHeightCorrector()
         executor = SingleThreadedExecutor()
@@ -721,9 +744,15 @@ def main(argv=None) -> int:
             code = 1
     finally:
         if node is not None:
-            node.close()
+            stuck = not node.close(SHUTDOWN_JOIN_TIMEOUT)
             node.destroy_node()
         rclpy.try_shutdown()
+    if stuck and hard_exit:
+        logger.info('solver worker still inside a kernel at shutdown: exiting without '
+                    'waiting for it')
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     return code
 
 
