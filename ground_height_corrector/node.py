@@ -49,6 +49,7 @@ from std_msgs.msg import Float64MultiArray
 from ground_height_corrector.model import params
 from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
+from ground_height_corrector.ros import jit_cache
 from ground_height_corrector.ros import parameters as rosparams
 from ground_height_corrector.solver import LatencyStats, Solver, WALKING_FIELDS
 
@@ -161,6 +162,7 @@ class GroundHeightCorrector(Node):
         self._warm_up_s = math.nan
         self._deadline_timer = None
         self._close_end: float | None = None
+        self._jit_failures_start = len(jit_cache.FAILURES)
         self._counters = diag.Counters(
             ['estimates', 'published', 'deadline_misses', 'fallbacks', 'superseded',
              'late_results', 'worker_faults', 'worker_restarts', 'default_walking',
@@ -205,6 +207,7 @@ class GroundHeightCorrector(Node):
             raise StartupError(f'invalid topic name: {str(exc).split(", at ")[0]}') from None
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._solver = Solver(self._config)
+        self._guard_jit_cache()
         self._start_worker(warm_up=True)
         while not self._ready.wait(0.05):
             if not self.context.ok():
@@ -212,6 +215,9 @@ class GroundHeightCorrector(Node):
         if self._startup_error is not None:
             raise StartupError(f'warm-up failed: {type(self._startup_error).__name__}: '
                                f'{self._startup_error}')
+        failures = jit_cache.FAILURES.since(self._jit_failures_start)
+        if failures:
+            self.get_logger().warning(jit_cache.describe(failures))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._deadline_timer = self.create_timer(1.0, self._on_deadline, clock=steady,
                                                  autostart=False)
@@ -228,6 +234,14 @@ class GroundHeightCorrector(Node):
             f' -> {self.resolve_topic_name(node.output_topic)}, walking parameters on '
             f'{self.resolve_topic_name(node.walking_topic)}, deadline '
             f'{1e3 * self._deadline_s(self._config):.0f} ms')
+
+    def _guard_jit_cache(self) -> None:
+        """Say where numba caches the kernels if not where asked; survive a broken cache."""
+        dispatchers = jit_cache.package_dispatchers()
+        jit_cache.guard(dispatchers)
+        self._jit_failures_start = len(jit_cache.FAILURES)
+        for problem in jit_cache.location_problems(dispatchers):
+            self.get_logger().warning(problem)
 
     def _declare_parameters(self) -> params.Config:
         try:
@@ -625,6 +639,7 @@ class GroundHeightCorrector(Node):
             'last_fault': self._last_fault or 'none',
             'callback_errors': counts['callback_errors'],
             'non_finite_results': counts['non_finite_results'],
+            'numba_cache_failures': len(jit_cache.FAILURES) - self._jit_failures_start,
         })
         return values
 
