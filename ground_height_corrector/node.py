@@ -22,10 +22,13 @@ before the deadline (arrival + ``walking.step_duration`` ×
 ``node.deadline_fraction``), otherwise the solver's fallback (cached curve, else
 μ + last offset, else μ), published by a steady-clock timer of the executor at
 the deadline; the late full result is then discarded, its curve stays cached.
+Walking parameters the model cannot walk at all (no flat-ground periodic gait, or
+every simulated run falls) are answered with μ and a warning, not as a fault.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import os
@@ -36,6 +39,7 @@ import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -51,7 +55,8 @@ from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import jit_cache
 from ground_height_corrector.ros import parameters as rosparams
-from ground_height_corrector.solver import LatencyStats, Solver, WALKING_FIELDS
+from ground_height_corrector.solver import (
+    LatencyStats, Solution, Solver, WALKING_FIELDS, walking_key)
 
 NODE_NAME = params.NODE_NAME
 FAULTS_ENV = 'GROUND_HEIGHT_CORRECTOR_TEST_FAULTS'
@@ -60,6 +65,9 @@ JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all ca
 # [s] main's wait for a worker still inside a kernel after SIGINT/SIGTERM: a kernel cannot be
 # interrupted, and its result would not be published any more; the process exits in < 2 s.
 SHUTDOWN_JOIN_TIMEOUT = 0.5
+# What building a Scenario (the pattern and the flat-ground periodic gait) raises when the
+# model cannot walk the walking parameters at all; see GroundHeightCorrector._gait_falls.
+GAIT_ERRORS = (RuntimeError, ArithmeticError, np.linalg.LinAlgError)
 
 
 class StartupError(Exception):
@@ -162,12 +170,13 @@ class GroundHeightCorrector(Node):
         self._warm_up_s = math.nan
         self._deadline_timer = None
         self._close_end: float | None = None
+        self._falling: collections.OrderedDict[tuple, str] = collections.OrderedDict()
         self._jit_failures_start = len(jit_cache.FAILURES)
         self._counters = diag.Counters(
             ['estimates', 'published', 'deadline_misses', 'fallbacks', 'superseded',
              'late_results', 'worker_faults', 'worker_restarts', 'default_walking',
              'walking_messages', 'walking_updates', 'callback_errors', 'non_finite_results',
-             'simulations']
+             'simulations', 'gait_falls']
             + [f'rejected.{r}' for r in inputs.REJECT_REASONS + inputs.WALKING_REASONS
                + ('parameter_update',)]
             + [f'passthrough.{r}' for r in inputs.PASSTHROUGH_REASONS])
@@ -401,12 +410,20 @@ class GroundHeightCorrector(Node):
             with self._lock:
                 self._publish_locked(request, request.mu, 0.0, 'passthrough', None)
             return
+        with self._lock:
+            falls = self._falling.get(walking_key(walking))
+            if falls is not None:        # known: the model cannot walk these parameters
+                self._publish_gait_falls_locked(request, falls, 0.0)
+                return
         try:
             cached = self._solver.solve_cached(request.mu, request.sigma, walking)
         except Exception as exc:  # noqa: BLE001 - let the worker (and its fault path) answer
             self._callback_error('cached answer', exc)
             cached = None
         with self._lock:
+            if cached is not None and self._all_falls(cached):
+                self._publish_all_falls_locked(request, cached)
+                return
             if cached is not None:
                 self._publish_locked(request, cached.z_exp, cached.offset, cached.source,
                                      cached.compute_ms)
@@ -458,11 +475,39 @@ class GroundHeightCorrector(Node):
         self._latency_ms.add(1e3 * (time.monotonic() - request.arrival))
         self._last_answer = (float(z_exp), float(offset), source)
 
+    def _all_falls(self, solution) -> bool:
+        """Tell whether every simulated run of the answer's K curve fell."""
+        curve = getattr(solution, 'curve', None)
+        return curve is not None and bool(
+            np.all(curve.k >= self._config.indicator.fall_penalty))
+
+    def _walking_text(self, walking) -> str:
+        return ', '.join(f'{f} {getattr(walking, f)}' for f in WALKING_FIELDS)
+
+    def _publish_gait_falls_locked(self, request: Request, reason: str,
+                                   compute_ms: float | None) -> None:
+        """Answer μ: the flat-ground gait itself falls for these walking parameters."""
+        self._counters.add('gait_falls')
+        self._publish_locked(request, request.mu, 0.0, 'gait_falls', compute_ms)
+        self._warn('gait_falls', f'the model falls on flat ground with the walking parameters '
+                   f'({self._walking_text(request.walking)}): {reason}; publishing μ '
+                   'unchanged')
+
+    def _publish_all_falls_locked(self, request: Request, solution) -> None:
+        """Answer μ: every simulated run falls, K is the fall penalty everywhere."""
+        self._counters.add('gait_falls')
+        self._publish_locked(request, request.mu, 0.0, 'all_falls', solution.compute_ms)
+        self._warn('all_falls', 'every simulated run falls with the walking parameters '
+                   f'({self._walking_text(request.walking)}; K is the fall penalty on the '
+                   'whole grid): publishing μ unchanged')
+
     def _publish_fallback_locked(self, request: Request, why: str) -> None:
         try:
             solution = self._solver.fallback(request.mu, request.sigma, request.walking)
             z_exp, offset, source = solution.z_exp, solution.offset, solution.source
             compute_ms = solution.compute_ms
+            if self._all_falls(solution):
+                z_exp, offset, source = request.mu, 0.0, 'mu'
         except Exception as exc:  # noqa: BLE001 - the last resort is μ itself
             self._callback_error('fallback', exc)
             z_exp, offset, source, compute_ms = request.mu, 0.0, 'mu', None
@@ -549,7 +594,34 @@ class GroundHeightCorrector(Node):
             return None
         if faults.fault_every > 0 and self._full_solves % faults.fault_every == 0:
             raise InjectedFault(f'injected fault in full solve #{self._full_solves}')
+        start = time.perf_counter()
+        reason = self._gait_falls(request.walking)
+        if reason is not None:
+            return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
+                            1e3 * (time.perf_counter() - start))
         return self._solver.solve(request.mu, request.sigma, request.walking)
+
+    def _gait_falls(self, walking) -> str | None:
+        """Why the model cannot walk ``walking`` at all, or None (worker thread).
+
+        Building the Scenario finds the flat-ground periodic gait; if there is none, every
+        run falls and no K curve exists. That is a property of the parameters, not a
+        fault of the worker: remembered (as many as the K-curve cache holds) and answered
+        with μ at once from then on.
+        """
+        key = walking_key(walking)
+        if key in self._falling:
+            return self._falling[key]
+        try:
+            self._solver.scenario(walking)        # cached: the solve below reuses it
+        except GAIT_ERRORS as exc:
+            reason = f'{type(exc).__name__}: {exc}'
+            with self._lock:
+                self._falling[key] = reason
+                while len(self._falling) > self._config.node.cache_size:
+                    self._falling.popitem(last=False)
+            return reason
+        return None
 
     def _deliver(self, request: Request, solution) -> None:
         if solution.simulated:
@@ -561,7 +633,13 @@ class GroundHeightCorrector(Node):
             if self._stop.is_set():
                 return
             if request.state == 'pending':
-                if time.monotonic() <= request.deadline:
+                if time.monotonic() <= request.deadline and solution.source == 'gait_falls':
+                    self._publish_gait_falls_locked(
+                        request, self._falling.get(walking_key(request.walking), 'falls'),
+                        solution.compute_ms)
+                elif time.monotonic() <= request.deadline and self._all_falls(solution):
+                    self._publish_all_falls_locked(request, solution)
+                elif time.monotonic() <= request.deadline:
                     self._publish_locked(request, solution.z_exp, solution.offset,
                                          solution.source, solution.compute_ms)
                 else:            # the deadline timer is late: answer now, as a miss
@@ -639,6 +717,7 @@ class GroundHeightCorrector(Node):
             'last_fault': self._last_fault or 'none',
             'callback_errors': counts['callback_errors'],
             'non_finite_results': counts['non_finite_results'],
+            'gait_falls': counts['gait_falls'],
             'numba_cache_failures': len(jit_cache.FAILURES) - self._jit_failures_start,
         })
         return values
@@ -654,7 +733,7 @@ class GroundHeightCorrector(Node):
                 faults=delta['worker_faults'] + delta['callback_errors'],
                 deadline_misses=delta['deadline_misses'],
                 rejected=sum(v for k, v in delta.items() if k.startswith('rejected.')),
-                fallbacks=delta['fallbacks'])
+                fallbacks=delta['fallbacks'], gait_falls=delta['gait_falls'])
             self._diagnostics.publish(diag.status_array(
                 self.get_clock().now().to_msg(), level, message, self.diagnostic_values(),
                 hardware_id=self.get_fully_qualified_name()))

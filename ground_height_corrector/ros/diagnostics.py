@@ -95,11 +95,12 @@ def status_array(stamp, level: str, message: str, values: Mapping[str, object],
 
 
 def level_of(*, worker_ok: bool, faults: int, deadline_misses: int, rejected: int,
-             fallbacks: int) -> tuple[str, str]:
+             fallbacks: int, gait_falls: int = 0) -> tuple[str, str]:
     """Level and message from what changed since the previous report.
 
     ERROR: the worker faulted or is not running. WARN: a deadline was missed, a
-    fallback published, or an input rejected. OK otherwise.
+    fallback published, an input rejected, or μ published because the model falls
+    with the walking parameters. OK otherwise.
     """
     if not worker_ok:
         return 'ERROR', 'solver worker not running'
@@ -112,6 +113,9 @@ def level_of(*, worker_ok: bool, faults: int, deadline_misses: int, rejected: in
         problems.append(f'{fallbacks} fallback(s)')
     if rejected:
         problems.append(f'{rejected} rejected input(s)')
+    if gait_falls:
+        problems.append(f'{gait_falls} answer(s) μ: the model falls with the walking '
+                        'parameters')
     if problems:
         return 'WARN', ', '.join(problems) + ' since the last report'
     return 'OK', 'ok'
