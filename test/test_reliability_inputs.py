@@ -1,0 +1,506 @@
+"""Hostile input, property-based: every field of both input messages, against one node.
+
+Hypothesis draws short sequences of surface estimates (PoseWithCovarianceStamped:
+stamp, frame id, position, orientation, all 36 covariance entries) and walking
+parameters (Float64MultiArray: dims with labels, sizes and strides, data_offset,
+data) with NaN, ±inf, huge, negative and subnormal values, empty, very long and
+unicode frame ids, random or going-back stamps, wrong sizes and labels. They go
+over DDS to one shared in-process node (the harness of ``test_node_inprocess``),
+one message at a time. Invariants after every message:
+
+- the outcome is the one an independent reading of the input contract predicts
+  (``expected_estimate`` / ``expected_walking``): the ``rejected.<reason>`` or
+  ``passthrough.<reason>`` counter of that reason goes up by one and no other;
+  an accepted estimate is answered once;
+- nothing non-finite is ever published, and a correction stays within the
+  support of the distribution (|z − μ| ≤ n σ);
+- every estimate is accounted for (answered, superseded or rejected), the sum of
+  the ``rejected.*`` counters is ``rejected_total``, no callback error, no
+  non-finite result, the worker alive; at the end the node still answers a
+  valid estimate.
+
+``make test`` runs a derandomised profile sized for about half a minute; the
+stress profile (``make stress``) runs more examples with a random seed.
+"""
+
+import os
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
+os.environ.setdefault('ROS_DOMAIN_ID', '58')
+
+import collections  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+
+from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+import pytest  # noqa: E402
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+
+from ground_height_corrector.model import params  # noqa: E402
+from ground_height_corrector.ros import inputs  # noqa: E402
+from ground_height_corrector.ros import parameters as rosparams  # noqa: E402
+from ground_height_corrector.solver import WALKING_FIELDS  # noqa: E402
+from ros_helpers import FIGURES, register_figures  # noqa: E402
+from test_node_inprocess import MU, assert_finite, estimate, graph, walking  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+INT32 = (-2 ** 31, 2 ** 31 - 1)
+UINT32_MAX = 2 ** 32 - 1
+WAIT = 3.0                  # [s] for one message to be handled (a few ms when idle)
+ANSWER_WAIT = 15.0          # [s] for an answer: a full solve on a loaded machine, or the deadline
+
+# -- strategies ------------------------------------------------------------------------------
+SPECIAL = [0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308,
+           1.7976931348623157e308, 5e-324, -5e-324, 2.2250738585072014e-308, 1e-300, -1.0, 1e30]
+# σ² the node accepts but the solver cannot answer yet (K grid clipped to ±max_half_width,
+# the optimiser needs ±2 n σ): test_large_sigma_is_corrected, xfail. Kept out of the draws.
+_CONFIG = params.load_config()
+BUG_BAND = ((_CONFIG.solver.max_half_width / (2 * _CONFIG.solver.n_sigma)) ** 2,
+            _CONFIG.node.max_variance)
+hostile_float = st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True))
+plausible = st.floats(-2.0, 2.0, allow_nan=False)
+coordinate = st.one_of(plausible, plausible, plausible, hostile_float)
+variance = st.one_of(
+    st.floats(1e-8, BUG_BAND[0]), st.floats(1e-8, BUG_BAND[0]),          # solvable
+    st.floats(1e-12, 1e-8),                                 # tiny σ, includes < min_sigma²
+    st.floats(0.01, 1e6), st.floats(-1e6, 0.0), hostile_float)
+frame_id = st.one_of(
+    st.just('map'), st.just('map'), st.just(''),
+    st.text(min_size=1, max_size=40),                       # unicode, control characters
+    st.integers(1000, 100_000).map(lambda n: 'f' * n))      # very long
+next_stamp_delta = st.tuples(st.integers(0, 3), st.integers(0, 999_999_999))
+absolute_stamp = st.tuples(st.integers(*INT32), st.integers(0, UINT32_MAX))
+
+
+def _nominal_covariance():
+    cov = [0.0] * 36
+    for i, value in ((0, 4e-4), (7, 4e-4), (21, 1e-3), (28, 1e-3), (35, 1e-3)):
+        cov[i] = value
+    return cov
+
+
+@st.composite
+def covariances(draw):
+    """36 entries: nominal, with a few replaced (covariance[14] is σ² on its own)."""
+    kind = draw(st.sampled_from(['nominal', 'nominal', 'patched', 'random', 'zeros',
+                                 'unknown']))
+    if kind == 'random':
+        cov = draw(st.lists(hostile_float, min_size=36, max_size=36))
+    elif kind == 'zeros':
+        cov = [0.0] * 36
+    else:
+        cov = _nominal_covariance()
+        if kind == 'patched':
+            for index, value in draw(st.lists(st.tuples(st.integers(0, 35), hostile_float),
+                                              min_size=1, max_size=4)):
+                cov[index] = value
+        if kind == 'unknown':
+            cov[0] = -1.0
+    if kind != 'zeros' and draw(st.booleans()):
+        cov[14] = draw(variance)
+    return cov
+
+
+FIELDS = ('stamp', 'frame_id', 'x', 'y', 'z', 'orientation', 'covariance', 'variance')
+
+
+@st.composite
+def estimates(draw, last_stamp):
+    """Draw a PoseWithCovarianceStamped: valid, hostile in one field, or in any field.
+
+    Stamps mostly move on from the last accepted one (equal is allowed), sometimes
+    jump anywhere in the int32/uint32 range (backwards, or far ahead).
+    """
+    mode = draw(st.sampled_from(['valid', 'one_field', 'one_field', 'any']))
+    hostile = set(FIELDS) if mode == 'any' else (
+        {draw(st.sampled_from(FIELDS))} if mode == 'one_field' else set())
+
+    def pick(field, nice, bad):
+        return draw(bad if field in hostile else nice)
+
+    if 'stamp' in hostile and draw(st.booleans()):
+        sec, nanosec = draw(absolute_stamp)
+    else:
+        d_sec, nanosec = draw(next_stamp_delta)
+        sec = min(INT32[1], last_stamp[0] + d_sec)
+        if sec == last_stamp[0]:
+            nanosec = min(UINT32_MAX, max(nanosec, last_stamp[1]))
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.header.frame_id = pick('frame_id', st.sampled_from(['map', 'odom', 'base_footprint']),
+                               frame_id)
+    pose = msg.pose.pose
+    pose.position.x = pick('x', plausible, coordinate)
+    pose.position.y = pick('y', plausible, coordinate)
+    pose.position.z = pick('z', st.floats(-1.0, 1.0), st.one_of(st.floats(-1.0, 1.0),
+                                                                hostile_float))
+    quaternion = pick('orientation', st.just((0.0, 0.0, 0.0, 1.0)),
+                      st.tuples(coordinate, coordinate, coordinate, coordinate))
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = quaternion
+    cov = draw(covariances()) if 'covariance' in hostile else _nominal_covariance()
+    if 'variance' in hostile:
+        cov[14] = draw(variance)
+    elif 'covariance' not in hostile:
+        cov[14] = draw(st.floats(1e-8, BUG_BAND[0]))
+    if BUG_BAND[0] < cov[14] <= BUG_BAND[1]:
+        cov[14] = BUG_BAND[0]
+    msg.pose.covariance = [float(v) for v in cov]
+    return msg
+
+
+LABELS = st.one_of(st.sampled_from(WALKING_FIELDS), st.sampled_from(WALKING_FIELDS),
+                   st.just(''), st.text(max_size=20))
+SIZES = st.one_of(st.just(1), st.just(1), st.just(0), st.integers(0, UINT32_MAX))
+VALID_RANGES = {'step_length': (0.2, 0.5), 'step_duration': (0.5, 1.2),
+                'swing_height': (0.01, 0.08), 'double_support_ratio': (0.1, 0.3)}
+walking_value = st.one_of(st.floats(0.0, 1.5), hostile_float, st.floats(-10.0, 10.0))
+
+
+@st.composite
+def walking_messages(draw):
+    """Draw a Float64MultiArray of walking parameters: well-formed or broken anywhere."""
+    msg = Float64MultiArray()
+    form = draw(st.integers(0, 3))
+    if form < 2:                                # well-formed: plausible or hostile values
+        names = ['step_length', 'step_duration', 'swing_height']
+        if draw(st.booleans()):
+            names.append('double_support_ratio')
+        names = draw(st.permutations(names))
+        if form == 0:
+            values = [round(draw(st.floats(*VALID_RANGES[n])), 3) for n in names]
+        else:
+            values = [draw(st.one_of(st.floats(*VALID_RANGES[n]), walking_value))
+                      for n in names]
+        return walking(labels=names, data=values)
+    n_dims = draw(st.one_of(st.integers(0, 6), st.integers(0, 6), st.integers(7, 300)))
+    msg.layout.dim = [MultiArrayDimension(label=draw(LABELS), size=draw(SIZES),
+                                          stride=draw(SIZES)) for _ in range(n_dims)]
+    n_data = draw(st.one_of(st.just(n_dims), st.just(n_dims), st.integers(0, 300)))
+    msg.data = [float(draw(walking_value)) for _ in range(n_data)]
+    msg.layout.data_offset = draw(st.one_of(st.just(0), st.just(0), st.just(0),
+                                            st.integers(0, UINT32_MAX)))
+    return msg
+
+
+# -- oracle: the input contract, read independently of ros/inputs.py -------------------------
+def expected_estimate(msg, *, last_stamp_ns, max_variance, min_sigma, unknown='reject'):
+    """Predict ('reject' | 'passthrough' | 'solve', reason or None, σ) for an estimate.
+
+    The order of the checks is part of the contract (``inputs.check_estimate``): the
+    first problem found is the one counted.
+    """
+    stamp = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+    pose = msg.pose.pose
+    cov = list(msg.pose.covariance)
+    finite = math.isfinite
+    if msg.header.frame_id == '':
+        return 'reject', 'empty_frame_id', None
+    if last_stamp_ns is not None and stamp < last_stamp_ns:
+        return 'reject', 'stamp_backwards', None
+    if not finite(pose.position.z):
+        return 'reject', 'non_finite_height', None
+    if not all(map(finite, (pose.position.x, pose.position.y, pose.orientation.x,
+                            pose.orientation.y, pose.orientation.z, pose.orientation.w))):
+        return 'reject', 'non_finite_pose', None
+    if not finite(cov[14]):
+        return 'reject', 'non_finite_variance', None
+    if not all(map(finite, cov)):
+        return 'reject', 'non_finite_covariance', None
+    if cov[0] == -1.0:
+        if unknown == 'passthrough':
+            return 'passthrough', 'unknown_covariance', 0.0
+        return 'reject', 'unknown_covariance', None
+    if all(v == 0.0 for v in cov):
+        return 'passthrough', 'covariance_all_zero', 0.0
+    if cov[14] < 0.0:
+        return 'reject', 'negative_variance', None
+    if cov[14] > max_variance:
+        return 'reject', 'variance_too_large', None
+    if cov[14] == 0.0:
+        return 'passthrough', 'zero_variance', 0.0
+    sigma = math.sqrt(cov[14])
+    return 'solve', None, sigma          # σ < min_sigma: answered with μ (|z − μ| = 0)
+
+
+def expected_walking(msg, config):
+    """Predict ('reject', reason) | ('apply', updates) | ('unchanged', None)."""
+    dims, data = list(msg.layout.dim), list(msg.data)
+    if len(dims) != len(data) or msg.layout.data_offset != 0 or any(d.size > 1 for d in dims):
+        return 'reject', 'walking_wrong_size'
+    labels = [d.label for d in dims]
+    if any(label not in WALKING_FIELDS for label in labels):
+        return 'reject', 'walking_unknown_label'
+    if len(set(labels)) != len(labels):
+        return 'reject', 'walking_duplicate_label'
+    if any(name not in labels for name in ('step_length', 'step_duration', 'swing_height')):
+        return 'reject', 'walking_missing_label'
+    current = {f: getattr(config.walking, f) for f in WALKING_FIELDS}
+    updates = [(f'walking.{name}', value) for name, value in zip(labels, data)
+               if not value == current[name]]
+    if not updates:
+        return 'unchanged', None
+    try:
+        rosparams.validate_update(config, updates)   # the one validation, schema + consistency
+    except params.ConfigError:
+        return 'reject', 'walking_out_of_range'
+    return 'apply', updates
+
+
+# -- the shared node -------------------------------------------------------------------------
+REASON_KEYS = ([f'rejected.{r}' for r in inputs.REJECT_REASONS + inputs.WALKING_REASONS
+                + ('parameter_update',)]
+               + [f'passthrough.{r}' for r in inputs.PASSTHROUGH_REASONS])
+ESTIMATE_REJECTS = [f'rejected.{r}' for r in inputs.REJECT_REASONS]
+
+
+class Session:
+    """One node for every example; tracks what the node must have seen so far."""
+
+    def __init__(self, g):
+        self.g = g
+        self.last_stamp = (10, 0)
+        self.last_stamp_ns = None
+        self.tally = collections.Counter()
+        self.examples = 0
+        self.messages = 0
+        self.resends = 0
+        self.max_frame = 0
+        self.profile = ''
+        self.t0 = None
+        self.start = self.counts()
+
+    def counts(self):
+        return self.g.node._counters.snapshot()
+
+    def next_stamp(self):
+        """Return a stamp the node accepts (not before the last accepted one); note it."""
+        sec, nanosec = self.last_stamp
+        stamp = (sec + 1, 0) if sec < INT32[1] else (sec, min(UINT32_MAX, nanosec + 1))
+        self.last_stamp = stamp
+        self.last_stamp_ns = stamp[0] * 10 ** 9 + stamp[1]
+        return stamp
+
+    def answer(self, timeout=ANSWER_WAIT, **kwargs):
+        """Send a valid estimate (next stamp, unique x); return its correction."""
+        self.marker = getattr(self, 'marker', 0) + 1
+        x = 1e4 + self.marker                     # the stamp alone may repeat (at int32 max)
+        msg = estimate(stamp=self.next_stamp(), x=x, **kwargs)
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        probe = self.g.probe
+
+        def found():
+            return next((m for _, m in probe.outputs if m.pose.pose.position.x == x
+                         and (m.header.stamp.sec, m.header.stamp.nanosec) == stamp), None)
+        self.g.send(msg)
+        return probe.wait_for(found, timeout)
+
+    def wait_counts(self, predicate, timeout):
+        end = time.monotonic() + timeout
+        while True:
+            counts = self.counts()
+            if predicate(counts):
+                return counts
+            if time.monotonic() > end:
+                return None
+            time.sleep(0.001)
+
+    def publish_handled(self, publish, key, before):
+        """Publish, wait until the node has handled it (its ``key`` counter moved)."""
+        for attempt in range(3):           # best effort: a rare lost sample is sent again
+            publish()
+            counts = self.wait_counts(lambda c: c.get(key, 0) > before[key], WAIT)
+            if counts is not None:
+                return counts
+            self.resends += 1
+        raise AssertionError(f'{key} did not move: the node did not handle the message')
+
+    def send_estimate(self, msg):
+        g = self.g
+        config = g.node._config
+        before = self.counts()
+        outcome, reason, sigma = expected_estimate(
+            msg, last_stamp_ns=self.last_stamp_ns, max_variance=config.node.max_variance,
+            min_sigma=config.solver.min_sigma, unknown=config.node.unknown_covariance)
+        n_out = len(g.probe.outputs)
+        self.publish_handled(lambda: g.probe.estimates.publish(msg), 'estimates', before)
+        self.messages += 1
+        self.max_frame = max(self.max_frame, len(msg.header.frame_id))
+        if outcome == 'reject':
+            key = f'rejected.{reason}'
+            after = self.wait_counts(lambda c: c.get(key, 0) > before.get(key, 0), WAIT)
+            assert after is not None, (f'expected {key}', self.delta(before, self.counts()),
+                                       msg)
+        else:
+            after = self.wait_counts(lambda c: c['published'] > before['published'],
+                                     ANSWER_WAIT)
+            assert after is not None, (f'expected an answer ({outcome}, {reason})',
+                                       self.delta(before, self.counts()), msg)
+            stamp = msg.header.stamp
+            self.last_stamp = (stamp.sec, stamp.nanosec)
+            self.last_stamp_ns = stamp.sec * 10 ** 9 + stamp.nanosec
+            out = g.probe.wait_for(lambda: len(g.probe.outputs) > n_out and
+                                   g.probe.outputs[-1][1], WAIT)
+            assert_finite(out)
+            z, mu = out.pose.pose.position.z, msg.pose.pose.position.z
+            if outcome == 'passthrough':
+                assert z == mu, (z, mu)
+            else:
+                n_sigma = config.solver.n_sigma
+                assert abs(z - mu) <= n_sigma * sigma + 1e-9, (z, mu, sigma)
+            key = f'passthrough.{reason}' if outcome == 'passthrough' else None
+        delta = self.delta(before, after)
+        expected = {key: 1} if key else {}
+        assert delta == expected, (outcome, reason, delta, msg)
+        self.tally[key or 'solved'] += 1
+        self.check_invariants()
+
+    def send_walking(self, msg):
+        g = self.g
+        before = self.counts()
+        outcome, detail = expected_walking(msg, g.node._config)
+        after = self.publish_handled(lambda: g.probe.walking.publish(msg), 'walking_messages',
+                                     before)
+        self.messages += 1
+        delta = self.delta(before, after)
+        if outcome == 'reject':
+            assert delta == {f'rejected.{detail}': 1}, (detail, delta, msg)
+            self.tally[f'rejected.{detail}'] += 1
+        else:
+            assert delta == {}, (outcome, delta, msg)
+            assert after['walking_updates'] == before['walking_updates'] + (
+                outcome == 'apply'), (outcome, msg)
+            if outcome == 'apply':
+                walking_now = g.node._config.walking
+                for name, value in detail:
+                    assert getattr(walking_now, name.split('.', 1)[1]) == value
+            self.tally[f'walking_{outcome}'] += 1
+        self.check_invariants()
+
+    @staticmethod
+    def delta(before, after):
+        return {k: after.get(k, 0) - before.get(k, 0) for k in REASON_KEYS
+                if after.get(k, 0) != before.get(k, 0)}
+
+    def check_invariants(self):
+        d = self.g.diag()
+        assert d['rejected_total'] == sum(v for k, v in d.items() if k.startswith('rejected.'))
+        assert d['callback_errors'] == 0 and d['non_finite_results'] == 0, d
+        assert d['worker_alive'] and d['worker_faults'] == 0, d
+        counts = self.counts()
+        rejected = sum(counts[k] for k in ESTIMATE_REJECTS)     # every answer was awaited
+        assert counts['estimates'] == counts['published'] + counts['superseded'] + rejected
+
+
+@pytest.fixture(scope='module')
+def session(request):
+    register_figures(request.config)
+    with graph(overrides={'node.warn_rate_limit': 5.0}) as g:
+        s = Session(g)
+        yield s
+        # The node still answers a valid estimate, with the default walking parameters.
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03,
+                      double_support_ratio=0.2)
+        out = s.answer()
+        assert out.pose.pose.position.z > MU
+        for _, msg in g.probe.outputs:
+            assert_finite(msg)
+        if not s.examples:
+            return
+        end = s.counts()
+        rejected = {k.split('.', 1)[1]: end[k] - s.start.get(k, 0) for k in REASON_KEYS
+                    if end[k] - s.start.get(k, 0)}
+        FIGURES.record(
+            f'hostile input (hypothesis, {s.profile})', True,
+            examples=s.examples, messages=s.messages,
+            estimates=end['estimates'] - s.start['estimates'],
+            walking_messages=end['walking_messages'] - s.start['walking_messages'],
+            answered=end['published'] - s.start['published'],
+            rejected_and_passthrough_by_reason='; '.join(
+                f'{k} {v}' for k, v in sorted(rejected.items())),
+            walking='; '.join(f'{k} {v}' for k, v in sorted(s.tally.items())
+                              if k.startswith('walking_')),
+            non_finite_published=0, longest_frame_id=s.max_frame, resent=s.resends,
+            seconds=round(time.monotonic() - s.t0, 1))
+
+
+def _run(session, data, profile):
+    session.examples += 1
+    session.profile = profile
+    if session.t0 is None:
+        session.t0 = time.monotonic()
+    for _ in range(data.draw(st.integers(1, 4), label='messages')):
+        if data.draw(st.integers(0, 3), label='kind') == 0:
+            session.send_walking(data.draw(walking_messages(), label='walking'))
+        else:
+            session.send_estimate(data.draw(estimates(session.last_stamp), label='estimate'))
+
+
+COMMON = dict(deadline=None, database=None, print_blob=True,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                     HealthCheck.large_base_example])
+
+
+@settings(max_examples=1500, derandomize=True, **COMMON)
+@given(data=st.data())
+def test_hostile_inputs(session, data):
+    _run(session, data, 'make test: 1500 examples, derandomised')
+
+
+@pytest.mark.stress
+@settings(max_examples=10000, **COMMON)
+@given(data=st.data())
+def test_hostile_inputs_stress(session, data):
+    _run(session, data, 'stress: 10000 examples, random seed')
+
+
+# -- regressions and known gaps, on the same node ------------------------------------------
+def test_warning_then_error_through_the_rate_limited_warners(session):
+    """A WARN, then an ERROR, then a WARN: each warner has its own rclpy logger object.
+
+    rclpy remembers the severity of a call site per logger object and raises
+    ValueError when it changes; with one logger object for both warners the first
+    worker fault after any warning raised in the fault path and killed the worker.
+    """
+    node = session.g.node
+    assert node._warn('regression.warn', 'reliability suite: a warning')
+    assert node._error('regression.error', 'reliability suite: an error (expected)')
+    assert node._warn('regression.warn.2', 'reliability suite: a warning again')
+
+
+def test_all_fall_curve_answers_mu_with_a_warning(session):
+    """Every run of the cached K curve fell: μ is published, counted, not the flat argmin."""
+    import dataclasses
+    import numpy as np
+    from ground_height_corrector.solver import walking_key
+    g = session.g
+    g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03,
+                  double_support_ratio=0.2)
+    session.answer()                                     # its K curve is cached now
+    solver = g.node._solver
+    key = walking_key(g.node._config.walking)
+    curve = solver._curves[key]
+    penalty = g.node._config.indicator.fall_penalty
+    solver._curves[key] = dataclasses.replace(curve, k=np.full_like(curve.k, penalty))
+    try:
+        before = g.diag()['gait_falls']
+        out = session.answer()
+        assert out.pose.pose.position.z == MU
+        assert g.diag()['gait_falls'] == before + 1 and g.diag()['last_source'] == 'all_falls'
+    finally:
+        solver._curves[key] = curve
+
+
+@pytest.mark.xfail(strict=True, reason='solver: the K grid is clipped to ±solver.max_half_width '
+                   '(0.15 m) but optimal_height requires ±2 n σ, so σ in (0.025, 0.1] m, '
+                   'accepted by node.max_variance, raises ValueError: answered with μ after '
+                   'a worker fault')
+def test_large_sigma_is_corrected(session):
+    g = session.g
+    before = g.diag()
+    out = session.answer(variance=0.05 ** 2)
+    after = g.diag()
+    assert after['worker_faults'] == before['worker_faults']
+    assert after['callback_errors'] == before['callback_errors']
+    assert out.pose.pose.position.z != MU
