@@ -437,7 +437,9 @@ def write_report(path, config):
             'Measured by the reliability suite (`test/test_reliability.py`,',
             '`test/test_reliability_inputs.py`) with', '',
             '```', f'{REPORT_ENV}={path} make stress', '```', '',
-            f'(`make stress` runs `python -m pytest {args}`; `{REPORT_ENV}` names this file)',
+            f'(`make stress` runs `python -m pytest {args}`; `{REPORT_ENV}` names this file;',
+            f'ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID")}, discovery '
+            f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")})',
             f'on {os.cpu_count()} cores shared with other processes (load average at the end '
             f'{load}), {time.strftime("%Y-%m-%d")}. `make test` runs the short profile of '
             'each scenario.', '',
