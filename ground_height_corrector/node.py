@@ -41,6 +41,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -228,15 +229,24 @@ class GroundHeightCorrector(Node):
         if failures:
             self.get_logger().warning(jit_cache.describe(failures))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # One callback group each: in a multi-threaded executor a callback of a shared
+        # mutually exclusive group takes its siblings out of the wait set, so an estimate
+        # arriving during a walking update would wait for the next timer to wake the
+        # executor (measured: p99 200 ms). Shared state is under self._lock or replaced
+        # whole; each callback still never runs concurrently with itself.
         self._deadline_timer = self.create_timer(1.0, self._on_deadline, clock=steady,
-                                                 autostart=False)
-        self._diagnostics_timer = self.create_timer(node.diagnostics_period,
-                                                    self._publish_diagnostics, clock=steady)
+                                                 autostart=False,
+                                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self._diagnostics_timer = self.create_timer(
+            node.diagnostics_period, self._publish_diagnostics, clock=steady,
+            callback_group=MutuallyExclusiveCallbackGroup())
         # Subscribe last: the first estimate finds the kernels compiled.
         self.create_subscription(PoseWithCovarianceStamped, node.surface_topic,
-                                 self._on_estimate, _qos_in(node.input_qos_depth))
+                                 self._on_estimate, _qos_in(node.input_qos_depth),
+                                 callback_group=MutuallyExclusiveCallbackGroup())
         self.create_subscription(Float64MultiArray, node.walking_topic, self._on_walking,
-                                 _qos_in(node.input_qos_depth))
+                                 _qos_in(node.input_qos_depth),
+                                 callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(
             f'ready: numba kernels warmed up in {self._warm_up_s:.2f} s on '
             f'{self._solver.num_threads} threads; {self.resolve_topic_name(node.surface_topic)}'
