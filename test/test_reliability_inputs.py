@@ -69,6 +69,7 @@ variance = st.one_of(
 frame_id = st.one_of(
     st.just('map'), st.just('map'), st.just(''),
     st.text(min_size=1, max_size=40),                       # unicode, control characters
+    st.sampled_from(['\x00', '\x00map', 'map\x00junk']),     # a ROS string ends at a NUL
     st.integers(1000, 100_000).map(lambda n: 'f' * n))      # very long
 next_stamp_delta = st.tuples(st.integers(0, 3), st.integers(0, 999_999_999))
 absolute_stamp = st.tuples(st.integers(*INT32), st.integers(0, UINT32_MAX))
@@ -151,7 +152,8 @@ def estimates(draw, last_stamp):
 
 
 LABELS = st.one_of(st.sampled_from(WALKING_FIELDS), st.sampled_from(WALKING_FIELDS),
-                   st.just(''), st.text(max_size=20))
+                   st.just(''), st.text(max_size=20),
+                   st.sampled_from(WALKING_FIELDS).map(lambda label: label + '\x00junk'))
 SIZES = st.one_of(st.just(1), st.just(1), st.just(0), st.integers(0, UINT32_MAX))
 VALID_RANGES = {'step_length': (0.2, 0.5), 'step_duration': (0.5, 1.2),
                 'swing_height': (0.01, 0.08), 'double_support_ratio': (0.1, 0.3)}
@@ -189,13 +191,14 @@ def expected_estimate(msg, *, last_stamp_ns, max_variance, min_sigma, unknown='r
     """Predict ('reject' | 'passthrough' | 'solve', reason or None, σ) for an estimate.
 
     The order of the checks is part of the contract (``inputs.check_estimate``): the
-    first problem found is the one counted.
+    first problem found is the one counted. A ROS string ends at its first NUL on the
+    way through the middleware, so the node sees the frame id up to there.
     """
     stamp = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
     pose = msg.pose.pose
     cov = list(msg.pose.covariance)
     finite = math.isfinite
-    if msg.header.frame_id == '':
+    if msg.header.frame_id.split('\x00', 1)[0] == '':
         return 'reject', 'empty_frame_id', None
     if last_stamp_ns is not None and stamp < last_stamp_ns:
         return 'reject', 'stamp_backwards', None
@@ -229,7 +232,7 @@ def expected_walking(msg, config):
     dims, data = list(msg.layout.dim), list(msg.data)
     if len(dims) != len(data) or msg.layout.data_offset != 0 or any(d.size > 1 for d in dims):
         return 'reject', 'walking_wrong_size'
-    labels = [d.label for d in dims]
+    labels = [d.label.split('\x00', 1)[0] for d in dims]     # as the node receives them
     if any(label not in WALKING_FIELDS for label in labels):
         return 'reject', 'walking_unknown_label'
     if len(set(labels)) != len(labels):
@@ -269,6 +272,7 @@ class Session:
         self.max_frame = 0
         self.profile = ''
         self.t0 = None
+        self.failed = False
         self.start = self.counts()
 
     def counts(self):
@@ -412,7 +416,7 @@ def session(request):
         rejected = {k.split('.', 1)[1]: end[k] - s.start.get(k, 0) for k in REASON_KEYS
                     if end[k] - s.start.get(k, 0)}
         FIGURES.record(
-            f'hostile input (hypothesis, {s.profile})', True,
+            f'hostile input (hypothesis, {s.profile})', not s.failed,
             examples=s.examples, messages=s.messages,
             estimates=end['estimates'] - s.start['estimates'],
             walking_messages=end['walking_messages'] - s.start['walking_messages'],
@@ -430,11 +434,16 @@ def _run(session, data, profile):
     session.profile = profile
     if session.t0 is None:
         session.t0 = time.monotonic()
-    for _ in range(data.draw(st.integers(1, 4), label='messages')):
-        if data.draw(st.integers(0, 3), label='kind') == 0:
-            session.send_walking(data.draw(walking_messages(), label='walking'))
-        else:
-            session.send_estimate(data.draw(estimates(session.last_stamp), label='estimate'))
+    try:
+        for _ in range(data.draw(st.integers(1, 4), label='messages')):
+            if data.draw(st.integers(0, 3), label='kind') == 0:
+                session.send_walking(data.draw(walking_messages(), label='walking'))
+            else:
+                session.send_estimate(data.draw(estimates(session.last_stamp),
+                                                label='estimate'))
+    except AssertionError:
+        session.failed = True
+        raise
 
 
 COMMON = dict(deadline=None, database=None, print_blob=True,
