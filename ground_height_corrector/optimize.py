@@ -209,11 +209,14 @@ class Optimum:
 
 
 def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
-                   k_values: np.ndarray, refine_iterations: int = 40) -> Optimum:
+                   k_values: np.ndarray, refine_iterations: int = 40,
+                   constant_outside: bool = False) -> Optimum:
     """Minimise J over the support of ``distribution`` (eq. 5), given K on a uniform grid.
 
-    ``k_grid`` must be uniform and cover [−l, l] (l = distribution width). Among
-    equal minima the offset closest to 0 (trusting μ) wins.
+    ``k_grid`` must be uniform and cover [−l, l] (l = distribution width), unless
+    ``constant_outside``: then K beyond the grid is its end value (used where the
+    grid stops at a width beyond which every run falls). Among equal minima the
+    offset closest to 0 (trusting μ) wins.
     """
     k_grid = np.asarray(k_grid, dtype=float)
     k_values = np.ascontiguousarray(k_values, dtype=float)
@@ -223,8 +226,8 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
         return Optimum(mu, 0.0, float(k_values[np.argmin(np.abs(k_grid))]), np.nan,
                        np.zeros(1), np.zeros(1))
     width = hi - lo
-    if k_grid[0] > -width + 1e-12 * max(1.0, width) or k_grid[-1] < width - 1e-12 * max(
-            1.0, width):
+    if not constant_outside and (k_grid[0] > -width + 1e-12 * max(1.0, width)
+                                 or k_grid[-1] < width - 1e-12 * max(1.0, width)):
         raise ValueError(f'K grid [{k_grid[0]:.4g}, {k_grid[-1]:.4g}] does not cover ±{width:.4g}')
     nodes, weights = distribution.quadrature(0.5 * step)
     slopes = hermite_slopes(k_values, step)

@@ -288,7 +288,11 @@ class Solver:
         return self._passthrough(mu, sigma, start)
 
     def _optimise(self, mu, sigma, curve, simulated, source, start) -> Solution:
-        optimum = optimal_height(mu, self.distribution(sigma), curve.z, curve.k)
+        distribution = self.distribution(sigma)
+        # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
+        # where every run falls, and K is the fall cost further out too.
+        clipped = distribution.width > self.config.solver.max_half_width
+        optimum = optimal_height(mu, distribution, curve.z, curve.k, constant_outside=clipped)
         self._last_offset[curve.walking] = optimum.offset
         return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,
                         1e3 * (time.perf_counter() - start), curve, optimum)

@@ -430,7 +430,9 @@ def test_timer_in_the_same_executor_keeps_its_rate_during_solves():
     on the machine does not decide the outcome.
     """
     period = 0.01
-    with graph() as g:
+    # A fine grid makes every solve long (tens of ms), so simulations fill the window
+    # however fast the kernels get.
+    with graph(overrides={'solver.grid_points': 1281}) as g:
         ticks, timer, idle_rate = _start_ticking(g, period)
         start = g.diag()
         t_start = time.monotonic()

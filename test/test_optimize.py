@@ -49,10 +49,17 @@ def test_global_minimum_of_a_non_convex_cost():
     assert result.offset == pytest.approx(-0.0012 * -1, abs=2e-4)
 
 
-def test_grid_must_cover_the_support():
+def test_grid_must_cover_the_support_unless_constant_outside():
     dist = TruncatedGaussian(0.01, 3.0)
     with pytest.raises(ValueError, match='does not cover'):
         optimal_height(0.0, dist, _grid(0.03), _grid(0.03) ** 2)
+    z = _grid(0.03)
+    k = np.minimum(np.abs(z) / 0.02, 1.0)       # saturates at the grid ends, like falls do
+    narrow = optimal_height(0.0, dist, z, k, constant_outside=True)
+    wide_z = _grid(0.06, 321)
+    wide = optimal_height(0.0, dist, wide_z, np.minimum(np.abs(wide_z) / 0.02, 1.0))
+    assert narrow.offset == pytest.approx(wide.offset, abs=1e-4)
+    assert narrow.cost == pytest.approx(wide.cost, rel=1e-3)
 
 
 def test_degenerate_distribution_returns_mu():

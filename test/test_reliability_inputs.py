@@ -54,16 +54,13 @@ ANSWER_WAIT = 15.0          # [s] for an answer: a full solve on a loaded machin
 # -- strategies ------------------------------------------------------------------------------
 SPECIAL = [0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308,
            1.7976931348623157e308, 5e-324, -5e-324, 2.2250738585072014e-308, 1e-300, -1.0, 1e30]
-# σ² the node accepts but the solver cannot answer yet (K grid clipped to ±max_half_width,
-# the optimiser needs ±2 n σ): test_large_sigma_is_corrected, xfail. Kept out of the draws.
 _CONFIG = params.load_config()
-BUG_BAND = ((_CONFIG.solver.max_half_width / (2 * _CONFIG.solver.n_sigma)) ** 2,
-            _CONFIG.node.max_variance)
 hostile_float = st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True))
 plausible = st.floats(-2.0, 2.0, allow_nan=False)
 coordinate = st.one_of(plausible, plausible, plausible, hostile_float)
 variance = st.one_of(
-    st.floats(1e-8, BUG_BAND[0]), st.floats(1e-8, BUG_BAND[0]),          # solvable
+    st.floats(1e-8, _CONFIG.node.max_variance),                           # solvable
+    st.floats(1e-8, _CONFIG.node.max_variance),
     st.floats(1e-12, 1e-8),                                 # tiny σ, includes < min_sigma²
     st.floats(0.01, 1e6), st.floats(-1e6, 0.0), hostile_float)
 frame_id = st.one_of(
@@ -144,9 +141,7 @@ def estimates(draw, last_stamp):
     if 'variance' in hostile:
         cov[14] = draw(variance)
     elif 'covariance' not in hostile:
-        cov[14] = draw(st.floats(1e-8, BUG_BAND[0]))
-    if BUG_BAND[0] < cov[14] <= BUG_BAND[1]:
-        cov[14] = BUG_BAND[0]
+        cov[14] = draw(st.floats(1e-8, _CONFIG.node.max_variance))
     msg.pose.covariance = [float(v) for v in cov]
     return msg
 
@@ -501,10 +496,6 @@ def test_all_fall_curve_answers_mu_with_a_warning(session):
         solver._curves[key] = curve
 
 
-@pytest.mark.xfail(strict=True, reason='solver: the K grid is clipped to ±solver.max_half_width '
-                   '(0.15 m) but optimal_height requires ±2 n σ, so σ in (0.025, 0.1] m, '
-                   'accepted by node.max_variance, raises ValueError: answered with μ after '
-                   'a worker fault')
 def test_large_sigma_is_corrected(session):
     g = session.g
     before = g.diag()

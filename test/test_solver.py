@@ -55,6 +55,16 @@ def test_much_larger_sigma_resimulates_instead_of_extending(solver):
     assert wide.source == 'simulated' and wide.simulated == solver.grid_points
 
 
+def test_sigma_beyond_the_largest_grid_is_still_answered(solver):
+    """Answer a p wider than ±max_half_width: K is the fall cost beyond the grid."""
+    sigma = 0.05                               # needs ±0.3 m, the grid stops at ±0.15 m
+    solution = solver.solve(0.1, sigma, WALK)
+    assert solution.curve.half_width == pytest.approx(solver.config.solver.max_half_width)
+    assert solution.curve.k[0] == solution.curve.k[-1] == solver.config.indicator.fall_penalty
+    assert np.isfinite(solution.z_exp) and abs(solution.offset) <= 3 * sigma
+    assert solver.solve_cached(0.1, sigma, WALK).z_exp == pytest.approx(solution.z_exp)
+
+
 def test_fallback_order(solver):
     other = dict(WALK, step_length=0.41)
     assert solver.fallback(0.1, 0.01, other).source == 'mu'
