@@ -404,6 +404,9 @@ class GroundHeightCorrector(Node):
                        f'(step_length {walking.step_length} m, step_duration '
                        f'{walking.step_duration} s, swing_height {walking.swing_height} m)')
         with self._lock:
+            # A starved executor may run this before the deadline timer: an estimate whose
+            # deadline has passed gets its fallback first, instead of being superseded.
+            self._answer_overdue_locked(arrival)
             self._seq += 1
             request = Request(self._seq, msg, checked.mu, checked.sigma, walking, arrival,
                               arrival + self._deadline_s(config))
@@ -546,17 +549,20 @@ class GroundHeightCorrector(Node):
         if executor is not None:
             executor.wake()      # a multi-threaded executor may be waiting on the old timeout
 
+    def _answer_overdue_locked(self, now: float) -> None:
+        """Publish the fallback of every pending estimate whose deadline has passed."""
+        for request in sorted((r for r in (self._active, self._queued)
+                               if r is not None and r.state == 'pending'
+                               and now >= r.deadline - 1e-4), key=lambda r: r.seq):
+            if request.state != 'pending':
+                continue
+            self._counters.add('deadline_misses')
+            self._publish_fallback_locked(request, 'deadline missed')
+
     def _on_deadline(self) -> None:
         try:
-            now = time.monotonic()
             with self._lock:
-                for request in sorted((r for r in (self._active, self._queued)
-                                       if r is not None and r.state == 'pending'
-                                       and now >= r.deadline - 1e-4), key=lambda r: r.seq):
-                    if request.state != 'pending':
-                        continue
-                    self._counters.add('deadline_misses')
-                    self._publish_fallback_locked(request, 'deadline missed')
+                self._answer_overdue_locked(time.monotonic())
             self._arm_deadline()
         except Exception as exc:  # noqa: BLE001 - the node must survive
             self._callback_error('deadline', exc)

@@ -251,20 +251,30 @@ def run_contention(duration, profile):
     def during(key):
         return _int(values, key) - _int(first, key)
 
-    for name, result in (('idle', idle), ('contended', loaded)):
-        missing = [seq for seq, lat in result.items() if lat is None]
-        assert not missing, (name, missing)
+    # Every estimate the node received is answered, or superseded by a newer one that is
+    # (latest wins when a starved executor gets two within one deadline); the input is
+    # best effort by design, so a sample the middleware dropped never reached the node.
+    answered = {seq: lat for seq, lat in loaded.items() if lat is not None}
+    missing = sorted(set(loaded) - set(answered))
+    received, superseded = during('estimates'), during('superseded')
+    assert during('published') == len(answered) == received - superseded, (
+        missing, received, during('published'), superseded, node.text[-3000:])
+    assert all(any(seq > m for seq in answered) for m in missing), missing
+    lost = len(loaded) - received
+    assert lost <= max(1, len(loaded) // 100), (lost, missing)
+    assert all(lat is not None for lat in idle.values()), idle
     idle_max = max(idle.values())
     bound = deadline + SLACK + idle_max
-    late = {seq: lat for seq, lat in loaded.items() if lat > bound}
+    late = {seq: lat for seq, lat in answered.items() if lat > bound}
     assert not late, (bound, late)
-    lat = sorted(loaded.values())
+    lat = sorted(answered.values())
     assert _int(values, 'worker_faults') == 0 and _int(values, 'callback_errors') == 0
     FIGURES.record(
         f'CPU contention: 2 busy processes on 2 cores, an estimate every 0.1 s, deadline '
         f'{1e3 * deadline:.0f} ms, {duration:g} s, {profile}', True,
         busy_cpu_share=' + '.join(f'{x:.2f}' for x in share),
-        estimates=len(loaded), answered=len(loaded), late_beyond_slack=0,
+        estimates=len(loaded), reached_node=received, answered=len(answered),
+        superseded=superseded, late_beyond_slack=0,
         latency_ms_p50=round(1e3 * percentile(lat, 50), 1),
         latency_ms_p99=round(1e3 * percentile(lat, 99), 1),
         latency_ms_max=round(1e3 * lat[-1], 1),
@@ -511,3 +521,36 @@ def test_cache_location_problems_name_the_fallback(tmp_path):
     problems = jit_cache.location_problems(kernels, configured=str(blocker / 'cache'))
     assert len(problems) == 1 and 'cannot be used' in problems[0], problems
     assert jit_cache.location_problems(kernels, configured=str(tmp_path / 'ok')) == []
+
+
+# -- an overdue estimate, without an executor --------------------------------------------------
+def test_an_overdue_estimate_gets_its_fallback_before_a_newer_one_is_queued():
+    """A starved executor may handle estimate n + 1 before the deadline timer of n runs.
+
+    Estimate n, already overdue, then gets its fallback (a counted miss) instead of being
+    superseded without any answer. No executor spins this node, so the deadline timer
+    never runs: the estimate callback alone must answer the overdue ones.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+    from ground_height_corrector.node import FaultInjection, GroundHeightCorrector
+    from test_node_inprocess import estimate
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = None
+    try:
+        node = GroundHeightCorrector(
+            context=context, faults=FaultInjection(solve_delay=2.0),
+            parameter_overrides=[Parameter('node.deadline_fraction', value=0.05),   # 40 ms
+                                 Parameter('node.warm_up_sigma', value=0.0)])     # no cache
+        t0 = time.monotonic()
+        for i in range(3):                       # 100 ms apart: each overdue at the next
+            node._handle_estimate(estimate(stamp=(i + 1, 0)), t0 + 0.1 * i)
+        counts = node._counters.snapshot()
+        assert counts['superseded'] == 0, counts
+        assert counts['deadline_misses'] == 2 and counts['published'] == 2, counts
+    finally:
+        if node is not None:
+            assert node.close()
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
