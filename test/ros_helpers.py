@@ -429,6 +429,20 @@ class FiguresPlugin:
             terminalreporter.write_line(f'(saved to {path})')
 
 
+def _revision():
+    """Short commit of the source tree, marked if files differ from it (or '?')."""
+    def git(*args):
+        return subprocess.run(['git', *args], cwd=REPO_ROOT, capture_output=True, text=True,
+                              timeout=30).stdout.strip()
+    try:
+        commit = git('rev-parse', '--short', 'HEAD')
+        dirty = git('status', '--porcelain', '--untracked-files=no', '--',
+                    'ground_height_corrector')
+    except (OSError, subprocess.SubprocessError):
+        return '?'
+    return f'{commit} (package sources modified in the working tree)' if dirty else commit
+
+
 def write_report(path, config):
     """Write the table, the command that produced it and the raw numbers to ``path``."""
     args = ' '.join(config.invocation_params.args)
@@ -441,8 +455,8 @@ def write_report(path, config):
             f'ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID")}, discovery '
             f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")})',
             f'on {os.cpu_count()} cores shared with other processes (load average at the end '
-            f'{load}), {time.strftime("%Y-%m-%d")}. `make test` runs the short profile of '
-            'each scenario.', '',
+            f'{load}), {time.strftime("%Y-%m-%d")}, code revision {_revision()}. `make test` '
+            'runs the short profile of each scenario.', '',
             FIGURES.markdown(), '',
             '<details><summary>raw numbers (JSON)</summary>', '', '```json',
             json.dumps(FIGURES.as_json(), indent=1, sort_keys=True), '```', '</details>', '']
