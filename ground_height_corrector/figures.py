@@ -166,7 +166,7 @@ def indicator_comparison(study, s, path):
     ax.axvline(0.0, color='k', lw=0.5)
     ax.set_xlabel('z_real − z_exp [m]')
     ax.set_ylabel('indicator / its maximum')
-    ax.set_title(f'Stability indicators, s = {s} m (EC to the right is steeper)')
+    ax.set_title(f'Stability indicators, s = {s} m (each scaled to its maximum; falls omitted)')
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
