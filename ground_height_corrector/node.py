@@ -56,6 +56,7 @@ from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import jit_cache
 from ground_height_corrector.ros import parameters as rosparams
+from ground_height_corrector.ros.events import no_event_handlers
 from ground_height_corrector.solver import (
     LatencyStats, Solution, Solver, WALKING_FIELDS, walking_key)
 
@@ -229,24 +230,27 @@ class GroundHeightCorrector(Node):
         if failures:
             self.get_logger().warning(jit_cache.describe(failures))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        # One callback group each: in a multi-threaded executor a callback of a shared
-        # mutually exclusive group takes its siblings out of the wait set, so an estimate
-        # arriving during a walking update would wait for the next timer to wake the
-        # executor (measured: p99 200 ms). Shared state is under self._lock or replaced
-        # whole; each callback still never runs concurrently with itself.
+        # One callback group each, so that in a multi-threaded executor a walking update
+        # and an estimate can run side by side. Shared state is under self._lock or
+        # replaced whole; each callback still never runs concurrently with itself.
         self._deadline_timer = self.create_timer(1.0, self._on_deadline, clock=steady,
                                                  autostart=False,
                                                  callback_group=MutuallyExclusiveCallbackGroup())
         self._diagnostics_timer = self.create_timer(
             node.diagnostics_period, self._publish_diagnostics, clock=steady,
             callback_group=MutuallyExclusiveCallbackGroup())
-        # Subscribe last: the first estimate finds the kernels compiled.
+        # Subscribe last: the first estimate finds the kernels compiled. No QoS event
+        # handlers (see ros/events.py): in a multi-threaded executor they delay every
+        # message by up to several hundred ms. The requested QoS (best effort, volatile)
+        # is compatible with every publisher anyway.
         self.create_subscription(PoseWithCovarianceStamped, node.surface_topic,
                                  self._on_estimate, _qos_in(node.input_qos_depth),
-                                 callback_group=MutuallyExclusiveCallbackGroup())
+                                 callback_group=MutuallyExclusiveCallbackGroup(),
+                                 event_callbacks=no_event_handlers())
         self.create_subscription(Float64MultiArray, node.walking_topic, self._on_walking,
                                  _qos_in(node.input_qos_depth),
-                                 callback_group=MutuallyExclusiveCallbackGroup())
+                                 callback_group=MutuallyExclusiveCallbackGroup(),
+                                 event_callbacks=no_event_handlers())
         self.get_logger().info(
             f'ready: numba kernels warmed up in {self._warm_up_s:.2f} s on '
             f'{self._solver.num_threads} threads; {self.resolve_topic_name(node.surface_topic)}'

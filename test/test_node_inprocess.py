@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
 import pytest  # noqa: E402
 import rclpy  # noqa: E402
+from rclpy.event_handler import EventHandler, QoSSubscriptionEventType  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -472,6 +473,20 @@ def test_executor_is_not_blocked_while_the_worker_is_busy():
         timer.cancel()
         rate, max_gap = _rate_and_gaps(ticks, t_start, t_end)
         assert rate > 0.75 * idle_rate and max_gap < 0.1, (rate, idle_rate, max_gap)
+
+
+def test_subscriptions_have_no_qos_event_handlers():
+    """No subscription event handlers: they stall a multi-threaded executor (ros/events.py).
+
+    With one, rcl_wait returns at once while a message waits for a pool thread, and
+    the spin thread's loop keeps that thread from the GIL (bench item 4: publish ->
+    estimate callback p99 1.5 s instead of 1 ms).
+    """
+    with graph() as g:
+        handlers = [w for w in g.node.waitables if isinstance(w, EventHandler)
+                    and isinstance(w.event_type, QoSSubscriptionEventType)]
+        assert handlers == []
+        assert len(list(g.node.subscriptions)) == 2
 
 
 def test_estimate_before_any_walking_parameters_uses_the_defaults():

@@ -19,6 +19,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from ground_height_corrector.ros.events import no_event_handlers
+
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=10)
 BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -47,7 +49,8 @@ class TerrainPerceptionSim(Node):
         self._mu, self._sigma, self._step = mu, sigma, step_length
         self._pub = self.create_publisher(PoseWithCovarianceStamped, 'surface_estimate',
                                           RELIABLE)
-        self.create_subscription(PointStamped, 'footstep_request', self._on_request, RELIABLE)
+        self.create_subscription(PointStamped, 'footstep_request', self._on_request, RELIABLE,
+                                 event_callbacks=no_event_handlers())
         self.published = 0
 
     def _on_request(self, request: PointStamped) -> None:
@@ -95,7 +98,9 @@ class WalkingRobotSim(Node):
         self._walking_pub = self.create_publisher(Float64MultiArray, 'walking_parameters',
                                                   RELIABLE)
         topic = 'surface_estimate' if mode == 'baseline' else 'corrected_surface'
-        self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE)
+        # No QoS event handlers: they stall a multi-threaded executor (ros/events.py).
+        self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE,
+                                 event_callbacks=no_event_handlers())
         self._requested_at = 0.0
         self._pending = None
         self.ignored = 0
