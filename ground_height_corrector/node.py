@@ -615,6 +615,7 @@ class GroundHeightCorrector(Node):
         if faults.fault_every > 0 and self._full_solves % faults.fault_every == 0:
             raise InjectedFault(f'injected fault in full solve #{self._full_solves}')
         start = time.perf_counter()
+        self._solver.prepare()      # the batch's helpers wake while the Scenario is built
         reason = self._gait_falls(request.walking)
         if reason is not None:
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,

@@ -26,6 +26,7 @@ import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
+from ground_height_corrector.model import lanes
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import Optimum, make_distribution, optimal_height
 
@@ -160,6 +161,10 @@ class Solver:
         optimal_height(0.0, self.distribution(0.001), curve.z, curve.k)
         return time.perf_counter() - start
 
+    def prepare(self) -> None:
+        """Wake the batch's helper threads: a simulation follows soon (cheap, any thread)."""
+        lanes.pool().prepare(self.num_threads)
+
     def scenario(self, walking) -> Scenario:
         """Return the (cached) Scenario of a walking-parameter set."""
         key = walking_key(walking)
@@ -222,6 +227,7 @@ class Solver:
             return cached, 0, 'cache'
         with self._lock:
             self.cache_misses += 1
+        self.prepare()              # the helpers wake while the Scenario is built
         scenario = self.scenario(walking) if use_cache else Scenario(
             self.config.replace(walking=dict(zip(WALKING_FIELDS, key))))
         if cached is not None and self._extension_size(cached, half_width) < self.grid_points:

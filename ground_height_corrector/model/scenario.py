@@ -20,6 +20,7 @@ import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
+from ground_height_corrector.model import lanes
 from ground_height_corrector.model.pattern import Gait, Pattern, build_pattern
 
 
@@ -97,13 +98,13 @@ class Scenario:
     def batch(self, offsets: np.ndarray, parallel: bool = True) -> dict[str, np.ndarray]:
         """Raw indicators of runs with the changed ground at ``offsets`` (z̃) [m]."""
         offsets = np.ascontiguousarray(offsets, dtype=np.float64)
-        lanes = offsets.size
-        state = np.repeat(self.prefix_state[:, None], lanes, axis=1)
-        acc = np.repeat(self.prefix_acc[:, None], lanes, axis=1)
+        n_lanes = offsets.size
+        state = np.repeat(self.prefix_state[:, None], n_lanes, axis=1)
+        acc = np.repeat(self.prefix_acc[:, None], n_lanes, axis=1)
         args = (self.pattern.table, self.ground, self.changed, self.arm, self.split,
                 self.n_steps, self.dt, self.prm, state, acc, offsets)
         if parallel:
-            dyn.simulate_lanes(*args, numba.get_num_threads())
+            lanes.pool().run(args, numba.get_num_threads())
         else:
             dyn.simulate_lanes_serial(*args)
         return ind.raw_indicators(acc)
@@ -116,8 +117,21 @@ class Scenario:
         return self._reference
 
     def cost(self, offsets: np.ndarray, parallel: bool = True):
-        """(K(z̃), raw indicators) over ``offsets`` with the configured indicator."""
-        raw = self.batch(offsets, parallel)
+        """(K(z̃), raw indicators) over ``offsets`` with the configured indicator.
+
+        The first call also runs the ideal-contact reference, as one more lane of
+        the same batch (lanes are independent: bit for bit the run ``reference``
+        makes on its own), in the middle, where the lanes walk the whole horizon
+        anyway; the other lanes then wait for no separate serial run.
+        """
+        if self._reference is None:
+            offsets = np.ascontiguousarray(offsets, dtype=np.float64)
+            mid = offsets.size // 2
+            both = self.batch(np.insert(offsets, mid, 0.0), parallel)
+            self._reference = {name: v[mid:mid + 1].copy() for name, v in both.items()}
+            raw = {name: np.delete(v, mid) for name, v in both.items()}
+        else:
+            raw = self.batch(offsets, parallel)
         k = ind.cost(raw, self.reference, self.config.indicator, self.prm[dyn.P_HALF_SOLE])
         return k, raw
 

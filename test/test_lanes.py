@@ -1,0 +1,82 @@
+"""The parallel lane pool computes exactly what the serial kernel computes."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model import lanes
+from ground_height_corrector.model.params import load_config
+from ground_height_corrector.model.scenario import Scenario
+
+
+@pytest.fixture(scope='module')
+def scenario():
+    return Scenario(load_config())
+
+
+def _integrate(scenario, offsets, runner):
+    n = offsets.size
+    state = np.repeat(scenario.prefix_state[:, None], n, axis=1)
+    acc = np.repeat(scenario.prefix_acc[:, None], n, axis=1)
+    args = (scenario.pattern.table, scenario.ground, scenario.changed, scenario.arm,
+            scenario.split, scenario.n_steps, scenario.dt, scenario.prm, state, acc,
+            np.ascontiguousarray(offsets, dtype=np.float64))
+    runner(args)
+    return state, acc
+
+
+@pytest.mark.parametrize('n_lanes', [1, dyn.CHUNK - 1, dyn.CHUNK, dyn.CHUNK + 1, 161])
+@pytest.mark.parametrize('n_threads', [1, 2, 3])
+def test_pool_is_bit_for_bit_the_serial_kernel(scenario, n_lanes, n_threads):
+    offsets = np.linspace(-0.06, 0.06, n_lanes)
+    want = _integrate(scenario, offsets, lambda a: dyn.simulate_lanes_serial(*a))
+    lanes.pool().prepare(n_threads)
+    got = _integrate(scenario, offsets, lambda a: lanes.pool().run(a, n_threads))
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    assert np.isfinite(got[0]).all()
+
+
+def test_concurrent_callers_each_get_their_own_lanes(scenario):
+    grids = [np.linspace(-0.05 + 0.002 * i, 0.03, 40 + 7 * i) for i in range(4)]
+    want = [_integrate(scenario, g, lambda a: dyn.simulate_lanes_serial(*a))[1] for g in grids]
+    got = [None] * len(grids)
+
+    def call(i):
+        for _ in range(3):
+            got[i] = _integrate(scenario, grids[i], lambda a: lanes.pool().run(a, 2))[1]
+
+    threads = [threading.Thread(target=call, args=(i,)) for i in range(len(grids))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+        assert not t.is_alive()
+    for w, g in zip(want, got):
+        np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize('n_lanes', [1, 16, 17, 161, 321])
+def test_chunk_order_is_a_permutation_from_the_middle_out(n_lanes):
+    order = lanes.chunk_order(n_lanes)
+    n_chunks = -(-n_lanes // dyn.CHUNK)
+    assert sorted(order.tolist()) == list(range(n_chunks))
+    assert order[0] in (n_chunks // 2, (n_chunks - 1) // 2)
+    assert set(order[-2:].tolist()) <= {0, n_chunks - 1}
+
+
+def test_reference_lane_in_the_batch_equals_a_separate_reference_run():
+    config = load_config()
+    offsets = np.linspace(-0.04, 0.03, 33)
+    inline = Scenario(config)
+    k_inline, raw_inline = inline.cost(offsets)
+    separate = Scenario(config)
+    reference = separate.reference
+    k_separate, raw_separate = separate.cost(offsets)
+    for name in reference:
+        np.testing.assert_array_equal(inline.reference[name], reference[name])
+        np.testing.assert_array_equal(raw_inline[name], raw_separate[name])
+    np.testing.assert_array_equal(k_inline, k_separate)
+    assert raw_inline['abs_phi_max'].shape == offsets.shape
