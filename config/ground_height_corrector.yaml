@@ -66,6 +66,7 @@ ground_height_corrector:
       deadline_fraction: 0.5     # [-] answer within this fraction of step_duration
       max_variance: 0.01         # [m^2] σ² above this (σ > 0.1 m) is rejected
       unknown_covariance: "reject"  # covariance[0] == -1 (unknown): "reject" or "passthrough"
+      stamp_reset_after: 5       # [-] this many estimates stamped backwards in a row: a clock reset (0: never)
       diagnostics_period: 1.0    # [s] /diagnostics publishing period
       warn_rate_limit: 2.0       # [s] same warning at most once per this period
       cache_size: 16             # [-] K curves kept (one per walking/model parameter set)

@@ -164,6 +164,7 @@ class GroundHeightCorrector(Node):
         self._full_solves = 0
         self._simulation_total_ms = 0.0
         self._last_stamp_ns: int | None = None
+        self._backwards_run = 0                  # stamp_backwards rejections in a row
         self._walking_received = False
         self._applying_topic = False
         self._last_answer = (math.nan, math.nan, 'none')     # z_exp, offset, source
@@ -178,7 +179,7 @@ class GroundHeightCorrector(Node):
             ['estimates', 'published', 'deadline_misses', 'fallbacks', 'superseded',
              'late_results', 'worker_faults', 'worker_restarts', 'default_walking',
              'walking_messages', 'walking_updates', 'callback_errors', 'non_finite_results',
-             'simulations', 'gait_falls']
+             'simulations', 'gait_falls', 'stamp_resets']
             + [f'rejected.{r}' for r in inputs.REJECT_REASONS + inputs.WALKING_REASONS
                + ('parameter_update',)]
             + [f'passthrough.{r}' for r in inputs.PASSTHROUGH_REASONS])
@@ -395,10 +396,21 @@ class GroundHeightCorrector(Node):
         checked = inputs.check_estimate(
             msg, max_variance=config.node.max_variance,
             unknown_covariance=config.node.unknown_covariance,
-            last_stamp_ns=self._last_stamp_ns)
+            last_stamp_ns=self._last_stamp_ns, backwards_before=self._backwards_run,
+            stamp_reset_after=config.node.stamp_reset_after)
         if isinstance(checked, inputs.Rejection):
+            if checked.reason == 'stamp_backwards':
+                self._backwards_run += 1
             self._reject(checked, 'nothing published for it')
             return
+        if checked.clock_reset:
+            self._counters.add('stamp_resets')
+            self._warn('stamp_reset',
+                       f'{self._backwards_run + 1} surface estimates in a row stamped before '
+                       f'{self._last_stamp_ns * 1e-9:.9f} s: taking it as a reset of the '
+                       f'publisher clock, stamps are now checked from '
+                       f'{checked.stamp_ns * 1e-9:.9f} s')
+        self._backwards_run = 0
         self._last_stamp_ns = checked.stamp_ns
         walking = config.walking
         if not self._walking_received:
@@ -711,6 +723,7 @@ class GroundHeightCorrector(Node):
             'fallbacks': counts['fallbacks'],
             'superseded': counts['superseded'],
             'late_results': counts['late_results'],
+            'stamp_resets': counts['stamp_resets'],
             'rejected_total': sum(v for k, v in counts.items() if k.startswith('rejected.')),
         }
         values.update({k: v for k, v in counts.items() if k.startswith('rejected.')})

@@ -102,6 +102,37 @@ def test_stamp_going_backwards_is_rejected(shared):
     shared.probe.wait_for(lambda: shared.probe.stamps().count(again) == 2)
 
 
+def test_stamp_far_in_the_future_blocks_only_until_a_clock_reset(shared):
+    reset_after = shared.node._config.node.stamp_reset_after
+    assert reset_after == 5
+    shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
+    future = (2 ** 31 - 1, 0)
+    shared.probe.output_for(shared.send(estimate(stamp=future)))   # accepted: it is newer
+    before = shared.diag()
+    blocked = []
+    for i in range(reset_after - 1):
+        blocked.append(shared.send(estimate(stamp=shared.stamps())))
+        shared.wait_counter('rejected.stamp_backwards',
+                            before['rejected.stamp_backwards'] + i + 1)
+    reset = shared.send(estimate(stamp=shared.stamps()))
+    shared.probe.output_for(reset)
+    after = shared.diag()
+    assert after['stamp_resets'] == before['stamp_resets'] + 1
+    assert after['rejected.stamp_backwards'] == before['rejected.stamp_backwards'] + 4
+    assert not set(blocked) & set(shared.probe.stamps())
+    shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))   # normal again
+    assert shared.diag()['stamp_resets'] == after['stamp_resets']
+
+
+def test_stamp_with_nanoseconds_beyond_a_second_is_rejected(shared):
+    before = shared.diag()
+    bad = (shared.stamps()[0], 1_000_000_000)
+    shared.send(estimate(stamp=bad))
+    shared.wait_counter('rejected.invalid_stamp', before['rejected.invalid_stamp'] + 1)
+    shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
+    assert bad not in shared.probe.stamps()
+
+
 def test_unknown_covariance_passthrough_mode(shared):
     unknown = [0.0] * 36
     unknown[0] = -1.0

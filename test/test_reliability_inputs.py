@@ -182,7 +182,8 @@ def walking_messages(draw):
 
 
 # -- oracle: the input contract, read independently of ros/inputs.py -------------------------
-def expected_estimate(msg, *, last_stamp_ns, max_variance, min_sigma, unknown='reject'):
+def expected_estimate(msg, *, last_stamp_ns, max_variance, min_sigma, unknown='reject',
+                      backwards_before=0, reset_after=0):
     """Predict ('reject' | 'passthrough' | 'solve', reason or None, σ) for an estimate.
 
     The order of the checks is part of the contract (``inputs.check_estimate``): the
@@ -195,8 +196,11 @@ def expected_estimate(msg, *, last_stamp_ns, max_variance, min_sigma, unknown='r
     finite = math.isfinite
     if msg.header.frame_id.split('\x00', 1)[0] == '':
         return 'reject', 'empty_frame_id', None
-    if last_stamp_ns is not None and stamp < last_stamp_ns:
-        return 'reject', 'stamp_backwards', None
+    if msg.header.stamp.nanosec >= 10 ** 9:
+        return 'reject', 'invalid_stamp', None
+    if last_stamp_ns is not None and stamp < last_stamp_ns and not (
+            reset_after and backwards_before + 1 >= reset_after):
+        return 'reject', 'stamp_backwards', None      # else: a clock reset, accepted
     if not finite(pose.position.z):
         return 'reject', 'non_finite_height', None
     if not all(map(finite, (pose.position.x, pose.position.y, pose.orientation.x,
@@ -260,6 +264,7 @@ class Session:
         self.g = g
         self.last_stamp = (10, 0)
         self.last_stamp_ns = None
+        self.backwards_run = 0          # stamp_backwards rejections in a row
         self.tally = collections.Counter()
         self.examples = 0
         self.messages = 0
@@ -276,8 +281,9 @@ class Session:
     def next_stamp(self):
         """Return a stamp the node accepts (not before the last accepted one); note it."""
         sec, nanosec = self.last_stamp
-        stamp = (sec + 1, 0) if sec < INT32[1] else (sec, min(UINT32_MAX, nanosec + 1))
+        stamp = (sec + 1, 0) if sec < INT32[1] else (sec, min(999_999_999, nanosec + 1))
         self.last_stamp = stamp
+        self.backwards_run = 0
         self.last_stamp_ns = stamp[0] * 10 ** 9 + stamp[1]
         return stamp
 
@@ -321,12 +327,14 @@ class Session:
         before = self.counts()
         outcome, reason, sigma = expected_estimate(
             msg, last_stamp_ns=self.last_stamp_ns, max_variance=config.node.max_variance,
-            min_sigma=config.solver.min_sigma, unknown=config.node.unknown_covariance)
+            min_sigma=config.solver.min_sigma, unknown=config.node.unknown_covariance,
+            backwards_before=self.backwards_run, reset_after=config.node.stamp_reset_after)
         n_out = len(g.probe.outputs)
         self.publish_handled(lambda: g.probe.estimates.publish(msg), 'estimates', before)
         self.messages += 1
         self.max_frame = max(self.max_frame, len(msg.header.frame_id))
         if outcome == 'reject':
+            self.backwards_run += reason == 'stamp_backwards'
             key = f'rejected.{reason}'
             after = self.wait_counts(lambda c: c.get(key, 0) > before.get(key, 0), WAIT)
             assert after is not None, (f'expected {key}', self.delta(before, self.counts()),
@@ -336,6 +344,7 @@ class Session:
                                      ANSWER_WAIT)
             assert after is not None, (f'expected an answer ({outcome}, {reason})',
                                        self.delta(before, self.counts()), msg)
+            self.backwards_run = 0
             stamp = msg.header.stamp
             self.last_stamp = (stamp.sec, stamp.nanosec)
             self.last_stamp_ns = stamp.sec * 10 ** 9 + stamp.nanosec

@@ -136,6 +136,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'max_variance': Spec(float, 0.0, 100.0, 'm^2', 'largest accepted σ²', low_open=True),
         'unknown_covariance': Spec(str, doc='covariance[0] == -1 handling',
                                    choices=('reject', 'passthrough')),
+        'stamp_reset_after': Spec(int, 0, 1000, '-',
+                                  'estimates stamped backwards in a row taken as a clock '
+                                  'reset (0: never)'),
         'diagnostics_period': Spec(float, 0.05, 60.0, 's', '/diagnostics period'),
         'warn_rate_limit': Spec(float, 0.0, 600.0, 's', 'repeat period of one warning'),
         'cache_size': Spec(int, 1, 1024, '-', 'K curves kept'),

@@ -13,7 +13,7 @@ from ground_height_corrector.solver import WALKING_FIELDS
 
 # An estimate that is dropped: nothing is published for it.
 REJECT_REASONS = (
-    'empty_frame_id', 'stamp_backwards', 'non_finite_height', 'non_finite_pose',
+    'empty_frame_id', 'invalid_stamp', 'stamp_backwards', 'non_finite_height', 'non_finite_pose',
     'non_finite_variance', 'non_finite_covariance', 'unknown_covariance', 'negative_variance',
     'variance_too_large',
 )
@@ -45,6 +45,7 @@ class Estimate:
     sigma: float
     stamp_ns: int
     passthrough: str | None = None       # a PASSTHROUGH_REASONS key, or None: solve
+    clock_reset: bool = False            # accepted although stamped before the last one
 
 
 def stamp_ns(stamp) -> int:
@@ -53,13 +54,26 @@ def stamp_ns(stamp) -> int:
 
 
 def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
-                   last_stamp_ns: int | None) -> Estimate | Rejection:
-    """Validate a PoseWithCovarianceStamped surface estimate."""
+                   last_stamp_ns: int | None, backwards_before: int = 0,
+                   stamp_reset_after: int = 0) -> Estimate | Rejection:
+    """Validate a PoseWithCovarianceStamped surface estimate.
+
+    An estimate stamped before the last accepted one is rejected, unless it is the
+    ``stamp_reset_after``-th such estimate in a row (``backwards_before`` counts the
+    ones already rejected): then the publisher's clock has been reset (a restarted
+    sensor, a replayed log, or one stamp far in the future that would otherwise
+    block every later estimate), and it is accepted with ``clock_reset`` set.
+    """
     frame = msg.header.frame_id
     if not frame:
         return Rejection('empty_frame_id', 'surface estimate with an empty header.frame_id')
+    if msg.header.stamp.nanosec >= 1_000_000_000:
+        return Rejection('invalid_stamp',
+                         f'surface estimate header.stamp.nanosec = {msg.header.stamp.nanosec} '
+                         'is not below 10^9')
     stamp = stamp_ns(msg.header.stamp)
-    if last_stamp_ns is not None and stamp < last_stamp_ns:
+    clock_reset = last_stamp_ns is not None and stamp < last_stamp_ns
+    if clock_reset and not (stamp_reset_after and backwards_before + 1 >= stamp_reset_after):
         return Rejection('stamp_backwards',
                          f'surface estimate stamped {stamp * 1e-9:.9f} s, before the previous '
                          f'one ({last_stamp_ns * 1e-9:.9f} s)')
@@ -82,12 +96,12 @@ def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
                          'surface estimate covariance has non-finite entries')
     if cov[0] == -1.0:
         if unknown_covariance == 'passthrough':
-            return Estimate(mu, 0.0, stamp, 'unknown_covariance')
+            return Estimate(mu, 0.0, stamp, 'unknown_covariance', clock_reset)
         return Rejection('unknown_covariance',
                          'surface estimate covariance unknown (covariance[0] == -1); '
                          'set node.unknown_covariance to "passthrough" to forward μ unchanged')
     if not any(cov):
-        return Estimate(mu, 0.0, stamp, 'covariance_all_zero')
+        return Estimate(mu, 0.0, stamp, 'covariance_all_zero', clock_reset)
     if variance < 0.0:
         return Rejection('negative_variance',
                          f'surface estimate variance (covariance[14]) is negative: {variance}')
@@ -97,8 +111,8 @@ def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
                          f'{math.sqrt(variance):.3g} m) exceeds node.max_variance = '
                          f'{max_variance:g} m^2')
     if variance == 0.0:
-        return Estimate(mu, 0.0, stamp, 'zero_variance')
-    return Estimate(mu, math.sqrt(variance), stamp)
+        return Estimate(mu, 0.0, stamp, 'zero_variance', clock_reset)
+    return Estimate(mu, math.sqrt(variance), stamp, None, clock_reset)
 
 
 def parse_walking(msg, current: dict) -> dict | Rejection:
