@@ -53,6 +53,7 @@ import numpy as np  # noqa: E402
 
 from ground_height_corrector.model import dynamics as dyn  # noqa: E402
 from ground_height_corrector.model import indicators as ind  # noqa: E402
+from ground_height_corrector.model import lanes  # noqa: E402
 from ground_height_corrector.model import vectorized  # noqa: E402
 from ground_height_corrector.model.params import load_config  # noqa: E402
 from ground_height_corrector.model.pattern import Gait, build_pattern  # noqa: E402
@@ -313,9 +314,9 @@ def _one_lane_at_a_time(table, ground, changed, arm, n0, n1, dt, prm, state, acc
 
 
 def _scalar_batch(scenario, offsets):
-    lanes = offsets.size
-    state = np.repeat(scenario.prefix_state[:, None], lanes, axis=1)
-    acc = np.repeat(scenario.prefix_acc[:, None], lanes, axis=1)
+    n_lanes = offsets.size
+    state = np.repeat(scenario.prefix_state[:, None], n_lanes, axis=1)
+    acc = np.repeat(scenario.prefix_acc[:, None], n_lanes, axis=1)
     _one_lane_at_a_time(scenario.pattern.table, scenario.ground, scenario.changed, scenario.arm,
                         scenario.split, scenario.n_steps, scenario.dt, scenario.prm, state, acc,
                         offsets)
@@ -323,12 +324,12 @@ def _scalar_batch(scenario, offsets):
 
 
 def _batch_from_start(scenario, offsets):
-    lanes = offsets.size
-    state = np.repeat(scenario.initial_state[:, None], lanes, axis=1)
-    acc = dyn.new_accumulators(lanes)
-    dyn.simulate_lanes(scenario.pattern.table, scenario.ground, scenario.changed, scenario.arm,
-                       0, scenario.n_steps, scenario.dt, scenario.prm, state, acc, offsets,
-                       numba.get_num_threads())
+    n_lanes = offsets.size
+    state = np.repeat(scenario.initial_state[:, None], n_lanes, axis=1)
+    acc = dyn.new_accumulators(n_lanes)
+    lanes.pool().run((scenario.pattern.table, scenario.ground, scenario.changed,
+                      scenario.arm, 0, scenario.n_steps, scenario.dt, scenario.prm, state, acc,
+                      offsets), numba.get_num_threads())
     return ind.raw_indicators(acc)
 
 

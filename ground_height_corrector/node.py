@@ -15,7 +15,7 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
 
 Threading. The executor only validates, answers from the K-curve cache (one
 convolution + argmin, well under a millisecond) and publishes. A cache miss is
-handed to one worker thread (the only caller of the numba parallel kernels)
+handed to one worker thread (the only thread that simulates)
 through a one-slot mailbox: a newer estimate replaces a queued one (counted as
 superseded). Each estimate gets at most one answer: the worker's, if it comes
 before the deadline (arrival + ``walking.step_duration`` ×

@@ -7,9 +7,10 @@ cached per walking-parameter set: an estimate with unchanged walking parameters
 costs one eq.-5 optimisation. A larger σ than any cached curve covers extends the
 grid outward at the same spacing (only the new points are simulated).
 
-Threading: ``solve`` may run numba's parallel batch kernel and must be called
-from one thread only (the node's worker). ``fallback`` and ``solve_cached``
-never simulate and are safe from any thread.
+Threading: ``solve`` simulates on the calling thread plus the lane pool's
+helpers (one batch at a time; a second caller waits for the first), so the node
+calls it from its worker thread only. ``fallback`` and ``solve_cached`` never
+simulate and are safe from any thread.
 """
 
 from __future__ import annotations

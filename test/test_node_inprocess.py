@@ -4,7 +4,7 @@ A probe node publishes surface estimates and walking parameters and records
 ``corrected_surface`` and ``/diagnostics``; the node under test spins in its own
 single-threaded executor, as ``main`` runs it. Every wait has a timeout. Each test
 here starts a fresh node (``test_node_inputs`` shares one); only one node runs at
-a time, so no two workers ever enter the numba parallel kernels together.
+a time.
 """
 
 import os

@@ -51,14 +51,15 @@ dL0/dt = g A − Σ F_j a_j + T_stab + z H with H = Σ m Ẍ the horizontal forc
 prescribed horizontal motion needs (a test checks this balance).
 
 Integration: classic RK4 at fixed dt (Table I: 1.5 ms), ground heights held over
-a step. Kernels are ``nogil`` and cached; ``simulate_lanes`` integrates many
-ground offsets ("lanes") side by side so the compiler vectorises across them.
+a step. Kernels are ``nogil`` and cached; ``simulate_lanes_serial`` integrates
+many ground offsets ("lanes") side by side so the compiler vectorises across
+them, and ``lanes.LanePool`` spreads those chunks over threads.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ground_height_corrector.model import pattern as pt
 
@@ -428,44 +429,14 @@ def _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, of
 
 
 @njit(**KERNEL)
-def _interleaved(n_chunks, n_threads):
-    """Chunk order for prange, which hands each thread one contiguous block.
-
-    Neighbouring z̃ fall together (one end of the grid stubs its toe at once), so
-    contiguous blocks would leave one thread idle; dealing chunks round-robin
-    gives every thread a share of each region.
-    """
-    order = np.empty(n_chunks, dtype=np.int64)
-    i = 0
-    for start in range(n_threads):
-        for c in range(start, n_chunks, n_threads):
-            order[i] = c
-            i += 1
-    return order
-
-
-@njit(parallel=True, **KERNEL)
-def simulate_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, n_threads):
+def simulate_lanes_serial(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
     """Integrate every lane from sample n0 to n1, in place on ``state`` and ``acc``.
 
     Lane j walks on ground[n, foot] + changed[n, foot] * offsets[j]. ``state`` is
-    (4, lanes): z, ż, φ, φ̇; ``acc`` is (N_ACC, lanes). Chunks of CHUNK lanes run in
-    parallel (prange), each vectorised across its lanes; ``n_threads`` should be
-    numba.get_num_threads() of the caller. Call from one thread only (numba's
-    default workqueue threading layer is not re-entrant).
+    (4, lanes): z, ż, φ, φ̇; ``acc`` is (N_ACC, lanes). Chunks of CHUNK lanes, each
+    vectorised across its lanes, one after the other on the calling thread (safe
+    from any thread); ``lanes.LanePool`` runs the same chunks on several threads.
     """
-    n_chunks = (offsets.size + CHUNK - 1) // CHUNK
-    order = _interleaved(n_chunks, n_threads)
-    no_trace = np.empty((0, N_TRACE))
-    for i in prange(n_chunks):
-        lo = order[i] * CHUNK
-        _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
-                        lo, min(lo + CHUNK, offsets.size), no_trace)
-
-
-@njit(**KERNEL)
-def simulate_lanes_serial(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
-    """Single-threaded ``simulate_lanes``: safe to call from any thread."""
     no_trace = np.empty((0, N_TRACE))
     for lo in range(0, offsets.size, CHUNK):
         _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,

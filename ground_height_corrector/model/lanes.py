@@ -5,8 +5,8 @@
 same compiled ``_simulate_chunk`` as the serial kernel, so every lane is bit for
 bit what ``simulate_lanes_serial`` computes, whichever thread ran it.
 
-Why not ``prange`` (``dynamics.simulate_lanes``): it hands each thread a fixed
-share up front, and waits for all of them. On the 2-core VM this package is
+Why not numba's ``prange``: it hands each thread a fixed share up front, and
+waits for all of them. On the 2-core VM this package is
 measured on, a helper thread that slept (numba's OpenMP workers sleep a few ms
 after each batch) is often woken 3-4 ms late; the caller then finishes its
 share and waits, and the batch takes longer than a serial one (7 ms against

@@ -105,7 +105,7 @@ def _record(acc, t, dt, z, zd, ph, phd, k1, arm0, arm1, prm):
 
 
 def simulate_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
-    """Integrate every lane from sample n0 to n1 in place, like ``dynamics.simulate_lanes``."""
+    """Integrate every lane from n0 to n1 in place, like ``dynamics.simulate_lanes_serial``."""
     offsets = np.asarray(offsets, dtype=float)
     z, zd, ph, phd = (state[i].copy() for i in range(4))
     h = 0.5 * dt
