@@ -84,6 +84,30 @@ def walking_schedule(count, pool_size, seed):
 
 
 # -- helper processes ------------------------------------------------------------------------
+def _parent_death_signal():
+    """Return a preexec_fn that has the child killed when this process dies (Linux only).
+
+    A test process killed from outside (an interrupted run, a CI timeout) must not
+    leave a node or a load generator running on the test DDS domain, where it would
+    answer the next run's estimates. Resolved before any fork, so the child only
+    makes one system call.
+    """
+    if not sys.platform.startswith('linux'):
+        return None
+    import ctypes
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    pr_set_pdeathsig = 1
+
+    def set_signal():
+        prctl(pr_set_pdeathsig, signal.SIGKILL)
+    return set_signal
+
+
+# Pass as preexec_fn; the signal comes when the thread that started the child ends,
+# so children are started from the test's main thread.
+DIE_WITH_PARENT = _parent_death_signal()
+
+
 def helper_cmd(role, *args):
     """Command line that runs this file as the helper process ``role``."""
     return [sys.executable, str(SCRIPT), role, *map(str, args)]
@@ -97,7 +121,7 @@ def helper_processes(cmds, env=None):
         for cmd in cmds:
             procs.append(subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
                                           stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                          text=True))
+                                          text=True, preexec_fn=DIE_WITH_PARENT))
         yield procs
     finally:
         for proc in procs:

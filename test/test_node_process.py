@@ -30,6 +30,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
+from ros_helpers import DIE_WITH_PARENT  # noqa: E402
+
 pytestmark = [pytest.mark.ros]
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -60,7 +62,8 @@ class NodeProcess:
 
     def __init__(self, cmd, env, cwd=None):
         self.proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     preexec_fn=DIE_WITH_PARENT)
         self.lines = []
         self.cond = threading.Condition()
         self.readers = [threading.Thread(target=self._read, args=(stream,), daemon=True)
