@@ -80,3 +80,16 @@ def test_reference_lane_in_the_batch_equals_a_separate_reference_run():
         np.testing.assert_array_equal(raw_inline[name], raw_separate[name])
     np.testing.assert_array_equal(k_inline, k_separate)
     assert raw_inline['abs_phi_max'].shape == offsets.shape
+
+
+def test_one_wake_up_per_batch_however_often_it_is_prepared(scenario):
+    pool = lanes.LanePool()
+    pool.prepare(2)
+    pool.prepare(2)                    # the solver after the node: the helper spins already
+    assert pool._wake == 1
+    offsets = np.linspace(-0.02, 0.02, 40)
+    want = _integrate(scenario, offsets, lambda a: dyn.simulate_lanes_serial(*a))
+    got = _integrate(scenario, offsets, lambda a: pool.run(a, 2))
+    np.testing.assert_array_equal(got[1], want[1])
+    pool.prepare(2)                    # the next batch gets its own
+    assert pool._wake == 2

@@ -126,7 +126,8 @@ class LanePool:
         self._job = None
         self._serial = 0                              # batches posted so far
         self._posted = np.zeros(1, dtype=np.int64)    # the same, read by spinning helpers
-        self._wake = 0                                # prepare() calls so far
+        self._wake = 0                                # wake-ups sent by prepare() so far
+        self._last_wake = (-1, 0.0)                   # (batch serial, time) of the last one
         self._spin_iterations = 0
 
     def _ensure(self, helpers: int) -> None:
@@ -137,11 +138,20 @@ class LanePool:
             thread.start()
 
     def prepare(self, n_threads: int) -> None:
-        """Wake the helpers of an ``n_threads`` batch that is coming soon (cheap)."""
+        """Wake the helpers of an ``n_threads`` batch that is coming soon (cheap).
+
+        A second call while the helpers still spin for the same batch sends no
+        second wake-up, which would leave them spinning for nothing after it.
+        """
         if n_threads < 2:
             return
         with self._cond:
             self._ensure(n_threads - 1)
+            now = time.monotonic()
+            serial, at = self._last_wake
+            if serial == self._serial and now - at < SPIN_SECONDS:
+                return
+            self._last_wake = (self._serial, now)
             self._wake += 1
             self._cond.notify_all()
 
