@@ -241,16 +241,20 @@ def _ros_parameters(doc: Any, path: str) -> dict:
     raise ConfigError(f'{path}: no "{NODE_NAME}: ros__parameters:" section')
 
 
-def read_yaml(path: str) -> dict:
-    """Read a params file and return its parameter mapping (nested groups)."""
+def load_yaml_file(path: str, what: str) -> Any:
+    """Parse a YAML file; a missing file or bad YAML is a ConfigError naming ``what``."""
     try:
         with open(path, encoding='utf-8') as stream:
-            doc = yaml.safe_load(stream)
+            return yaml.safe_load(stream)
     except OSError as exc:
-        raise ConfigError(f'cannot read parameter file {path}: {exc.strerror}') from None
+        raise ConfigError(f'cannot read {what} {path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
         raise ConfigError(f'{path}: invalid YAML: {exc}') from None
-    params = _ros_parameters(doc, path)
+
+
+def read_yaml(path: str) -> dict:
+    """Read a params file and return its parameter mapping (nested groups)."""
+    params = _ros_parameters(load_yaml_file(path, 'parameter file'), path)
     # ROS also accepts dotted keys ("walking.step_length: 0.3"); fold them into groups.
     nested: dict[str, dict] = {}
     for key, value in params.items():

@@ -29,9 +29,9 @@ import os
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
-from ground_height_corrector.model.params import ConfigError, GRAVITY, merge_layers, Spec
+from ground_height_corrector.model.params import (ConfigError, GRAVITY, load_yaml_file,
+                                                  merge_layers, Spec)
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -184,13 +184,7 @@ def default_multibody_path() -> str:
 
 
 def _read(path: str) -> dict:
-    try:
-        with open(path, encoding='utf-8') as stream:
-            doc = yaml.safe_load(stream)
-    except OSError as exc:
-        raise ConfigError(f'cannot read multibody file {path}: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f'{path}: invalid YAML: {exc}') from None
+    doc = load_yaml_file(path, 'multibody file')
     if not isinstance(doc, dict) or not isinstance(doc.get('multibody'), dict):
         raise ConfigError(f'{path}: no top-level "multibody:" mapping')
     return doc['multibody']
