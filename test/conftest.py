@@ -110,3 +110,14 @@ def colcon_env(colcon_install):
         if sep and name:
             env[name] = value
     return env
+
+
+@pytest.fixture
+def client():
+    """Give the test side over DDS of a node process (``test_node_process.Client``)."""
+    from test_node_process import Client     # rclpy only for the tests that use it
+    c = Client()
+    try:
+        yield c
+    finally:
+        c.close()

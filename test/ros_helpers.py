@@ -223,23 +223,67 @@ def main(argv=None):
     return args.func(args)
 
 
-# -- observer --------------------------------------------------------------------------------
-class Observer:
+# -- test-side nodes ---------------------------------------------------------------------------
+def wait_until(cond, predicate, timeout):
+    """Wait on ``cond`` until ``predicate()`` (called under it) is truthy; return that value."""
+    end = time.monotonic() + timeout
+    with cond:
+        while True:
+            value = predicate()
+            if value:
+                return value
+            left = end - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f'timed out after {timeout} s')
+            cond.wait(left)
+
+
+class SpinningNode:
+    """A test-side rclpy node in a Context of its own, spun by a daemon thread.
+
+    Subclasses create their publishers and subscriptions, then call ``spin()``;
+    callbacks record under ``self.cond`` and notify it, ``wait_for`` waits on it.
+    rclpy is imported here, not at module level: the helper roles of this file
+    (busy processes) run without it.
+    """
+
+    def __init__(self, name):
+        import rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.cond = threading.Condition()
+
+    def spin(self):
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def wait_for(self, predicate, timeout=10.0):
+        """Wait until ``predicate()`` (called under the lock) is truthy; return it."""
+        return wait_until(self.cond, predicate, timeout)
+
+    def close(self):
+        import rclpy
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(2.0)
+
+
+class Observer(SpinningNode):
     """Records the node's corrections (with receive time and seq) and its diagnostics."""
 
     def __init__(self, name='ghc_stress_observer'):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseWithCovarianceStamped
         from ground_height_corrector.ros.diagnostics import STATUS_NAME
 
+        super().__init__(name)
         self._status_name = STATUS_NAME
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.cond = threading.Condition()
         self.outputs = []            # (receive time, seq, x, z, msg)
         self.diagnostics = []        # (receive time, level, message, values)
         self.output_sub = self.node.create_subscription(
@@ -248,10 +292,7 @@ class Observer:
         self.node.create_subscription(
             DiagnosticArray, '/diagnostics', self._on_diag,
             QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        self.spin()
 
     def _on_output(self, msg):
         now = time.monotonic()
@@ -269,19 +310,6 @@ class Observer:
                                              {kv.key: kv.value for kv in status.values}))
             self.cond.notify_all()
 
-    def wait_for(self, predicate, timeout):
-        """Wait until ``predicate()`` (called under the lock) is truthy; return it."""
-        end = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                value = predicate()
-                if value:
-                    return value
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f'timed out after {timeout} s')
-                self.cond.wait(left)
-
     def wait_matched(self, timeout=30.0):
         end = time.monotonic() + timeout
         while self.output_sub.get_publisher_count() < 1:
@@ -293,13 +321,6 @@ class Observer:
         """Key-values of the newest diagnostics status (empty before the first)."""
         with self.cond:
             return dict(self.diagnostics[-1][3]) if self.diagnostics else {}
-
-    def close(self):
-        import rclpy
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self.thread.join(2.0)
 
 
 @contextlib.contextmanager

@@ -30,6 +30,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
 from ground_height_corrector.node import FaultInjection, GroundHeightCorrector  # noqa: E402
 from ground_height_corrector.ros.diagnostics import STATUS_NAME  # noqa: E402
+from ros_helpers import wait_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros]
 
@@ -102,16 +103,7 @@ class Probe:
 
     def wait_for(self, predicate, timeout=TIMEOUT):
         """Wait until ``predicate()`` (called under the lock) is truthy; return it."""
-        end = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                value = predicate()
-                if value:
-                    return value
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f'timed out after {timeout} s')
-                self.cond.wait(left)
+        return wait_until(self.cond, predicate, timeout)
 
     def output_for(self, stamp, timeout=TIMEOUT):
         """Wait for the corrected surface with this header stamp."""

@@ -24,13 +24,11 @@ import time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
 import pytest  # noqa: E402
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
-from ros_helpers import DIE_WITH_PARENT  # noqa: E402
+from ros_helpers import DIE_WITH_PARENT, SpinningNode  # noqa: E402
 
 pytestmark = [pytest.mark.ros]
 
@@ -130,17 +128,14 @@ def running(cmd, env, cwd=None):
         node.kill()
 
 
-class Client:
+class Client(SpinningNode):
     """The test side over DDS: publishes inputs, records outputs."""
 
     def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('ghc_process_probe', context=self.context)
+        super().__init__('ghc_process_probe')
         self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
                                                     'surface_estimate', 10)
         self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
-        self.cond = threading.Condition()
         self.outputs = []
         self.statuses = []
         self.output_sub = self.node.create_subscription(
@@ -150,10 +145,7 @@ class Client:
             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         self.parameters = self.node.create_client(GetParameters,
                                                   '/ground_height_corrector/get_parameters')
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        self.spin()
 
     def _on_output(self, msg):
         with self.cond:
@@ -175,18 +167,6 @@ class Client:
                 return
             time.sleep(0.02)
         raise AssertionError('the node process was not discovered')
-
-    def wait_for(self, predicate, timeout=TIMEOUT):
-        end = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                value = predicate()
-                if value:
-                    return value
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f'timed out after {timeout} s')
-                self.cond.wait(left)
 
     def send_walking(self, step_length=0.35, step_duration=0.8, swing_height=0.03):
         """Publish walking parameters until the node reports them as its parameters.
@@ -244,21 +224,6 @@ class Client:
             except AssertionError:
                 if time.monotonic() >= end:
                     raise
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self.thread.join(2.0)
-
-
-@pytest.fixture
-def client():
-    c = Client()
-    try:
-        yield c
-    finally:
-        c.close()
 
 
 def module_cmd(*ros_args):

@@ -54,16 +54,6 @@ def _figures(request):
     register_figures(request.config)
 
 
-@pytest.fixture
-def client():
-    """Give the test side over DDS of ``test_node_process`` (inputs out, outputs in)."""
-    c = Client()
-    try:
-        yield c
-    finally:
-        c.close()
-
-
 def _int(values, key):
     return int(values.get(key, '0'))
 
