@@ -79,17 +79,21 @@ class Probe:
 
     def __init__(self, context):
         self.node = rclpy.create_node('ghc_probe', context=context)
-        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.cond = threading.Condition()
+        self.add_endpoints()
+
+    def add_endpoints(self):
+        """Create the input publishers and output recorders on ``self.node``."""
         self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
                                                     'surface_estimate', 10)
         self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
-        self.cond = threading.Condition()
         self.outputs = []          # (receive time, msg)
         self.statuses = []
-        self.node.create_subscription(PoseWithCovarianceStamped, 'corrected_surface',
-                                      self._on_output, 10)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
-                                      best_effort)
+        self.output_sub = self.node.create_subscription(
+            PoseWithCovarianceStamped, 'corrected_surface', self._on_output, 10)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diag,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
 
     def _on_output(self, msg):
         with self.cond:

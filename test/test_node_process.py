@@ -21,14 +21,14 @@ import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
 import pytest  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
 from ros_helpers import DIE_WITH_PARENT, SpinningNode  # noqa: E402
+from test_node_inprocess import Probe  # noqa: E402
 
 pytestmark = [pytest.mark.ros]
 
@@ -128,34 +128,15 @@ def running(cmd, env, cwd=None):
         node.kill()
 
 
-class Client(SpinningNode):
-    """The test side over DDS: publishes inputs, records outputs."""
+class Client(SpinningNode, Probe):
+    """The test side over DDS: the in-process probe's endpoints, in a Context of its own."""
 
     def __init__(self):
-        super().__init__('ghc_process_probe')
-        self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
-                                                    'surface_estimate', 10)
-        self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
-        self.outputs = []
-        self.statuses = []
-        self.output_sub = self.node.create_subscription(
-            PoseWithCovarianceStamped, 'corrected_surface', self._on_output, 10)
-        self.node.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diag,
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        SpinningNode.__init__(self, 'ghc_process_probe')
+        self.add_endpoints()
         self.parameters = self.node.create_client(GetParameters,
                                                   '/ground_height_corrector/get_parameters')
         self.spin()
-
-    def _on_output(self, msg):
-        with self.cond:
-            self.outputs.append((time.monotonic(), msg))
-            self.cond.notify_all()
-
-    def _on_diag(self, msg):
-        with self.cond:
-            self.statuses.extend(s for s in msg.status if s.name == STATUS_NAME)
-            self.cond.notify_all()
 
     def wait_matched(self, timeout=TIMEOUT):
         end = time.monotonic() + timeout
