@@ -73,3 +73,20 @@ def test_replace_revalidates():
     assert config.replace(walking={'step_length': 0.4}).walking.step_length == 0.4
     with pytest.raises(ConfigError):
         config.replace(walking={'swing_height': 0.0})
+
+
+def test_cost_indicator_names_of_the_schema_are_the_defined_cost_indicators():
+    from ground_height_corrector.model import params
+    from ground_height_corrector.model.indicators import COST_INDICATORS
+    assert tuple(COST_INDICATORS) == params.COST_INDICATOR_NAMES
+    with pytest.raises(ConfigError, match='unknown; choose from'):
+        load_config(overrides={'indicator': {'names': ['no_such'], 'weights': [1.0],
+                                             'scales': [1.0]}})
+
+
+def test_walking_fields_follow_the_walking_schema():
+    from ground_height_corrector.model import params
+    assert params.WALKING_FIELDS == ('step_length', 'step_duration', 'swing_height',
+                                     'double_support_ratio')
+    assert params.WALKING_FIELDS == tuple(f.name for f in
+                                          dataclasses.fields(params.WalkingParams))

@@ -62,6 +62,7 @@ import numpy as np
 from numba import njit
 
 from ground_height_corrector.model import pattern as pt
+from ground_height_corrector.model.params import GRAVITY
 
 # Parameter vector (float64) handed to every kernel.
 (P_MASS, P_G, P_K, P_D, P_KP, P_KD, P_TLIM, P_FORCE_MODE, P_HALF_SOLE, P_PHI_LIM,
@@ -110,7 +111,6 @@ B_ROWS = B_ACC + N_ACC
 
 def parameter_vector(config) -> np.ndarray:
     """Build the kernel parameter vector of a Config."""
-    from ground_height_corrector.model.params import GRAVITY
     prm = np.zeros(N_PARAMS)
     prm[P_MASS] = config.total_mass
     prm[P_G] = GRAVITY

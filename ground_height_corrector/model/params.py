@@ -19,6 +19,12 @@ import yaml
 
 NODE_NAME = 'ground_height_corrector'
 GRAVITY = 9.81  # [m/s^2]
+# The cost indicators ``indicator.names`` may list; ``indicators.COST_INDICATORS`` defines
+# each (a test keeps the two in step). Named here so that this module, the bottom of
+# ``model/``, imports nothing from the rest of the package.
+COST_INDICATOR_NAMES = ('abs_phi_max', 'phi_range', 'neg_phi_min', 'pos_phi_max',
+                        'abs_phi_con1', 'abs_phi_con2', 'L0_min_drop', 't_sat',
+                        'cop_margin_loss')
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -157,6 +163,9 @@ RobotParams = _frozen('robot')
 ContactParams = _frozen('contact')
 StabilizerParams = _frozen('stabilizer')
 WalkingParams = _frozen('walking')
+# The walking-parameter fields in schema order: the labels of the walking_parameters
+# topic and the identity of a K curve (``solver.walking_key``).
+WALKING_FIELDS = tuple(SCHEMA['walking'])
 SimulationParams = _frozen('simulation')
 FallParams = _frozen('falls')
 IndicatorParams = _frozen('indicator')
@@ -292,12 +301,12 @@ def from_dict(values: Mapping[str, Mapping[str, Any]]) -> Config:
 
 def _check_consistency(config: Config) -> None:
     ind = config.indicator
-    from ground_height_corrector.model.indicators import COST_INDICATORS
     if not (len(ind.names) == len(ind.weights) == len(ind.scales)) or not ind.names:
         raise ConfigError('indicator.names, weights and scales must be non-empty and equally long')
     for name, weight, scale in zip(ind.names, ind.weights, ind.scales):
-        if name not in COST_INDICATORS:
-            raise ConfigError(f'indicator {name!r} unknown; choose from {sorted(COST_INDICATORS)}')
+        if name not in COST_INDICATOR_NAMES:
+            raise ConfigError(f'indicator {name!r} unknown; choose from '
+                              f'{sorted(COST_INDICATOR_NAMES)}')
         for label, v in (('weight', weight), ('scale', scale)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ConfigError(f'indicator {label} of {name!r} must be a finite number')

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import pattern as pt
 
 
@@ -137,7 +138,6 @@ def simulate_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, off
 
 def batch(scenario, offsets) -> dict[str, np.ndarray]:
     """Raw indicators over ``offsets`` from the shared flat prefix, like ``Scenario.batch``."""
-    from ground_height_corrector.model import indicators as ind
     offsets = np.asarray(offsets, dtype=float)
     state = np.repeat(scenario.prefix_state[:, None], offsets.size, axis=1)
     acc = np.repeat(scenario.prefix_acc[:, None], offsets.size, axis=1)
