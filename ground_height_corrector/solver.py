@@ -28,10 +28,9 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
+from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import Optimum, make_distribution, optimal_height
-
-WALKING_FIELDS = ('step_length', 'step_duration', 'swing_height', 'double_support_ratio')
 
 
 def walking_key(walking) -> tuple:
@@ -86,30 +85,6 @@ class Solution:
         return {'mu': self.mu, 'sigma': self.sigma, 'z_exp': self.z_exp, 'offset': self.offset,
                 'source': self.source, 'grid': self.simulated,
                 'compute_ms': self.compute_ms}
-
-
-class LatencyStats:
-    """Rolling window of durations [ms] with percentiles (thread-safe)."""
-
-    def __init__(self, window: int = 500):
-        self._values = collections.deque(maxlen=window)
-        self._lock = threading.Lock()
-        self.last = math.nan
-        self.count = 0
-
-    def add(self, ms: float) -> None:
-        """Record one duration."""
-        with self._lock:
-            self._values.append(ms)
-            self.last = ms
-            self.count += 1
-
-    def percentile(self, q: float) -> float:
-        """q-th percentile of the window (NaN if empty)."""
-        with self._lock:
-            if not self._values:
-                return math.nan
-            return float(np.percentile(np.fromiter(self._values, float), q))
 
 
 class Solver:

@@ -114,8 +114,8 @@ def colcon_env(colcon_install):
 
 @pytest.fixture
 def client():
-    """Give the test side over DDS of a node process (``test_node_process.Client``)."""
-    from test_node_process import Client     # rclpy only for the tests that use it
+    """Give the test side over DDS of a node process (``support.process.Client``)."""
+    from support.process import Client     # rclpy only for the tests that use it
     c = Client()
     try:
         yield c

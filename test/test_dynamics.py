@@ -15,7 +15,7 @@ from ground_height_corrector.model.pattern import bodies_at, pattern_table
 from ground_height_corrector.model.reference import ReferenceModel
 from ground_height_corrector.model.scenario import Scenario
 
-from helpers import run_static, static_energy, static_table
+from support.model import run_static, static_energy, static_table
 
 
 @pytest.fixture(scope='module')

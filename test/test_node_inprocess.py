@@ -2,235 +2,25 @@
 
 A probe node publishes surface estimates and walking parameters and records
 ``corrected_surface`` and ``/diagnostics``; the node under test spins in its own
-single-threaded executor, as ``main`` runs it. Every wait has a timeout. Each test
+single-threaded executor, as ``main`` runs it (``support.inprocess``). Each test
 here starts a fresh node (``test_node_inputs`` shares one); only one node runs at
-a time.
+a time. The dispatcher's ordering rules are tested without ROS in
+``test_runtime.py``; these tests check them through real topics.
 """
 
-import os
+import math
+import time
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
-os.environ.setdefault('ROS_DOMAIN_ID', '58')
+from diagnostic_msgs.msg import DiagnosticStatus
+import pytest
+from rclpy.event_handler import EventHandler, QoSSubscriptionEventType
+from rcl_interfaces.srv import GetParameters
 
-import contextlib  # noqa: E402
-import math  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
-import pytest  # noqa: E402
-import rclpy  # noqa: E402
-from rclpy.event_handler import EventHandler, QoSSubscriptionEventType  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rcl_interfaces.srv import GetParameters  # noqa: E402
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
-
-from ground_height_corrector.node import FaultInjection, GroundHeightCorrector  # noqa: E402
-from ground_height_corrector.ros.diagnostics import STATUS_NAME  # noqa: E402
-from ros_helpers import wait_until  # noqa: E402
+from ground_height_corrector.runtime.faults import FaultInjection
+from support.inprocess import call_service, graph
+from support.messages import MU, SIGMA, assert_finite, estimate
 
 pytestmark = [pytest.mark.ros]
-
-MU, SIGMA = 0.10, 0.01
-TIMEOUT = 10.0
-# A full deadline step (800 ms) unless a test is about deadlines: a solve on a
-# loaded 2-core machine must not turn into a fallback where the test wants a solve.
-DEFAULT_OVERRIDES = {'node.deadline_fraction': 1.0}
-
-
-def estimate(mu=MU, variance=SIGMA ** 2, *, stamp=(1, 0), frame='odom', x=1.25, y=-0.5,
-             covariance=None):
-    """Build a surface estimate with a distinctive header, pose and covariance."""
-    msg = PoseWithCovarianceStamped()
-    msg.header.frame_id = frame
-    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
-    msg.pose.pose.position.x = x
-    msg.pose.pose.position.y = y
-    msg.pose.pose.position.z = mu
-    msg.pose.pose.orientation.z = 0.6
-    msg.pose.pose.orientation.w = 0.8
-    if covariance is None:
-        covariance = [0.001 * (i + 1) for i in range(36)]
-        covariance[14] = variance
-    msg.pose.covariance = [float(v) for v in covariance]
-    return msg
-
-
-def walking(step_length=0.35, step_duration=0.8, swing_height=0.03, double_support_ratio=None,
-            *, labels=None, data=None):
-    """Build a labelled Float64MultiArray of walking parameters (or from labels/data)."""
-    if labels is None:
-        labels = ['step_length', 'step_duration', 'swing_height']
-        data = [step_length, step_duration, swing_height]
-        if double_support_ratio is not None:
-            labels.append('double_support_ratio')
-            data.append(double_support_ratio)
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
-    msg.data = [float(v) for v in data]
-    return msg
-
-
-class Probe:
-    """Test-side node: publishers for the inputs, recorders for the outputs."""
-
-    def __init__(self, context):
-        self.node = rclpy.create_node('ghc_probe', context=context)
-        self.cond = threading.Condition()
-        self.add_endpoints()
-
-    def add_endpoints(self):
-        """Create the input publishers and output recorders on ``self.node``."""
-        self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
-                                                    'surface_estimate', 10)
-        self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
-        self.outputs = []          # (receive time, msg)
-        self.statuses = []
-        self.output_sub = self.node.create_subscription(
-            PoseWithCovarianceStamped, 'corrected_surface', self._on_output, 10)
-        self.node.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diag,
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-
-    def _on_output(self, msg):
-        with self.cond:
-            self.outputs.append((time.monotonic(), msg))
-            self.cond.notify_all()
-
-    def _on_diag(self, msg):
-        with self.cond:
-            self.statuses.extend(s for s in msg.status if s.name == STATUS_NAME)
-            self.cond.notify_all()
-
-    def wait_for(self, predicate, timeout=TIMEOUT):
-        """Wait until ``predicate()`` (called under the lock) is truthy; return it."""
-        return wait_until(self.cond, predicate, timeout)
-
-    def output_for(self, stamp, timeout=TIMEOUT):
-        """Wait for the corrected surface with this header stamp."""
-        def find():
-            for _, msg in self.outputs:
-                if (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp:
-                    return msg
-        return self.wait_for(find, timeout)
-
-    def stamps(self):
-        with self.cond:
-            return [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in self.outputs]
-
-
-class Graph:
-    """The node under test in its own executor, a probe in another, one Context."""
-
-    def __init__(self, faults=None, overrides=None):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = None
-        self.threads = []
-        try:
-            self.node = GroundHeightCorrector(
-                context=self.context, faults=faults or FaultInjection(),
-                parameter_overrides=[Parameter(k, value=v) for k, v in
-                                     {**DEFAULT_OVERRIDES, **(overrides or {})}.items()])
-            self.probe = Probe(self.context)
-            self.node_executor = SingleThreadedExecutor(context=self.context)
-            self.node_executor.add_node(self.node)
-            self.probe_executor = SingleThreadedExecutor(context=self.context)
-            self.probe_executor.add_node(self.probe.node)
-            for executor in (self.node_executor, self.probe_executor):
-                thread = threading.Thread(target=executor.spin, daemon=True)
-                thread.start()
-                self.threads.append(thread)
-            self._wait_matched()
-        except BaseException:
-            self.close()
-            raise
-
-    def _wait_matched(self):
-        end = time.monotonic() + TIMEOUT
-        while time.monotonic() < end:
-            if (self.probe.estimates.get_subscription_count() >= 1
-                    and self.probe.walking.get_subscription_count() >= 1
-                    and self.node._output.get_subscription_count() >= 1):
-                return
-            time.sleep(0.02)
-        raise AssertionError('probe and node did not discover each other')
-
-    def send(self, msg, stamp=None):
-        """Publish an estimate (or walking parameters) and return its stamp."""
-        if isinstance(msg, Float64MultiArray):
-            self.probe.walking.publish(msg)
-            return None
-        self.probe.estimates.publish(msg)
-        return (msg.header.stamp.sec, msg.header.stamp.nanosec)
-
-    def set_walking(self, **values):
-        """Publish walking parameters; wait until the node has handled them."""
-        handled = self.diag()['walking_messages']
-        self.send(walking(**values))
-        self.wait_counter('walking_messages', handled + 1)
-        w = self.node._config.walking
-        assert all(math.isclose(getattr(w, k), v) for k, v in values.items()), (w, values)
-
-    def diag(self):
-        return self.node.diagnostic_values()
-
-    def wait_counter(self, key, at_least, timeout=TIMEOUT):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if self.diag()[key] >= at_least:
-                return self.diag()[key]
-            time.sleep(0.005)
-        raise AssertionError(f'{key} stayed at {self.diag()[key]} < {at_least}')
-
-    def close(self):
-        for executor in (getattr(self, 'node_executor', None),
-                         getattr(self, 'probe_executor', None)):
-            if executor is not None:
-                executor.shutdown(timeout_sec=2.0)
-        if self.node is not None:
-            assert self.node.close(), 'worker did not stop'
-            self.node.destroy_node()
-        if hasattr(self, 'probe'):
-            self.probe.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        for thread in self.threads:
-            thread.join(2.0)
-            assert not thread.is_alive(), 'executor thread did not stop'
-
-
-def call_service(g, srv_type, name, request, timeout=TIMEOUT):
-    """Call a service of the node from the probe; wait at most ``timeout``."""
-    client = g.probe.node.create_client(srv_type, name)
-    try:
-        assert client.wait_for_service(timeout_sec=TIMEOUT)
-        future = client.call_async(request)
-        end = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.005)
-        assert future.done(), f'{name} did not answer'
-        return future.result()
-    finally:
-        g.probe.node.destroy_client(client)
-
-
-@contextlib.contextmanager
-def graph(**kwargs):
-    g = Graph(**kwargs)
-    try:
-        yield g
-    finally:
-        g.close()
-
-
-def assert_finite(msg):
-    pose = msg.pose.pose
-    values = [pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
-              pose.orientation.y, pose.orientation.z, pose.orientation.w, *msg.pose.covariance]
-    assert all(math.isfinite(v) for v in values), msg
 
 
 # -- contract ------------------------------------------------------------------------------
@@ -380,7 +170,7 @@ def test_worker_fault_publishes_fallback_and_restarts_worker():
         g.set_walking(step_length=0.30)
         out = g.probe.output_for(g.send(estimate(stamp=(1, 0))))
         assert out.pose.pose.position.z > MU
-        worker = g.node._worker
+        worker = g.node.dispatcher.worker
         g.set_walking(step_length=0.31)
         t0 = time.monotonic()
         out = g.probe.output_for(g.send(estimate(stamp=(2, 0))))
@@ -397,7 +187,7 @@ def test_worker_fault_publishes_fallback_and_restarts_worker():
         g.set_walking(step_length=0.32)
         out = g.probe.output_for(g.send(estimate(stamp=(3, 0))))
         assert out.pose.pose.position.z > MU
-        assert g.node._worker is not worker and g.node._worker.is_alive()
+        assert g.node.dispatcher.worker is not worker and g.node.dispatcher.worker_alive
         assert g.diag()['worker_alive'] is True
 
 
@@ -465,7 +255,7 @@ def test_executor_is_not_blocked_while_the_worker_is_busy():
         assert got.values[0].double_value == 0.3
         time.sleep(max(0.0, t_start + 0.7 - time.monotonic()))
         t_end = time.monotonic()
-        assert g.node._active is not None         # still solving the estimate
+        assert g.node.dispatcher.busy             # still solving the estimate
         timer.cancel()
         rate, max_gap = _rate_and_gaps(ticks, t_start, t_end)
         assert rate > 0.75 * idle_rate and max_gap < 0.1, (rate, idle_rate, max_gap)

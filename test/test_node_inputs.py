@@ -1,24 +1,19 @@
 """Bad input, the walking_parameters topic and the parameter services, on one shared node.
 
 The tests here only add to counters, so they share one node (and its warm-up);
-the harness is the one of ``test_node_inprocess``. Stamps increase across tests.
+the harness is ``support.inprocess``. Stamps increase across tests.
 """
 
-import os
+import math
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
-os.environ.setdefault('ROS_DOMAIN_ID', '58')
+import pytest
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
 
-import math  # noqa: E402
-
-import pytest  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
-from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
-from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
-
-from test_node_inprocess import (  # noqa: E402
-    MU, assert_finite, call_service, estimate, graph, walking)
+from support.inprocess import call_service, graph
+from support.messages import MU, assert_finite, estimate, walking
 
 pytestmark = [pytest.mark.ros]
 
@@ -103,7 +98,7 @@ def test_stamp_going_backwards_is_rejected(shared):
 
 
 def test_stamp_far_in_the_future_blocks_only_until_a_clock_reset(shared):
-    reset_after = shared.node._config.node.stamp_reset_after
+    reset_after = shared.node.config.node.stamp_reset_after
     assert reset_after == 5
     shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
     future = (2 ** 31 - 1, 0)
@@ -178,11 +173,11 @@ WALKING_BAD = {
 @pytest.mark.parametrize('case', sorted(WALKING_BAD))
 def test_bad_walking_parameters_are_ignored(shared, case):
     kwargs, counter = WALKING_BAD[case]
-    before_walking = shared.node._config.walking
+    before_walking = shared.node.config.walking
     before = shared.diag()
     shared.send(walking(**kwargs))
     shared.wait_counter(counter, before[counter] + 1)
-    assert shared.node._config.walking == before_walking
+    assert shared.node.config.walking == before_walking
     assert shared.node.get_parameter('walking.step_length').value == before_walking.step_length
     # Estimates are still answered with the previous walking parameters.
     out = shared.probe.output_for(shared.send(estimate(stamp=shared.stamps())))
@@ -253,7 +248,7 @@ def test_parameter_service_accepts_valid_updates(shared):
     try:
         results = set_remote(shared, walking__step_length=0.33, node__deadline_fraction=0.25)
         assert all(r.successful for r in results), [r.reason for r in results]
-        assert shared.node._config.walking.step_length == 0.33
+        assert shared.node.config.walking.step_length == 0.33
         assert shared.diag()['deadline_ms'] == pytest.approx(200.0)
         got = call_service(shared, GetParameters, '/ground_height_corrector/get_parameters',
                            GetParameters.Request(names=['walking.step_length']))

@@ -1,22 +1,18 @@
 """The node's ROS glue without DDS: message checks, parameter schema, warnings, status."""
 
-import os
+import math
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
-os.environ.setdefault('ROS_DOMAIN_ID', '58')
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import pytest
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-import math  # noqa: E402
-
-from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
-import pytest  # noqa: E402
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
-
-from ground_height_corrector.model import params  # noqa: E402
-from ground_height_corrector.node import FAULTS_ENV, FaultInjection, StartupError  # noqa: E402
-from ground_height_corrector.ros import diagnostics as diag  # noqa: E402
-from ground_height_corrector.ros import inputs  # noqa: E402
-from ground_height_corrector.ros import parameters as rosparams  # noqa: E402
+from ground_height_corrector.model import params
+from ground_height_corrector.ros import diagnostics as diag
+from ground_height_corrector.ros import inputs
+from ground_height_corrector.ros import parameters as rosparams
+from ground_height_corrector.runtime.faults import FAULTS_ENV, FaultInjection
+from ground_height_corrector.runtime.log import RateLimitedWarner
 
 CHECK = dict(max_variance=0.01, unknown_covariance='reject', last_stamp_ns=None)
 
@@ -200,7 +196,7 @@ def test_markdown_parameter_table_lists_every_parameter():
 def test_rate_limited_warner_counts_suppressed_repeats():
     now = [0.0]
     lines = []
-    warn = diag.RateLimitedWarner(lines.append, lambda: 2.0, clock=lambda: now[0])
+    warn = RateLimitedWarner(lines.append, lambda: 2.0, clock=lambda: now[0])
     assert warn('a', 'first')
     assert not warn('a', 'again')
     assert warn('b', 'other key')
@@ -235,5 +231,5 @@ def test_fault_injection_is_off_by_default_and_parsed_from_the_environment():
     assert not FaultInjection.from_env({}).active
     hook = FaultInjection.from_env({FAULTS_ENV: 'delay=0.25, fault=3'})
     assert hook == FaultInjection(solve_delay=0.25, fault_every=3) and hook.active
-    with pytest.raises(StartupError, match=FAULTS_ENV):
+    with pytest.raises(params.ConfigError, match=FAULTS_ENV):
         FaultInjection.from_env({FAULTS_ENV: 'explode=1'})

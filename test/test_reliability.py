@@ -1,11 +1,11 @@
 """Reliability of the node process: load, CPU contention, faults, signals, with figures.
 
 The node runs as ``python -m ground_height_corrector.node`` (the harness of
-``test_node_process``); inputs come from other processes over real DDS on the
+``support.process``); inputs come from other processes over real DDS on the
 loopback interface. Each scenario has a short profile in ``make test`` and a long
 one under the ``stress`` marker (``make stress``); every loop is bounded in count
 and time, every helper process is killed in teardown. The measured numbers go to
-the figures table printed at the end of the run (``ros_helpers.FIGURES``).
+the figures table printed at the end of the run (``support.figures``).
 
 - Load: sequence-coded estimates at 1 kHz from a second process, walking
   parameters changing every 10th message (20 sets, more than the 16 cached K
@@ -23,26 +23,20 @@ the figures table printed at the end of the run (``ros_helpers.FIGURES``).
 - Shutdown: SIGINT/SIGTERM while a real solve (several seconds) runs.
 """
 
-import os
+import json
+import math
+import signal
+import time
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
-os.environ.setdefault('ROS_DOMAIN_ID', '58')
+import pytest
 
-import json  # noqa: E402
-import math  # noqa: E402
-import signal  # noqa: E402
-import time  # noqa: E402
-
-import pytest  # noqa: E402
-
-from ground_height_corrector.model import params  # noqa: E402
-from ros_helpers import (  # noqa: E402
-    FIGURES, SIGMA, RssSampler, gaps, helper_cmd, helper_processes, coded_estimate, mu_of,
-    observer, percentile, register_figures, seed_numba_cache, stamp_seq, walking_pool)
-from test_node_process import (  # noqa: E402
-    BAD_FILES, FAULTS_ENV, MU, READY_TIMEOUT, SHUTDOWN_LIMIT, Client, _assert_start_fails,
-    module_cmd, running, source_env)
-from test_node_inprocess import walking  # noqa: E402
+from ground_height_corrector.model import params
+from support.figures import FIGURES, register_figures
+from support.messages import SIGMA, coded_estimate, mu_of, stamp_seq, walking, walking_pool
+from support.process import (
+    BAD_FILES, FAULTS_ENV, MU, READY_TIMEOUT, SHUTDOWN_LIMIT, Client, RssSampler,
+    assert_start_fails, gaps, helper_cmd, helper_processes, module_cmd, observer, percentile,
+    running, seed_numba_cache, source_env)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -391,13 +385,13 @@ def test_params_file_missing_or_invalid(tmp_path):
     times = []
     t0 = time.monotonic()
     missing = tmp_path / 'missing.yaml'
-    _assert_start_fails(module_cmd('--params-file', str(missing)), source_env(), str(missing))
+    assert_start_fails(module_cmd('--params-file', str(missing)), source_env(), str(missing))
     times.append(time.monotonic() - t0)
     for case, (text, expected) in START_FAILURES.items():
         path = tmp_path / f'{case}.yaml'
         path.write_text(text)
         t0 = time.monotonic()
-        _assert_start_fails(module_cmd('--params-file', str(path)), source_env(), expected)
+        assert_start_fails(module_cmd('--params-file', str(path)), source_env(), expected)
         times.append(time.monotonic() - t0)
     FIGURES.record('fault: params file missing, invalid YAML, out of range, falling gait', True,
                    cases=len(times), exit_non_zero=len(times), one_fatal_line=len(times),
@@ -480,7 +474,7 @@ def test_shutdown_during_a_solve_repeated(client):
 
 # -- the numba cache guard, without a process ------------------------------------------------
 def test_tolerant_cache_compiles_in_memory_when_the_cache_is_broken(tmp_path):
-    from ground_height_corrector.ros import jit_cache
+    from ground_height_corrector import jit_cache
 
     class Broken:
         cache_path = str(tmp_path)
@@ -503,7 +497,7 @@ def test_tolerant_cache_compiles_in_memory_when_the_cache_is_broken(tmp_path):
 
 
 def test_cache_location_problems_name_the_fallback(tmp_path):
-    from ground_height_corrector.ros import jit_cache
+    from ground_height_corrector import jit_cache
     blocker = tmp_path / 'file'
     blocker.write_text('')
     kernels = jit_cache.package_dispatchers()
@@ -511,36 +505,3 @@ def test_cache_location_problems_name_the_fallback(tmp_path):
     problems = jit_cache.location_problems(kernels, configured=str(blocker / 'cache'))
     assert len(problems) == 1 and 'cannot be used' in problems[0], problems
     assert jit_cache.location_problems(kernels, configured=str(tmp_path / 'ok')) == []
-
-
-# -- an overdue estimate, without an executor --------------------------------------------------
-def test_an_overdue_estimate_gets_its_fallback_before_a_newer_one_is_queued():
-    """A starved executor may handle estimate n + 1 before the deadline timer of n runs.
-
-    Estimate n, already overdue, then gets its fallback (a counted miss) instead of being
-    superseded without any answer. No executor spins this node, so the deadline timer
-    never runs: the estimate callback alone must answer the overdue ones.
-    """
-    import rclpy
-    from rclpy.parameter import Parameter
-    from ground_height_corrector.node import FaultInjection, GroundHeightCorrector
-    from test_node_inprocess import estimate
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = None
-    try:
-        node = GroundHeightCorrector(
-            context=context, faults=FaultInjection(solve_delay=2.0),
-            parameter_overrides=[Parameter('node.deadline_fraction', value=0.05),   # 40 ms
-                                 Parameter('node.warm_up_sigma', value=0.0)])     # no cache
-        t0 = time.monotonic()
-        for i in range(3):                       # 100 ms apart: each overdue at the next
-            node._handle_estimate(estimate(stamp=(i + 1, 0)), t0 + 0.1 * i)
-        counts = node._counters.snapshot()
-        assert counts['superseded'] == 0, counts
-        assert counts['deadline_misses'] == 2 and counts['published'] == 2, counts
-    finally:
-        if node is not None:
-            assert node.close()
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)

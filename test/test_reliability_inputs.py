@@ -5,7 +5,7 @@ stamp, frame id, position, orientation, all 36 covariance entries) and walking
 parameters (Float64MultiArray: dims with labels, sizes and strides, data_offset,
 data) with NaN, ±inf, huge, negative and subnormal values, empty, very long and
 unicode frame ids, random or going-back stamps, wrong sizes and labels. They go
-over DDS to one shared in-process node (the harness of ``test_node_inprocess``),
+over DDS to one shared in-process node (the harness of ``support.inprocess``),
 one message at a time. Invariants after every message:
 
 - the outcome is the one an independent reading of the input contract predicts
@@ -23,26 +23,24 @@ one message at a time. Invariants after every message:
 stress profile (``make stress``) runs more examples with a random seed.
 """
 
+import collections
+import math
 import os
+import random
+import time
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # conftest sets these too
-os.environ.setdefault('ROS_DOMAIN_ID', '58')
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from hypothesis import HealthCheck, given, note, seed, settings, strategies as st
+import pytest
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-import collections  # noqa: E402
-import math  # noqa: E402
-import time  # noqa: E402
-
-from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
-from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
-import pytest  # noqa: E402
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
-
-from ground_height_corrector.model import params  # noqa: E402
-from ground_height_corrector.ros import inputs  # noqa: E402
-from ground_height_corrector.ros import parameters as rosparams  # noqa: E402
-from ground_height_corrector.solver import WALKING_FIELDS  # noqa: E402
-from ros_helpers import FIGURES, register_figures  # noqa: E402
-from test_node_inprocess import MU, assert_finite, estimate, graph, walking  # noqa: E402
+from ground_height_corrector.model import params
+from ground_height_corrector.model.params import WALKING_FIELDS
+from ground_height_corrector.ros import inputs
+from ground_height_corrector.ros import parameters as rosparams
+from support.figures import FIGURES, register_figures
+from support.inprocess import graph
+from support.messages import MU, assert_finite, estimate, walking
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -276,7 +274,7 @@ class Session:
         self.start = self.counts()
 
     def counts(self):
-        return self.g.node._counters.snapshot()
+        return self.g.node.stats.snapshot()
 
     def next_stamp(self):
         """Return a stamp the node accepts (not before the last accepted one); note it."""
@@ -323,7 +321,7 @@ class Session:
 
     def send_estimate(self, msg):
         g = self.g
-        config = g.node._config
+        config = g.node.config
         before = self.counts()
         outcome, reason, sigma = expected_estimate(
             msg, last_stamp_ns=self.last_stamp_ns, max_variance=config.node.max_variance,
@@ -367,7 +365,7 @@ class Session:
     def send_walking(self, msg):
         g = self.g
         before = self.counts()
-        outcome, detail = expected_walking(msg, g.node._config)
+        outcome, detail = expected_walking(msg, g.node.config)
         after = self.publish_handled(lambda: g.probe.walking.publish(msg), 'walking_messages',
                                      before)
         self.messages += 1
@@ -380,7 +378,7 @@ class Session:
             assert after['walking_updates'] == before['walking_updates'] + (
                 outcome == 'apply'), (outcome, msg)
             if outcome == 'apply':
-                walking_now = g.node._config.walking
+                walking_now = g.node.config.walking
                 for name, value in detail:
                     assert getattr(walking_now, name.split('.', 1)[1]) == value
             self.tally[f'walking_{outcome}'] += 1
@@ -433,7 +431,7 @@ def session(request):
             seconds=round(time.monotonic() - s.t0, 1))
 
 
-def _run(session, data, profile):
+def _run(session, data, profile, reproduce=None):
     session.examples += 1
     session.profile = profile
     if session.t0 is None:
@@ -447,6 +445,8 @@ def _run(session, data, profile):
                                                 label='estimate'))
     except AssertionError:
         session.failed = True
+        if reproduce:
+            note(f'reproduce this run with: {reproduce}')
         raise
 
 
@@ -461,11 +461,19 @@ def test_hostile_inputs(session, data):
     _run(session, data, 'make test: 1500 examples, derandomised')
 
 
+# The stress profile draws from a random seed, shown in the figures and on a failure;
+# GHC_HYPOTHESIS_SEED=<seed> make stress repeats that run.
+SEED_ENV = 'GHC_HYPOTHESIS_SEED'
+STRESS_SEED = int(os.environ.get(SEED_ENV) or random.SystemRandom().randrange(2 ** 32))
+
+
 @pytest.mark.stress
+@seed(STRESS_SEED)
 @settings(max_examples=10000, **COMMON)
 @given(data=st.data())
 def test_hostile_inputs_stress(session, data):
-    _run(session, data, 'stress: 10000 examples, random seed')
+    _run(session, data, f'stress: 10000 examples, random seed {STRESS_SEED}',
+         reproduce=f'{SEED_ENV}={STRESS_SEED} make stress')
 
 
 # -- regressions and known gaps, on the same node ------------------------------------------
@@ -476,33 +484,10 @@ def test_warning_then_error_through_the_rate_limited_warners(session):
     ValueError when it changes; with one logger object for both warners the first
     worker fault after any warning raised in the fault path and killed the worker.
     """
-    node = session.g.node
-    assert node._warn('regression.warn', 'reliability suite: a warning')
-    assert node._error('regression.error', 'reliability suite: an error (expected)')
-    assert node._warn('regression.warn.2', 'reliability suite: a warning again')
-
-
-def test_all_fall_curve_answers_mu_with_a_warning(session):
-    """Every run of the cached K curve fell: μ is published, counted, not the flat argmin."""
-    import dataclasses
-    import numpy as np
-    from ground_height_corrector.solver import walking_key
-    g = session.g
-    g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03,
-                  double_support_ratio=0.2)
-    session.answer()                                     # its K curve is cached now
-    solver = g.node._solver
-    key = walking_key(g.node._config.walking)
-    curve = solver._curves[key]
-    penalty = g.node._config.indicator.fall_penalty
-    solver._curves[key] = dataclasses.replace(curve, k=np.full_like(curve.k, penalty))
-    try:
-        before = g.diag()['gait_falls']
-        out = session.answer()
-        assert out.pose.pose.position.z == MU
-        assert g.diag()['gait_falls'] == before + 1 and g.diag()['last_source'] == 'all_falls'
-    finally:
-        solver._curves[key] = curve
+    log = session.g.node.log
+    assert log.warn('regression.warn', 'reliability suite: a warning')
+    assert log.error('regression.error', 'reliability suite: an error (expected)')
+    assert log.warn('regression.warn.2', 'reliability suite: a warning again')
 
 
 def test_large_sigma_is_corrected(session):

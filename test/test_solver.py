@@ -5,7 +5,8 @@ import pytest
 
 from ground_height_corrector.model.params import load_config
 from ground_height_corrector.model.scenario import Scenario
-from ground_height_corrector.solver import KCurve, LatencyStats, Solver, walking_key
+from ground_height_corrector.runtime.stats import LatencyStats
+from ground_height_corrector.solver import KCurve, Solver, walking_key
 
 
 @pytest.fixture()

@@ -1,4 +1,4 @@
-"""The MuJoCo multibody check of the three-mass model (issue 7).
+"""The MuJoCo multibody check of the three-mass model.
 
 Tolerances (measured at s = 0.35 m with the packaged config/multibody.yaml, then
 given a margin): flat walking φ ∈ [-0.0131, 0.0114] rad vs the reduced model's

@@ -1,75 +1,84 @@
-"""Counters, rate-limited warnings and the /diagnostics status of the node."""
+"""The /diagnostics status of the node: its key-values, level and message (formatting only).
+
+What is counted and timed lives in ``runtime.stats``; this module reads it.
+"""
 
 from __future__ import annotations
 
 import math
-import threading
-import time
-from typing import Callable, Mapping
+from typing import Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+from ground_height_corrector.ros.inputs import deadline_s
 
 STATUS_NAME = 'ground_height_corrector: solver'
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR}
 
 
-class Counters:
-    """Named event counts, safe to bump from the executor and the worker thread."""
+def key_values(stats, solver, dispatcher, config, jit_failures: int = 0) -> dict:
+    """Collect the key-values of the status from the node's parts (the keys are a contract)."""
+    counts = stats.snapshot()
+    z_exp, offset, source = stats.last_answer
+    walking = config.walking
+    out = {
+        'solve_ms_last': stats.solve_ms.last,
+        'solve_ms_p50': stats.solve_ms.percentile(50),
+        'solve_ms_p99': stats.solve_ms.percentile(99),
+        'simulation_ms_last': stats.simulation_ms.last,
+        'simulation_ms_p99': stats.simulation_ms.percentile(99),
+        'simulations': counts['simulations'],
+        'simulation_s_total': 1e-3 * stats.simulation_total_ms,
+        'latency_ms_p50': stats.latency_ms.percentile(50),
+        'latency_ms_p99': stats.latency_ms.percentile(99),
+        'deadline_ms': 1e3 * deadline_s(config),
+        'estimates': counts['estimates'],
+        'published': counts['published'],
+        'deadline_misses': counts['deadline_misses'],
+        'fallbacks': counts['fallbacks'],
+        'superseded': counts['superseded'],
+        'late_results': counts['late_results'],
+        'stamp_resets': counts['stamp_resets'],
+        'rejected_total': sum(v for k, v in counts.items() if k.startswith('rejected.')),
+    }
+    out.update({k: v for k, v in counts.items() if k.startswith('rejected.')})
+    out.update({k: v for k, v in counts.items() if k.startswith('passthrough.')})
+    out.update({k: v for k, v in counts.items() if k.startswith(('fallback.', 'answers.'))})
+    out.update({
+        'default_walking': counts['default_walking'],
+        'walking_messages': counts['walking_messages'],
+        'walking_updates': counts['walking_updates'],
+        'walking': (f'step_length={walking.step_length} step_duration='
+                    f'{walking.step_duration} swing_height={walking.swing_height} '
+                    f'double_support_ratio={walking.double_support_ratio}'),
+        'cache_hits': solver.cache_hits if solver else 0,
+        'cache_misses': solver.cache_misses if solver else 0,
+        'cache_extensions': solver.extensions if solver else 0,
+        'last_z_exp_m': z_exp,
+        'last_offset_m': offset,
+        'last_source': source,
+        'threads': solver.num_threads if solver else 0,
+        'warm_up_s': dispatcher.warm_up_s if dispatcher else math.nan,
+        'worker_alive': bool(dispatcher is not None and dispatcher.worker_alive),
+        'worker_faults': counts['worker_faults'],
+        'worker_restarts': counts['worker_restarts'],
+        'last_fault': stats.last_fault or 'none',
+        'callback_errors': counts['callback_errors'],
+        'non_finite_results': counts['non_finite_results'],
+        'gait_falls': counts['gait_falls'],
+        'numba_cache_failures': jit_failures,
+    })
+    return out
 
-    def __init__(self, names=()):
-        self._lock = threading.Lock()
-        self._counts = {name: 0 for name in names}
 
-    def add(self, name: str, n: int = 1) -> None:
-        """Count ``n`` more events ``name``."""
-        with self._lock:
-            self._counts[name] = self._counts.get(name, 0) + n
-
-    def get(self, name: str) -> int:
-        """Count of ``name`` so far (0 if never counted)."""
-        with self._lock:
-            return self._counts.get(name, 0)
-
-    def snapshot(self) -> dict[str, int]:
-        """Return a copy of every count."""
-        with self._lock:
-            return dict(self._counts)
-
-
-class RateLimitedWarner:
-    """At most one log line per key per period; the suppressed repeats are counted.
-
-    ``period`` is a callable so that a run-time change of ``node.warn_rate_limit``
-    takes effect at once. Give each warner the method of its own rclpy logger object
-    (``rclpy.logging.get_logger(name)``): rclpy remembers the severity of every call
-    site per logger object, and this class logs from one call site, so two warners of
-    different severity on one logger object make the second raise ValueError.
-    """
-
-    def __init__(self, log: Callable[[str], None], period: Callable[[], float],
-                 clock: Callable[[], float] = time.monotonic):
-        self._log = log
-        self._period = period
-        self._clock = clock
-        self._lock = threading.Lock()
-        self._last: dict[str, float] = {}
-        self._suppressed: dict[str, int] = {}
-
-    def __call__(self, key: str, message: str) -> bool:
-        """Log ``message`` unless ``key`` was logged less than one period ago."""
-        now = self._clock()
-        with self._lock:
-            last = self._last.get(key)
-            if last is not None and now - last < self._period():
-                self._suppressed[key] = self._suppressed.get(key, 0) + 1
-                return False
-            self._last[key] = now
-            suppressed = self._suppressed.pop(key, 0)
-        if suppressed:
-            message += f' ({suppressed} more since the last report)'
-        self._log(message)
-        return True
+def level_since(delta: Mapping[str, int], worker_ok: bool) -> tuple[str, str]:
+    """Level and message from the counts added since the previous report."""
+    return level_of(worker_ok=worker_ok,
+                    faults=delta['worker_faults'] + delta['callback_errors'],
+                    deadline_misses=delta['deadline_misses'],
+                    rejected=sum(v for k, v in delta.items() if k.startswith('rejected.')),
+                    fallbacks=delta['fallbacks'], gait_falls=delta['gait_falls'])
 
 
 def fmt(value) -> str:

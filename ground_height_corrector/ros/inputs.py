@@ -1,15 +1,20 @@
-"""Checks of the two input messages; each problem has a reason key and a clear message.
+"""The node's inputs: checks of each message, and what is counted and warned about them.
 
-The reason keys are the names of the ``rejected.*`` and ``passthrough.*``
-counters in the node's diagnostics. Pure functions: no node, no executor.
+Each problem has a reason key and a clear message; the reason keys are the names
+of the ``rejected.*`` and ``passthrough.*`` counters in the node's diagnostics. The
+value checks are the ones the command line applies too (``checks``). No rclpy: a
+message is read by its fields, the node hands accepted inputs on to its parts.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Callable
 
-from ground_height_corrector.solver import WALKING_FIELDS
+from ground_height_corrector import checks
+from ground_height_corrector.checks import Rejection
+from ground_height_corrector.model.params import WALKING_FIELDS
 
 # An estimate that is dropped: nothing is published for it.
 REJECT_REASONS = (
@@ -27,14 +32,6 @@ WALKING_REASONS = (
 REQUIRED_WALKING = ('step_length', 'step_duration', 'swing_height')
 
 Z_Z = 14          # index of the z–z variance in the row-major 6×6 pose covariance
-
-
-@dataclasses.dataclass(frozen=True)
-class Rejection:
-    """Why an input was not used: a counter key and a message for the log."""
-
-    reason: str
-    message: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,8 +76,9 @@ def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
                          f'one ({last_stamp_ns * 1e-9:.9f} s)')
     pose = msg.pose.pose
     mu = pose.position.z
-    if not math.isfinite(mu):
-        return Rejection('non_finite_height', f'surface estimate height (position.z) is {mu}')
+    problem = checks.height(mu)
+    if problem is not None:
+        return problem
     others = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
               pose.orientation.z, pose.orientation.w)
     if not all(math.isfinite(v) for v in others):
@@ -88,9 +86,9 @@ def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
                          'surface estimate has a non-finite position.x/y or orientation')
     cov = [float(v) for v in msg.pose.covariance]
     variance = cov[Z_Z]
-    if not math.isfinite(variance):
-        return Rejection('non_finite_variance',
-                         f'surface estimate variance (covariance[14]) is {variance}')
+    problem = checks.finite_variance(variance)
+    if problem is not None:
+        return problem
     if not all(math.isfinite(v) for v in cov):
         return Rejection('non_finite_covariance',
                          'surface estimate covariance has non-finite entries')
@@ -102,14 +100,9 @@ def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
                          'set node.unknown_covariance to "passthrough" to forward μ unchanged')
     if not any(cov):
         return Estimate(mu, 0.0, stamp, 'covariance_all_zero', clock_reset)
-    if variance < 0.0:
-        return Rejection('negative_variance',
-                         f'surface estimate variance (covariance[14]) is negative: {variance}')
-    if variance > max_variance:
-        return Rejection('variance_too_large',
-                         f'surface estimate variance {variance:g} m^2 (σ = '
-                         f'{math.sqrt(variance):.3g} m) exceeds node.max_variance = '
-                         f'{max_variance:g} m^2')
+    problem = checks.variance(variance, max_variance)
+    if problem is not None:
+        return problem
     if variance == 0.0:
         return Estimate(mu, 0.0, stamp, 'zero_variance', clock_reset)
     return Estimate(mu, math.sqrt(variance), stamp, None, clock_reset)
@@ -149,3 +142,103 @@ def parse_walking(msg, current: dict) -> dict | Rejection:
     values = dict(current)
     values.update(zip(labels, data))
     return values
+
+
+PASSTHROUGH_WARNINGS = {
+    'zero_variance': 'surface estimate with zero variance: publishing μ unchanged',
+    'covariance_all_zero': 'surface estimate covariance is all zeros (not filled in?): '
+                           'publishing μ unchanged',
+    'unknown_covariance': 'surface estimate covariance unknown (covariance[0] == -1): '
+                          'publishing μ unchanged (node.unknown_covariance = passthrough)',
+}
+# Counters the inputs own, listed in the diagnostics from the start.
+COUNTERS = tuple([f'rejected.{r}' for r in REJECT_REASONS + WALKING_REASONS
+                  + ('parameter_update',)] + [f'passthrough.{r}' for r in PASSTHROUGH_REASONS])
+
+
+def deadline_s(config) -> float:
+    """Time an estimate has for its answer: ``step_duration`` × ``deadline_fraction``."""
+    return config.walking.step_duration * config.node.deadline_fraction
+
+
+class Inputs:
+    """The input topics: checks, stamp order, counts and warnings; accepted inputs go on.
+
+    ``submit(msg, mu, sigma, walking, arrival, deadline, passthrough)`` takes an
+    accepted estimate (the dispatcher's ``submit``); ``set_walking(updates)`` applies
+    ``[('walking.<name>', value), ...]`` through the parameter validation and returns
+    ``(successful, reason)``. ``stats.add`` and the ``log`` warner get what is
+    counted and warned.
+    """
+
+    def __init__(self, stats, log, submit: Callable[..., object],
+                 set_walking: Callable[[list], tuple[bool, str]]):
+        self.stats = stats
+        self.log = log
+        self._submit = submit
+        self._set_walking = set_walking
+        self.last_stamp_ns: int | None = None
+        self.backwards_run = 0            # stamp_backwards rejections in a row
+        self.walking_received = False     # False: estimates use the configured walking
+
+    def reject(self, rejection: Rejection, consequence: str) -> None:
+        """Count a rejected input by its reason and warn (rate-limited)."""
+        self.stats.add(f'rejected.{rejection.reason}')
+        self.log.warn(rejection.reason, f'{rejection.message}; {consequence}')
+
+    def estimate(self, msg, arrival: float, config) -> None:
+        """Check a surface estimate; submit it if accepted."""
+        self.stats.add('estimates')
+        node = config.node
+        checked = check_estimate(
+            msg, max_variance=node.max_variance, unknown_covariance=node.unknown_covariance,
+            last_stamp_ns=self.last_stamp_ns, backwards_before=self.backwards_run,
+            stamp_reset_after=node.stamp_reset_after)
+        if isinstance(checked, Rejection):
+            if checked.reason == 'stamp_backwards':
+                self.backwards_run += 1
+            self.reject(checked, 'nothing published for it')
+            return
+        if checked.clock_reset:
+            self.stats.add('stamp_resets')
+            self.log.warn('stamp_reset',
+                          f'{self.backwards_run + 1} surface estimates in a row stamped before '
+                          f'{self.last_stamp_ns * 1e-9:.9f} s: taking it as a reset of the '
+                          f'publisher clock, stamps are now checked from '
+                          f'{checked.stamp_ns * 1e-9:.9f} s')
+        self.backwards_run = 0
+        self.last_stamp_ns = checked.stamp_ns
+        walking = config.walking
+        if not self.walking_received:
+            self.stats.add('default_walking')
+            self.log.warn('default_walking',
+                          'no walking parameters received yet: using the configured ones '
+                          f'(step_length {walking.step_length} m, step_duration '
+                          f'{walking.step_duration} s, swing_height {walking.swing_height} m)')
+        if checked.passthrough is not None:
+            self.stats.add(f'passthrough.{checked.passthrough}')
+            self.log.warn(f'passthrough.{checked.passthrough}',
+                          PASSTHROUGH_WARNINGS[checked.passthrough])
+        self._submit(msg, checked.mu, checked.sigma, walking, arrival,
+                     arrival + deadline_s(config), checked.passthrough is not None)
+
+    def walking(self, msg, config) -> None:
+        """Apply a walking_parameters message through the parameter validation."""
+        try:
+            current = {f: getattr(config.walking, f) for f in WALKING_FIELDS}
+            parsed = parse_walking(msg, current)
+            if isinstance(parsed, Rejection):
+                self.reject(parsed, 'message ignored, walking parameters unchanged')
+                return
+            changed = [(f'walking.{name}', value) for name, value in parsed.items()
+                       if not value == current[name]]
+            if not changed:
+                self.walking_received = True
+                return
+            successful, reason = self._set_walking(changed)
+            if not successful:
+                self.reject(Rejection('walking_out_of_range',
+                                      f'walking_parameters rejected: {reason}'),
+                            'walking parameters unchanged')
+        finally:
+            self.stats.add('walking_messages')       # handled (applied or rejected)

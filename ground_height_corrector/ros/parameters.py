@@ -108,6 +108,11 @@ def validate_update(config: params.Config, updates: Iterable[tuple[str, Any]]
     return config.replace(**groups)
 
 
+def schema_updates(parameters) -> list[tuple[str, Any]]:
+    """``(name, value)`` of the rclpy Parameters that belong to a schema group."""
+    return [(p.name, p.value) for p in parameters if p.name.split('.', 1)[0] in params.SCHEMA]
+
+
 def unknown_overrides(overrides: Iterable[str], declared: Iterable[str]) -> tuple[list, list]:
     """Split parameter overrides nobody declared: (in a schema group, elsewhere)."""
     declared = set(declared)

@@ -1,4 +1,4 @@
-"""Shared helpers for the model tests (static patterns, energy bookkeeping)."""
+"""Helpers of the model tests: static patterns and their energy bookkeeping."""
 
 import numpy as np
 

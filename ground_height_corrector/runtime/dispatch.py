@@ -1,0 +1,316 @@
+"""The estimate dispatcher: one answer per estimate, by its deadline, from a worker thread.
+
+The executor thread submits estimates; what the answer policy can answer without
+simulating is answered at once, the rest goes to one worker thread (the only thread
+that simulates) through a one-slot mailbox: a newer estimate replaces a queued one
+(counted as superseded). Each estimate gets at most one answer: the worker's, if it
+comes before the deadline, otherwise the fallback, published by
+:meth:`Dispatcher.answer_overdue` (the node's deadline timer calls it at
+:meth:`Dispatcher.next_deadline`); a late full result is then discarded, its curve
+stays cached. An answer supersedes every older estimate still waiting, so answers
+go out in estimate order. A worker that raises is replaced by a new one after its
+estimate got the fallback.
+
+No ROS: answers leave through the ``emit`` callback, time comes from ``clock``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from typing import Callable
+
+from ground_height_corrector.runtime.log import Log
+from ground_height_corrector.runtime.policy import Answer, AnswerPolicy
+from ground_height_corrector.runtime.stats import Stats
+from ground_height_corrector.solver import Solution
+
+JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all calls together
+DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer granularity)
+
+
+@dataclasses.dataclass(eq=False)
+class Request:
+    """One accepted estimate on its way to an answer."""
+
+    seq: int
+    payload: object                 # what ``emit`` needs to build the output (the message)
+    mu: float
+    sigma: float
+    walking: object                 # params.WalkingParams current at arrival
+    arrival: float                  # clock() at the subscription callback
+    deadline: float                 # clock() by which an answer must be out
+    state: str = 'pending'          # 'pending', 'answered', 'fallback', 'superseded'
+
+
+class Dispatcher:
+    """Mailbox, deadlines and the worker thread between the executor and the solver.
+
+    ``emit(request, answer) -> bool`` sends an answer out (False: it could not be
+    sent) and is called with the dispatcher's lock held, so answers leave in order.
+    ``schedule(deadline or None)`` is told, also under the lock, when the earliest
+    open deadline may have changed. ``before_solve(n, stop) -> bool`` (a test hook)
+    runs before the n-th full solve; False means stopped.
+    """
+
+    def __init__(self, solver, emit: Callable[[Request, Answer], bool], *,
+                 clock: Callable[[], float] = time.monotonic, stats: Stats | None = None,
+                 log: Log | None = None,
+                 schedule: Callable[[float | None], None] | None = None,
+                 before_solve: Callable[[int, threading.Event], bool] | None = None):
+        self.solver = solver
+        self.policy = AnswerPolicy(solver)
+        self.clock = clock
+        self.stats = Stats() if stats is None else stats
+        self.log = Log(count=self.stats.add) if log is None else log
+        self._emit = emit
+        self._schedule = schedule
+        self._before_solve = before_solve
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._worker: threading.Thread | None = None
+        self._queued: Request | None = None
+        self._active: Request | None = None
+        self._seq = 0
+        self._full_solves = 0
+        self._close_end: float | None = None
+        self.startup_error: BaseException | None = None
+        self.warm_up_s = float('nan')
+
+    # -- state, for the node and the diagnostics ------------------------------------------
+    @property
+    def worker(self) -> threading.Thread | None:
+        """The current worker thread (a new one after each fault)."""
+        return self._worker
+
+    @property
+    def worker_alive(self) -> bool:
+        """True while a worker thread runs."""
+        worker = self._worker
+        return worker is not None and worker.is_alive()
+
+    @property
+    def busy(self) -> bool:
+        """True while the worker is solving an estimate."""
+        return self._active is not None
+
+    @property
+    def stopped(self) -> bool:
+        """True once :meth:`close` was called."""
+        return self._stop.is_set()
+
+    def next_deadline(self) -> float | None:
+        """Return the earliest deadline of an estimate still waiting for its answer."""
+        with self._lock:
+            return self._next_deadline_locked()
+
+    def _next_deadline_locked(self) -> float | None:
+        pending = [r.deadline for r in (self._active, self._queued)
+                   if r is not None and r.state == 'pending']
+        return min(pending) if pending else None
+
+    # -- start-up -------------------------------------------------------------------------
+    def start(self, warm_up: Callable[[], None]) -> None:
+        """Start the worker; it runs ``warm_up`` first (see :meth:`wait_ready`)."""
+        self._start_worker(warm_up)
+
+    def wait_ready(self, timeout: float) -> bool:
+        """Wait for the warm-up to end (``startup_error`` is set if it failed)."""
+        return self._ready.wait(timeout)
+
+    def _start_worker(self, warm_up: Callable[[], None] | None = None) -> None:
+        thread = threading.Thread(target=self._worker_main, args=(warm_up,),
+                                  name='ghc-solver', daemon=True)
+        self._worker = thread
+        thread.start()
+
+    # -- the executor's side --------------------------------------------------------------
+    def submit(self, payload, mu: float, sigma: float, walking, arrival: float,
+               deadline: float, passthrough: bool = False) -> Request:
+        """Answer an accepted estimate now, or queue it for the worker; return its request.
+
+        ``passthrough``: answer μ unchanged (the input check found no usable σ).
+        """
+        with self._lock:
+            # A starved executor may run this before the deadline timer: an estimate whose
+            # deadline has passed gets its fallback first, instead of being superseded.
+            self._answer_overdue_locked(arrival)
+            self._seq += 1
+            request = Request(self._seq, payload, mu, sigma, walking, arrival, deadline)
+            if passthrough:
+                self._answer_locked(request, self.policy.passthrough(mu))
+                return request
+        try:
+            answer = self.policy.immediate(mu, sigma, walking)
+        except Exception as exc:  # noqa: BLE001 - let the worker (and its fault path) answer
+            self.log.unexpected('cached answer', exc)
+            answer = None
+        with self._lock:
+            if answer is not None:
+                self._answer_locked(request, answer)
+                return request
+            if self._queued is not None and self._queued.state == 'pending':
+                self._queued.state = 'superseded'
+                self.stats.add('superseded')
+            self._queued = request
+            self._wake.notify()
+            self._rearm_locked()
+        return request
+
+    def answer_overdue(self, now: float | None = None) -> None:
+        """Publish the fallback of every waiting estimate whose deadline has passed."""
+        with self._lock:
+            self._answer_overdue_locked(self.clock() if now is None else now)
+            self._rearm_locked()
+
+    def _answer_overdue_locked(self, now: float) -> None:
+        for request in sorted((r for r in (self._active, self._queued)
+                               if r is not None and r.state == 'pending'
+                               and now >= r.deadline - DEADLINE_SLACK), key=lambda r: r.seq):
+            if request.state != 'pending':
+                continue
+            self.stats.add('deadline_misses')
+            self._answer_fallback_locked(request, 'deadline missed')
+
+    def _rearm_locked(self) -> None:
+        if self._schedule is not None:
+            self._schedule(self._next_deadline_locked())
+
+    # -- answers --------------------------------------------------------------------------
+    def _answer_locked(self, request: Request, answer: Answer, fallback: bool = False) -> None:
+        """Send the one answer of ``request`` (caller holds the lock)."""
+        if answer.gait_falls:
+            self.stats.add('gait_falls')
+        if answer.fallback is not None:
+            self.stats.add('fallbacks')
+            self.stats.add(f'fallback.{answer.fallback}')
+        answer, problem = self.policy.guard(request.mu, answer)
+        if problem is not None:
+            self.stats.add('non_finite_results')
+            self.log.error('non_finite_result', problem)
+        request.state = 'fallback' if fallback else 'answered'
+        # An answer supersedes every older estimate still waiting: outputs stay in order.
+        for other in (self._active, self._queued):
+            if other is not None and other.seq < request.seq and other.state == 'pending':
+                other.state = 'superseded'
+                self.stats.add('superseded')
+        if self._emit(request, answer):
+            self.stats.answered(answer.z_exp, answer.offset, answer.source, answer.compute_ms,
+                                1e3 * (self.clock() - request.arrival))
+        if answer.warning is not None:
+            self.log.warn(*answer.warning)
+
+    def _answer_fallback_locked(self, request: Request, why: str) -> None:
+        try:
+            answer = self.policy.fallback(request.mu, request.sigma, request.walking, why)
+        except Exception as exc:  # noqa: BLE001 - the last resort is μ itself
+            self.log.unexpected('fallback', exc)
+            answer = self.policy.last_resort(request.mu, request.sigma, why)
+        self._answer_locked(request, answer, fallback=True)
+
+    # -- the worker -----------------------------------------------------------------------
+    def _worker_main(self, warm_up: Callable[[], None] | None) -> None:
+        if warm_up is not None:
+            try:
+                start = time.perf_counter()
+                warm_up()
+                self.warm_up_s = time.perf_counter() - start
+            except BaseException as exc:  # noqa: BLE001 - reported by the node at start-up
+                self.startup_error = exc
+                return
+            finally:
+                self._ready.set()
+        while True:
+            with self._wake:
+                while self._queued is None and not self._stop.is_set():
+                    self._wake.wait()
+                if self._stop.is_set():
+                    return
+                request, self._queued = self._queued, None
+                self._active = request
+            try:
+                solution = self._solve(request)
+            except Exception as exc:  # noqa: BLE001 - fault path: fallback and restart
+                self._worker_fault(request, exc)
+                return
+            if solution is None:         # stopped during the test hook's delay
+                return
+            try:
+                self._deliver(request, solution)
+            except Exception as exc:  # noqa: BLE001 - keep serving
+                self.log.unexpected('worker', exc)
+
+    def _solve(self, request: Request) -> Solution | None:
+        self._full_solves += 1
+        if self._before_solve is not None and not self._before_solve(self._full_solves,
+                                                                     self._stop):
+            return None
+        start = time.perf_counter()
+        self.solver.prepare()      # the batch's helpers wake while the Scenario is built
+        if self.policy.gait_falls(request.walking) is not None:
+            return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
+                            1e3 * (time.perf_counter() - start))
+        return self.solver.solve(request.mu, request.sigma, request.walking)
+
+    def _deliver(self, request: Request, solution: Solution) -> None:
+        if solution.simulated:
+            self.stats.simulated(solution.compute_ms)
+        with self._lock:
+            self._active = None
+            if self._stop.is_set():
+                return
+            if request.state == 'pending':
+                if self.clock() <= request.deadline:
+                    self._answer_locked(request, self.policy.from_solution(
+                        request.mu, request.walking, solution))
+                else:            # the deadline timer is late: answer now, as a miss
+                    self.stats.add('deadline_misses')
+                    self._answer_fallback_locked(request, 'deadline missed')
+            elif request.state == 'fallback':
+                self.stats.add('late_results')   # never published; the curve is cached
+
+    def _worker_fault(self, request: Request, exc: Exception) -> None:
+        self.stats.fault(f'{type(exc).__name__}: {exc}')
+        self.log.error('worker_fault', f'solver worker failed ({self.stats.last_fault}); '
+                       'publishing the fallback and restarting the worker')
+        with self._lock:
+            self._active = None
+            if self._stop.is_set():
+                return
+            self.stats.add('worker_restarts')
+            self._start_worker()         # waits for the lock, then serves the next estimate
+            if request.state == 'pending':
+                try:
+                    self._answer_fallback_locked(request, 'worker fault')
+                except Exception as inner:  # noqa: BLE001 - the restart is what matters
+                    self.stats.last_fault += f'; fallback failed: {inner}'
+
+    # -- shutdown -------------------------------------------------------------------------
+    def close(self, timeout: float = JOIN_TIMEOUT) -> bool:
+        """Stop and join the worker (also a restarted one); True if it ended in time.
+
+        A kernel that is running cannot be interrupted: the wait is bounded, and a
+        repeated call (``destroy_node`` after ``close``) does not wait again beyond the
+        end of the first one, so shutdown during a long solve stays within its budget.
+        """
+        self._stop.set()
+        with self._wake:
+            self._wake.notify_all()
+        if not self._ready.is_set():
+            timeout = min(timeout, 0.2)     # a compiling warm-up cannot be interrupted
+        end = time.monotonic() + timeout
+        if self._close_end is None:
+            self._close_end = end
+        end = min(end, self._close_end)
+        while True:
+            worker = self._worker
+            if worker is None or worker is threading.current_thread():
+                return True
+            worker.join(max(0.0, end - time.monotonic()))
+            if worker.is_alive():
+                return False
+            if self._worker is worker:
+                return True

@@ -1,0 +1,194 @@
+"""The node in-process: a probe node and the node under test, each in its own executor.
+
+One rclpy Context, executors in threads, real DDS on loopback (``Graph``); every
+wait has a timeout.
+"""
+
+import contextlib
+import math
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+
+from ground_height_corrector.node import GroundHeightCorrector
+from ground_height_corrector.ros.diagnostics import STATUS_NAME
+from ground_height_corrector.runtime.faults import FaultInjection
+from support.messages import walking
+
+TIMEOUT = 10.0
+# A full deadline step (800 ms) unless a test is about deadlines: a solve on a
+# loaded 2-core machine must not turn into a fallback where the test wants a solve.
+DEFAULT_OVERRIDES = {'node.deadline_fraction': 1.0}
+
+
+def wait_until(cond, predicate, timeout):
+    """Wait on ``cond`` until ``predicate()`` (called under it) is truthy; return that value."""
+    end = time.monotonic() + timeout
+    with cond:
+        while True:
+            value = predicate()
+            if value:
+                return value
+            left = end - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f'timed out after {timeout} s')
+            cond.wait(left)
+
+
+class Probe:
+    """Test-side node: publishers for the inputs, recorders for the outputs."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('ghc_probe', context=context)
+        self.cond = threading.Condition()
+        self.add_endpoints()
+
+    def add_endpoints(self):
+        """Create the input publishers and output recorders on ``self.node``."""
+        self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
+                                                    'surface_estimate', 10)
+        self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
+        self.outputs = []          # (receive time, msg)
+        self.statuses = []
+        self.output_sub = self.node.create_subscription(
+            PoseWithCovarianceStamped, 'corrected_surface', self._on_output, 10)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diag,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def _on_output(self, msg):
+        with self.cond:
+            self.outputs.append((time.monotonic(), msg))
+            self.cond.notify_all()
+
+    def _on_diag(self, msg):
+        with self.cond:
+            self.statuses.extend(s for s in msg.status if s.name == STATUS_NAME)
+            self.cond.notify_all()
+
+    def wait_for(self, predicate, timeout=TIMEOUT):
+        """Wait until ``predicate()`` (called under the lock) is truthy; return it."""
+        return wait_until(self.cond, predicate, timeout)
+
+    def output_for(self, stamp, timeout=TIMEOUT):
+        """Wait for the corrected surface with this header stamp."""
+        def find():
+            for _, msg in self.outputs:
+                if (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp:
+                    return msg
+        return self.wait_for(find, timeout)
+
+    def stamps(self):
+        with self.cond:
+            return [(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in self.outputs]
+
+
+class Graph:
+    """The node under test in its own executor, a probe in another, one Context."""
+
+    def __init__(self, faults=None, overrides=None):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = None
+        self.threads = []
+        try:
+            self.node = GroundHeightCorrector(
+                context=self.context, faults=faults or FaultInjection(),
+                parameter_overrides=[Parameter(k, value=v) for k, v in
+                                     {**DEFAULT_OVERRIDES, **(overrides or {})}.items()])
+            self.probe = Probe(self.context)
+            self.node_executor = SingleThreadedExecutor(context=self.context)
+            self.node_executor.add_node(self.node)
+            self.probe_executor = SingleThreadedExecutor(context=self.context)
+            self.probe_executor.add_node(self.probe.node)
+            for executor in (self.node_executor, self.probe_executor):
+                thread = threading.Thread(target=executor.spin, daemon=True)
+                thread.start()
+                self.threads.append(thread)
+            self._wait_matched()
+        except BaseException:
+            self.close()
+            raise
+
+    def _wait_matched(self):
+        end = time.monotonic() + TIMEOUT
+        while time.monotonic() < end:
+            if (self.probe.estimates.get_subscription_count() >= 1
+                    and self.probe.walking.get_subscription_count() >= 1
+                    and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
+                return
+            time.sleep(0.02)
+        raise AssertionError('probe and node did not discover each other')
+
+    def send(self, msg, stamp=None):
+        """Publish an estimate (or walking parameters) and return its stamp."""
+        if isinstance(msg, Float64MultiArray):
+            self.probe.walking.publish(msg)
+            return None
+        self.probe.estimates.publish(msg)
+        return (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+    def set_walking(self, **values):
+        """Publish walking parameters; wait until the node has handled them."""
+        handled = self.diag()['walking_messages']
+        self.send(walking(**values))
+        self.wait_counter('walking_messages', handled + 1)
+        w = self.node.config.walking
+        assert all(math.isclose(getattr(w, k), v) for k, v in values.items()), (w, values)
+
+    def diag(self):
+        return self.node.diagnostic_values()
+
+    def wait_counter(self, key, at_least, timeout=TIMEOUT):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.diag()[key] >= at_least:
+                return self.diag()[key]
+            time.sleep(0.005)
+        raise AssertionError(f'{key} stayed at {self.diag()[key]} < {at_least}')
+
+    def close(self):
+        for executor in (getattr(self, 'node_executor', None),
+                         getattr(self, 'probe_executor', None)):
+            if executor is not None:
+                executor.shutdown(timeout_sec=2.0)
+        if self.node is not None:
+            assert self.node.close(), 'worker did not stop'
+            self.node.destroy_node()
+        if hasattr(self, 'probe'):
+            self.probe.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        for thread in self.threads:
+            thread.join(2.0)
+            assert not thread.is_alive(), 'executor thread did not stop'
+
+
+def call_service(g, srv_type, name, request, timeout=TIMEOUT):
+    """Call a service of the node from the probe; wait at most ``timeout``."""
+    client = g.probe.node.create_client(srv_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=TIMEOUT)
+        future = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.005)
+        assert future.done(), f'{name} did not answer'
+        return future.result()
+    finally:
+        g.probe.node.destroy_client(client)
+
+
+@contextlib.contextmanager
+def graph(**kwargs):
+    g = Graph(**kwargs)
+    try:
+        yield g
+    finally:
+        g.close()
