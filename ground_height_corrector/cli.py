@@ -97,8 +97,8 @@ def cmd_validate(args) -> int:
 
 def cmd_bench(args) -> int:
     """Benchmarks, side by side in one process."""
-    from ground_height_corrector import bench
-    return bench.main(args.bench_args)
+    from ground_height_corrector.bench.run import main as bench_main
+    return bench_main(args.bench_args)
 
 
 def build_parser() -> argparse.ArgumentParser:
