@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from ground_height_corrector import checks
 from ground_height_corrector.model.scenario import Scenario
 
 CSV_COLUMNS = ('step_length', 'z_real', 'phi_max', 'phi_min', 'abs_phi_max', 'phi_con1',
@@ -102,14 +103,7 @@ def read_csv(path: str) -> list[dict]:
                 for row in csv.DictReader(stream)]
 
 
-def parse_floats(text: str) -> tuple:
-    """'0.25,0.3' -> (0.25, 0.3)."""
-    return tuple(float(x) for x in text.split(',') if x.strip())
-
-
 def z_grid(z_min: float, z_max: float, z_step: float) -> np.ndarray:
     """Inclusive grid from z_min to z_max with spacing z_step (rounded to 1e-9 m)."""
-    if z_step <= 0 or z_max < z_min:
-        raise ValueError('need z_step > 0 and z_max >= z_min')
-    n = int(np.floor((z_max - z_min) / z_step + 1e-9)) + 1
+    n = checks.grid(z_min, z_max, z_step)
     return np.round(z_min + z_step * np.arange(n), 9)

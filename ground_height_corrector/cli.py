@@ -8,6 +8,7 @@ import os
 import statistics
 import sys
 
+from ground_height_corrector import checks
 from ground_height_corrector.model.params import ConfigError, load_config
 
 
@@ -38,10 +39,15 @@ def cmd_optimize(args) -> int:
     if args.distribution:
         groups.setdefault('solver', {})['distribution'] = args.distribution
     config = _config(args, **groups)
+    # The node's checks of an estimate; a typed height is also bounded (see checks).
+    checks.require(checks.height(args.height, '--height', checks.TYPED_HEIGHT_LIMIT),
+                   checks.sigma(args.sigma, config.node.max_variance))
+    if args.repeat < 1:
+        raise ConfigError(f'--repeat = {args.repeat} must be >= 1')
     solver = Solver(config)
     startup_s = solver.warm_up()      # JIT / cache loading is never part of compute_ms
     times, solution = [], None
-    for _ in range(max(1, args.repeat)):
+    for _ in range(args.repeat):
         # Walking parameters treated as new every time: no cached K curve.
         solution = solver.solve(args.height, args.sigma, config.walking, use_cache=False)
         times.append(solution.compute_ms)
@@ -53,7 +59,7 @@ def cmd_optimize(args) -> int:
     if solution.optimum is not None:
         out.update({'expected_cost': solution.optimum.cost,
                     'expected_cost_at_mu': solution.optimum.cost_at_mu})
-    print(json.dumps(out))
+    print(json.dumps(out, allow_nan=False))      # strict JSON, or an error
     return 0
 
 
@@ -62,7 +68,9 @@ def cmd_analyze(args) -> int:
     from ground_height_corrector import analysis
     from ground_height_corrector.solver import Solver
     config = _config(args)
-    step_lengths = analysis.parse_floats(args.step_lengths)
+    step_lengths = checks.numbers(args.step_lengths, '--step-lengths')
+    for step_length in step_lengths:            # the walking schema, as the node checks it
+        config.replace(walking={'step_length': step_length})
     z_real = analysis.z_grid(args.z_min, args.z_max, args.z_step)
     progress = analysis.Progress(len(step_lengths), 'simulating')
     study = analysis.run_study(config, step_lengths, z_real, progress)
@@ -163,7 +171,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:     # a bad argument: one line, no traceback
         print(f'ground-height-corrector: error: {exc}', file=sys.stderr)
         return 2
     except ImportError as exc:

@@ -2,6 +2,10 @@
 
 import csv
 import json
+import math
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -51,3 +55,48 @@ def test_analyze_writes_the_csv_and_figures(tmp_path, capsys):
         png = out / f'{name}.png'
         assert png.stat().st_size > 10000, name
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+OPTIMIZE = ['optimize', '--step-length', '0.35']
+
+
+@pytest.mark.parametrize('argv, needle', [
+    (OPTIMIZE + ['--height', '0.1', '--sigma', '-0.01'], '--sigma = -0.01 m must be >= 0'),
+    (OPTIMIZE + ['--height', 'nan', '--sigma', '0.01'], '--height is nan'),
+    (OPTIMIZE + ['--height', '1e308', '--sigma', '0.01'], '--height = 1e+308 m is beyond'),
+    (OPTIMIZE + ['--height', '0.1', '--sigma', '10'], 'exceeds node.max_variance = 0.01'),
+    (OPTIMIZE + ['--height', '0.1', '--sigma', 'inf'], '--sigma is inf'),
+    (['analyze', '--z-step', '0', '--out', 'unused'], '--z-step = 0 m must be > 0'),
+    (['analyze', '--z-min', '0.03', '--z-max', '-0.05', '--out', 'unused'],
+     '--z-min = 0.03 m is above --z-max = -0.05 m'),
+    (['analyze', '--step-lengths', '0.3,x', '--out', 'unused'], "'x' is not a number"),
+    (['analyze', '--step-lengths', '2.0', '--out', 'unused'], 'walking.step_length = 2.0'),
+    (['demo', '--seed', 'abc'], "--seed: 'abc' is not an integer"),
+])
+def test_a_bad_argument_is_one_error_line_and_exit_2(argv, needle, capsys, tmp_path,
+                                                     monkeypatch):
+    """Every command checks its arguments as the node checks its inputs; nothing runs."""
+    monkeypatch.chdir(tmp_path)
+    t0 = time.monotonic()
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ''                     # optimize prints JSON or nothing
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('ground-height-corrector: error: '), lines
+    assert needle in lines[0], lines
+    assert time.monotonic() - t0 < 2.0            # rejected before any solve
+    assert not list(tmp_path.iterdir())           # no output written
+
+
+def test_optimize_answers_at_the_largest_accepted_sigma(capsys):
+    assert main(OPTIMIZE + ['--height', '0.1', '--sigma', '0.1', '--grid', '41']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert math.isfinite(out['z_exp']) and out['sigma'] == 0.1
+
+
+def test_the_console_script_prints_no_traceback():
+    result = subprocess.run([sys.executable, '-m', 'ground_height_corrector.cli', 'optimize',
+                             '--height', 'nan', '--sigma', '0.01', '--step-length', '0.35'],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and result.stdout == ''
+    assert result.stderr.strip() == 'ground-height-corrector: error: --height is nan'

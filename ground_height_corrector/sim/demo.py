@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from ground_height_corrector.analysis import Progress, parse_floats
+from ground_height_corrector import checks
+from ground_height_corrector.analysis import Progress
 from ground_height_corrector.model.params import ConfigError, load_config
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
 from ground_height_corrector.sim.terrain import Sensor, Terrain
@@ -156,7 +157,8 @@ def make_plant(kind, plant_config, heights):
 def run_pair(graph, plant_config, seed, args, progress):
     """Baseline and corrected walks of one seed; returns (summaries, mu, sigma, terrain)."""
     terrain = Terrain.generate(args.steps + 8, seed, max_step=args.max_step)
-    sensor = Sensor(parse_floats(args.sigma_range), args.bias, args.noise_scale)
+    sensor = Sensor(checks.numbers(args.sigma_range, '--sigma-range'), args.bias,
+                    args.noise_scale)
     mu, sigma = sensor.estimates(terrain, seed)
     summaries = []
     for mode in ('baseline', 'corrected'):
@@ -240,10 +242,11 @@ def main(args) -> int:
         plant_config = mismatch.apply(config)
     plant_text = (mismatch.describe() if mismatch is not None
                   else 'MuJoCo multibody biped (its own model)')
-    seeds = [int(s) for s in str(args.seed).split(',') if s.strip()]
-    lo, hi = parse_floats(args.sigma_range)
-    if not 0 <= lo <= hi:
+    seeds = checks.numbers(args.seed, '--seed', int)
+    sigma_range = checks.numbers(args.sigma_range, '--sigma-range')
+    if len(sigma_range) != 2 or not 0 <= sigma_range[0] <= sigma_range[1]:
         raise ConfigError('--sigma-range must be lo,hi with 0 <= lo <= hi')
+    lo, hi = sigma_range
     print(f'ground_height_corrector demo: {len(seeds)} seed(s) x {args.steps} footsteps, '
           f'baseline (plan at μ) vs corrected (plan at z_exp,opt), s = '
           f'{config.walking.step_length} m, σ in [{lo * 1000:g}, {hi * 1000:g}] mm, terrain '

@@ -97,6 +97,7 @@ def report(agree: dict, optima: dict, extended_to, core: dict | None = None,
 
 def main(args) -> int:
     """Run the validation; 0 on success, 2 on a parameter error."""
+    from ground_height_corrector import checks
     from ground_height_corrector.model.params import ConfigError, load_config
     try:
         import mujoco  # noqa: F401 - only to fail early with a clear message
@@ -117,14 +118,15 @@ def main(args) -> int:
             overrides['walking'] = {'step_length': args.step_length}
         config = load_config(getattr(args, 'config', None), overrides or None)
         mb = load_multibody_config(config, args.multibody_config)
-        sigmas = [float(s) for s in args.sigmas.split(',') if s.strip()]
-        if not args.z_min < 0.0 < args.z_max or args.z_step <= 0.0:
-            raise ConfigError('need z_min < 0 < z_max and z_step > 0')
+        sigmas = checks.numbers(args.sigmas, '--sigmas')
+        checks.grid(args.z_min, args.z_max, args.z_step)
+        if not args.z_min < 0.0 < args.z_max:
+            raise ConfigError('need z_min < 0 < z_max')
         if any(not s > 0 for s in sigmas):
             raise ConfigError('every sigma must be positive')
         scenario = MultibodyScenario(config, mb)
     except (ConfigError, ValueError) as exc:
-        print(f'validate: {exc}', file=sys.stderr)
+        print(f'validate: error: {exc}', file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
     start = time.perf_counter()
