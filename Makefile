@@ -14,9 +14,10 @@ PYTEST_FLAGS ?= -q -ra --timeout=$(PYTEST_TIMEOUT)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 ROS_DOMAIN_ID ?= 57
 export ROS_DOMAIN_ID
-# The test suite gets a domain of its own, so a demo or benchmark running beside it
-# on this machine cannot answer its estimates.
-TEST_ROS_DOMAIN_ID ?= 58
+# Every test run gets a domain of its own, so that a demo, a benchmark or another test
+# run on this machine cannot answer its estimates: 'auto' picks a free one per run and
+# locks it (test/support/domain.py); a number is used as given, after the same checks.
+TEST_ROS_DOMAIN_ID ?= auto
 # Settings that would make DDS contact peers beyond the loopback range.
 unexport ROS_STATIC_PEERS ROS_DISCOVERY_SERVER ROS_LOCALHOST_ONLY
 

@@ -1,21 +1,26 @@
 """Shared test set-up: ROS 2 isolation, markers, and a colcon-built install space."""
 
 import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from support import domain
 
 # ROS 2 isolation. This runs before any test module is imported, so before rclpy can
-# read these: discovery stays on the loopback interface, on a test-specific domain
-# (`make` exports the project's domain, which takes precedence over this default).
+# read these: discovery stays on the loopback interface, on a DDS domain this run has
+# to itself (support/domain.py: ROS_DOMAIN_ID=auto, the default, picks a free one).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', '58')
 # Settings that would make DDS contact peers beyond the loopback range.
 for _name in ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER', 'ROS_LOCALHOST_ONLY'):
     os.environ.pop(_name, None)
-
-import pathlib  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-
-import pytest  # noqa: E402
+try:
+    domain.CURRENT = domain.claim(os.environ.get('ROS_DOMAIN_ID', domain.AUTO))
+except domain.DomainBusy as _busy:
+    raise pytest.UsageError(str(_busy)) from None
+os.environ['ROS_DOMAIN_ID'] = str(domain.CURRENT.domain)
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGE_NAME = 'ground_height_corrector'
@@ -31,6 +36,10 @@ MARKERS = {
 def pytest_configure(config):
     for name, description in MARKERS.items():
         config.addinivalue_line('markers', f'{name}: {description}')
+
+
+def pytest_report_header(config):
+    return f'ROS_DOMAIN_ID {domain.describe()}'
 
 
 def _tail(path, max_chars=20000):

@@ -1,6 +1,8 @@
 """The figures table of the reliability suite, printed at the end of the run (and saved).
 
-Each scenario records what it measured (``FIGURES.record``).
+Each scenario records what it measured (``FIGURES.record``); a scenario that fails
+is recorded as FAILED with the error (``FIGURES.scenario``), so the table and the
+saved report say which scenario failed and with what.
 """
 
 import collections
@@ -10,6 +12,10 @@ import pathlib
 import subprocess
 import threading
 import time
+
+import pytest
+
+from support import domain
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent.parent
 
@@ -49,8 +55,33 @@ FIGURES = Figures()
 REPORT_ENV = 'GHC_STRESS_REPORT'
 
 
+def failure_text(excinfo, limit=400):
+    """Put the exception of a failed scenario in one line: type, message, notes (a seed)."""
+    exc = excinfo.value
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    notes = [str(n) for n in getattr(exc, '__notes__', ())]
+    text = f'{type(exc).__name__}: {lines[0] if lines else ""}'
+    if len(text) > limit:
+        text = text[:limit] + ' ...'
+    return ' '.join([text] + notes).replace('|', '/')
+
+
 class FiguresPlugin:
-    """Pytest plugin: print the figures table in the terminal summary (and save it)."""
+    """Pytest plugin: failed scenarios into the figures; the table at the end (and saved).
+
+    A reliability test that fails (in set-up, call or teardown) is recorded as a
+    FAILED row named by the test, with its error, so a failing run says which
+    scenario failed and with what.
+    """
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_makereport(self, item, call):
+        outcome = yield
+        report = outcome.get_result()
+        if (report.failed and call.excinfo is not None
+                and item.path.name.startswith('test_reliability')):
+            FIGURES.record(f'{item.name} ({report.when})', False,
+                           error=failure_text(call.excinfo))
 
     def pytest_terminal_summary(self, terminalreporter):
         if not FIGURES.rows:
@@ -87,7 +118,7 @@ def write_report(path, config):
             '`test/test_reliability_inputs.py`) with', '',
             '```', f'{REPORT_ENV}={path} make stress', '```', '',
             f'(`make stress` runs `python -m pytest {args}`; `{REPORT_ENV}` names this file;',
-            f'ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID")}, discovery '
+            f'ROS_DOMAIN_ID {domain.describe()}, discovery '
             f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")})',
             f'on {os.cpu_count()} cores shared with other processes (load average at the end '
             f'{load}), {time.strftime("%Y-%m-%d")}, code revision {_revision()}. `make test` '
