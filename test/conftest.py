@@ -11,16 +11,11 @@ from support import domain
 
 # ROS 2 isolation. This runs before any test module is imported, so before rclpy can
 # read these: discovery stays on the loopback interface, on a DDS domain this run has
-# to itself (support/domain.py: ROS_DOMAIN_ID=auto, the default, picks a free one).
+# to itself (claimed in pytest_configure: ROS_DOMAIN_ID=auto, the default, picks one).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # Settings that would make DDS contact peers beyond the loopback range.
 for _name in ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER', 'ROS_LOCALHOST_ONLY'):
     os.environ.pop(_name, None)
-try:
-    domain.CURRENT = domain.claim(os.environ.get('ROS_DOMAIN_ID', domain.AUTO))
-except domain.DomainBusy as _busy:
-    raise pytest.UsageError(str(_busy)) from None
-os.environ['ROS_DOMAIN_ID'] = str(domain.CURRENT.domain)
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGE_NAME = 'ground_height_corrector'
@@ -36,6 +31,12 @@ MARKERS = {
 def pytest_configure(config):
     for name, description in MARKERS.items():
         config.addinivalue_line('markers', f'{name}: {description}')
+    # Before collection imports rclpy: the domain of this run (see support/domain.py).
+    try:
+        domain.CURRENT = domain.claim(os.environ.get('ROS_DOMAIN_ID', domain.AUTO))
+    except domain.DomainBusy as exc:
+        raise pytest.UsageError(str(exc)) from None
+    os.environ['ROS_DOMAIN_ID'] = str(domain.CURRENT.domain)
 
 
 def pytest_report_header(config):

@@ -172,6 +172,7 @@ def test_worker_fault_publishes_fallback_and_restarts_worker():
         assert out.pose.pose.position.z > MU
         worker = g.node.dispatcher.worker
         g.set_walking(step_length=0.31)
+        n = len(g.probe.statuses)     # before the fault: its report may come at any time
         t0 = time.monotonic()
         out = g.probe.output_for(g.send(estimate(stamp=(2, 0))))
         assert time.monotonic() - t0 < 0.6            # at the fault, not at the deadline
@@ -179,7 +180,6 @@ def test_worker_fault_publishes_fallback_and_restarts_worker():
         d = g.diag()
         assert d['worker_faults'] == 1 and d['worker_restarts'] == 1
         assert d['fallbacks'] == 1 and 'InjectedFault' in d['last_fault']
-        n = len(g.probe.statuses)
         error = g.probe.wait_for(lambda: next((s for s in g.probe.statuses[n:]
                                                if s.level == DiagnosticStatus.ERROR), None))
         assert 'fault' in error.message

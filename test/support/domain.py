@@ -108,7 +108,8 @@ def foreign_nodes(domain: int, seconds: float = PROBE_SECONDS) -> list:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def claim(requested: str, rng: random.Random | None = None) -> Claim:
+def claim(requested: str, rng: random.Random | None = None,
+          candidates: tuple = CANDIDATES) -> Claim:
     """Claim the domain of this run (see the module docstring); raise DomainBusy if taken."""
     if requested and requested != AUTO:
         domain = int(requested)
@@ -125,7 +126,7 @@ def claim(requested: str, rng: random.Random | None = None) -> Claim:
                              'ROS_DOMAIN_ID=auto')
         return Claim(domain, 'as requested, locked, no other nodes on it', lock)
     rng = rng or random.Random()
-    order = list(CANDIDATES)
+    order = list(candidates)
     rng.shuffle(order)
     probed = []
     for domain in order:
