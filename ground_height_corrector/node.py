@@ -24,6 +24,12 @@ before the deadline (arrival + ``walking.step_duration`` ×
 the deadline; the late full result is then discarded, its curve stays cached.
 Walking parameters the model cannot walk at all (no flat-ground periodic gait, or
 every simulated run falls) are answered with μ and a warning, not as a fault.
+
+Parts. Input checks: ``ros/inputs.py``; which answer: ``runtime/policy.py``;
+mailbox, deadlines and worker: ``runtime/dispatch.py``; counters and latencies:
+``runtime/stats.py``; publishing: ``ros/outputs.py``; the status:
+``ros/diagnostics.py``. The node itself declares the parameters, creates the
+entities and hands every callback to one of them.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""ROS 2 glue of the node: parameters, message checks, diagnostics (imports rclpy messages).
+"""The rclpy side of the node: inputs, outputs, parameters and the /diagnostics status.
 
-Kept apart from the numerical core (``model``, ``optimize``, ``solver``), which
-imports no ROS at all.
+Everything below (``model``, ``optimize``, ``solver``, ``checks``, ``runtime``)
+imports no ROS; ``node`` wires these parts to one rclpy Node.
 """
