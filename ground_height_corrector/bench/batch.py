@@ -1,6 +1,5 @@
 """Item 3: the lane batch vs a NumPy-vectorised batch, and two ablations of the kernel."""
 
-
 import numba
 import numpy as np
 
@@ -12,6 +11,7 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.bench.common import SIGMA, agreement, summary, timed
 
 
+@numba.njit(parallel=True, **dyn.KERNEL)
 def _one_lane_at_a_time(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets):
     """Run the batch kernel's code in chunks of one lane: scalar, no SIMD across lanes."""
     no_trace = np.empty((0, dyn.N_TRACE))

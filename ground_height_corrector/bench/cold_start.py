@@ -15,6 +15,8 @@ from ground_height_corrector.bench.common import log
 _START_SCRIPT = r'''
 import json, time
 t0 = time.perf_counter()
+from ground_height_corrector.model.params import load_config
+from ground_height_corrector.solver import Solver
 t1 = time.perf_counter()
 solver = Solver(load_config())
 solver.warm_up()
