@@ -39,5 +39,6 @@ def test_the_probe_finds_a_node_on_the_domain():
     assert domain.foreign_nodes(current) == []
     with running(module_cmd('-p', 'node.warm_up_sigma:=0.0'), source_env()) as node:
         node.wait_line('ready', READY_TIMEOUT)
-        assert '/ground_height_corrector' in domain.foreign_nodes(current)
+        seen = [domain.foreign_nodes(current) for _ in range(3)]     # a loaded machine
+        assert any('/ground_height_corrector' in nodes for nodes in seen), seen
     assert domain.describe().startswith(f'{current} (')

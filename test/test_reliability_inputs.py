@@ -346,8 +346,13 @@ class Session:
             stamp = msg.header.stamp
             self.last_stamp = (stamp.sec, stamp.nanosec)
             self.last_stamp_ns = stamp.sec * 10 ** 9 + stamp.nanosec
-            out = g.probe.wait_for(lambda: len(g.probe.outputs) > n_out and
-                                   g.probe.outputs[-1][1], WAIT)
+            # Its own answer: same stamp and x (a resent copy may be answered as well, and
+            # that second answer can arrive after the next estimate was sent).
+            key = (stamp.sec, stamp.nanosec, msg.pose.pose.position.x)
+            out = g.probe.wait_for(lambda: next(
+                (m for _, m in reversed(g.probe.outputs[n_out:])
+                 if (m.header.stamp.sec, m.header.stamp.nanosec,
+                     m.pose.pose.position.x) == key), None), WAIT)
             assert_finite(out)
             z, mu = out.pose.pose.position.z, msg.pose.pose.position.z
             if outcome == 'passthrough':

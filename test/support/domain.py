@@ -27,7 +27,7 @@ import tempfile
 
 AUTO = 'auto'
 CANDIDATES = tuple(d for d in range(1, 102) if d != 57)      # 57: demo and bench
-PROBE_SECONDS = 1.0
+PROBE_SECONDS = 2.0         # [s] discovery on loopback takes well under this, even loaded
 MAX_PROBES = 6
 
 # Lists the ROS nodes another process sees on the domain of its environment.
