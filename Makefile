@@ -74,7 +74,7 @@ lint: $(STAMP)
 	'$(VPY)' -m flake8 $(LINT_PATHS)
 
 demo: $(STAMP)
-	'$(CLI)' demo
+	'$(CLI)' demo --record out/demo/demo.mcap
 
 bench: $(STAMP)
 	'$(VPY)' -m ground_height_corrector.bench

@@ -1,4 +1,4 @@
-"""Command line: ``ground-height-corrector {optimize,analyze,demo,validate,bench}``."""
+"""Command line: ``ground-height-corrector {optimize,analyze,demo,replay,validate,bench}``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import os
 import statistics
 import sys
 
+from ground_height_corrector.bags.reader import BagError
 from ground_height_corrector.model.params import ConfigError, load_config
 
 
@@ -89,6 +90,12 @@ def cmd_demo(args) -> int:
     return demo.main(args)
 
 
+def cmd_replay(args) -> int:
+    """Replay a recorded bag through the solver, without DDS."""
+    from ground_height_corrector import replay
+    return replay.main(args)
+
+
 def cmd_validate(args) -> int:
     """Multibody (MuJoCo) validation of the reduced model."""
     from ground_height_corrector.validation import cli as validation_cli
@@ -143,6 +150,16 @@ def build_parser() -> argparse.ArgumentParser:
         add_demo(demo)
     demo.set_defaults(func=cmd_demo)
 
+    rep = sub.add_parser('replay', help='feed a recorded bag (MCAP) through the solver: '
+                                        'CSV, plot, recorded vs replayed answers')
+    try:
+        from ground_height_corrector.replay import add_arguments as add_replay
+    except ImportError:   # rclpy or the mcap packages are missing: say so when run
+        add_replay = None
+    if add_replay is not None:
+        add_replay(rep)
+    rep.set_defaults(func=cmd_replay)
+
     val = sub.add_parser('validate', help='compare with a MuJoCo multibody biped (Fig. 9)')
     try:
         from ground_height_corrector.validation.cli import add_arguments as add_validation
@@ -163,7 +180,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ConfigError as exc:
+    except (ConfigError, BagError) as exc:
         print(f'ground-height-corrector: error: {exc}', file=sys.stderr)
         return 2
     except ImportError as exc:

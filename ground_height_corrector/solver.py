@@ -216,9 +216,12 @@ class Solver:
                                      part.raw[name][n_left:]]) for name in curve.raw}
         return KCurve(curve.walking, z, k, raw, curve.reference), new_z.size
 
-    def curve(self, walking, half_width: float, use_cache: bool = True
+    def curve(self, walking, half_width: float, use_cache: bool = True, store: bool = True
               ) -> tuple[KCurve, int, str]:
-        """K on ±half_width for ``walking``: (curve, points simulated now, source)."""
+        """K on ±half_width for ``walking``: (curve, points simulated now, source).
+
+        ``store=False`` reads the cache but leaves it as it was (see :meth:`commit`).
+        """
         key = walking_key(walking)
         spacing = self.spacing(half_width)
         cached = self._cached_curve(key) if use_cache else None
@@ -238,13 +241,32 @@ class Solver:
         else:
             z = np.linspace(-half_width, half_width, self.grid_points)
             curve, simulated, source = self._simulate(scenario, key, z), z.size, 'simulated'
-        if use_cache:
-            with self._lock:
-                self._curves[key] = curve
-                self._curves.move_to_end(key)
-                while len(self._curves) > self.cache_size:
-                    self._curves.popitem(last=False)
+        if use_cache and store:
+            self.store(curve)
         return curve, simulated, source
+
+    def store(self, curve: KCurve) -> None:
+        """Cache ``curve`` for its walking parameters (the least recently used goes)."""
+        with self._lock:
+            self._curves[curve.walking] = curve
+            self._curves.move_to_end(curve.walking)
+            while len(self._curves) > self.cache_size:
+                self._curves.popitem(last=False)
+
+    def commit(self, solution: Solution) -> None:
+        """Store what ``solve(..., commit=False)`` computed: its curve and its offset.
+
+        Lets an offline replay apply a solve's effect on the cache later than its start,
+        where the node's worker finished it.
+        """
+        if solution.curve is not None:
+            self.store(solution.curve)
+            self._last_offset[solution.curve.walking] = solution.offset
+
+    def peek_curve(self, key: tuple) -> KCurve | None:
+        """Return the cached curve of a walking-parameter key, leaving the LRU order alone."""
+        with self._lock:
+            return self._curves.get(key)
 
     def _cached_curve(self, key: tuple) -> KCurve | None:
         with self._lock:
@@ -258,29 +280,39 @@ class Solver:
         return Solution(mu, sigma, mu + offset, offset, source, 0,
                         1e3 * (time.perf_counter() - start))
 
-    def solve(self, mu: float, sigma: float, walking=None, use_cache: bool = True) -> Solution:
-        """Full answer: simulate what the cache lacks, then eq. 5. Worker thread only."""
+    def solve(self, mu: float, sigma: float, walking=None, use_cache: bool = True,
+              commit: bool = True) -> Solution:
+        """Full answer: simulate what the cache lacks, then eq. 5. Worker thread only.
+
+        ``commit=False`` leaves the cache and the last offset unchanged (see :meth:`commit`).
+        """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
         half_width = self.half_width(sigma)
-        curve, simulated, source = self.curve(walking, half_width, use_cache)
-        return self._optimise(mu, sigma, curve, simulated, source, start)
+        curve, simulated, source = self.curve(walking, half_width, use_cache, store=commit)
+        return self._optimise(mu, sigma, curve, simulated, source, start, remember=commit)
 
     def solve_cached(self, mu: float, sigma: float, walking=None) -> Solution | None:
         """Answer from a cached curve that covers σ, or None. Never simulates."""
-        start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
+        solution = self.solve_with(mu, sigma, self._cached_curve(walking_key(walking)))
+        if solution is not None and solution.source == 'cache':
+            with self._lock:
+                self.cache_hits += 1
+        return solution
+
+    def solve_with(self, mu: float, sigma: float, curve: KCurve | None,
+                   remember: bool = True) -> Solution | None:
+        """Answer from ``curve`` if it covers σ, else None (a passthrough below min_sigma)."""
+        start = time.perf_counter()
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
         half_width = self.half_width(sigma)
-        curve = self._cached_curve(walking_key(walking))
         if curve is None or not curve.covers(half_width, self.spacing(half_width)):
             return None
-        with self._lock:
-            self.cache_hits += 1
-        return self._optimise(mu, sigma, curve, 0, 'cache', start)
+        return self._optimise(mu, sigma, curve, 0, 'cache', start, remember=remember)
 
     def fallback(self, mu: float, sigma: float, walking=None) -> Solution:
         """Best answer without simulating: cached curve, else μ + last offset, else μ."""
@@ -294,13 +326,14 @@ class Solver:
             return self._passthrough(mu, sigma, start, 'last_offset', last)
         return self._passthrough(mu, sigma, start)
 
-    def _optimise(self, mu, sigma, curve, simulated, source, start) -> Solution:
+    def _optimise(self, mu, sigma, curve, simulated, source, start, remember=True) -> Solution:
         distribution = self.distribution(sigma)
         # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
         # where every run falls, and K is the fall cost further out too.
         clipped = distribution.width > self.config.solver.max_half_width
         optimum = optimal_height(mu, distribution, curve.z, curve.k, constant_outside=clipped)
-        self._last_offset[curve.walking] = optimum.offset
+        if remember:
+            self._last_offset[curve.walking] = optimum.offset
         return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,
                         1e3 * (time.perf_counter() - start), curve, optimum)
 

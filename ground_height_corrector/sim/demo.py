@@ -44,6 +44,9 @@ def add_arguments(parser) -> None:
                              'MuJoCo multibody biped (needs pip install .[validation]; '
                              '~0.3 s per step)')
     parser.add_argument('--out', default='out/demo', help='output directory for the PNG')
+    parser.add_argument('--record', default=None, metavar='FILE.mcap',
+                        help='record every topic of the demo into this bag (rosbag2 MCAP '
+                             'layout); replay it with ground-height-corrector replay')
     parser.add_argument('--no-plot', action='store_true')
 
 
@@ -77,6 +80,23 @@ class RunSummary:
                 'retries': self.retries, 'seconds': self.seconds}
 
 
+def recorded_topics(config):
+    """Every topic of the demo, as ``demo --record`` records it (one line per topic)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+    from std_msgs.msg import Float64MultiArray
+
+    from ground_height_corrector.bags.recorder import RecordedTopic
+    node = config.node
+    return (
+        RecordedTopic(node.surface_topic, PoseWithCovarianceStamped),
+        RecordedTopic(node.walking_topic, Float64MultiArray),
+        RecordedTopic(node.output_topic, PoseWithCovarianceStamped),
+        RecordedTopic('footstep_request', PointStamped),
+        RecordedTopic('/diagnostics', DiagnosticArray),
+    )
+
+
 def _loopback_environment() -> None:
     # The demo is self-contained: keep DDS discovery on this machine unless the user
     # decided otherwise. Must happen before rclpy is imported.
@@ -104,6 +124,17 @@ class DemoGraph:
                                                parameter_overrides=overrides)
         self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
         self.executor.add_node(self.corrector)
+        self.recorder = None
+        if getattr(args, 'record', None):
+            from ground_height_corrector.bags.recorder import (
+                BagRecorder, PARAMETERS_METADATA, parameters_metadata)
+            os.makedirs(os.path.dirname(os.path.abspath(args.record)), exist_ok=True)
+            # The corrector's parameters go into the bag: a replay starts from the same
+            # model, grid and warm-up curve.
+            self.recorder = BagRecorder(
+                args.record, recorded_topics(config), context=self.context,
+                metadata={PARAMETERS_METADATA: parameters_metadata(self.corrector)})
+            self.executor.add_node(self.recorder)
         self._spinner = threading.Thread(target=self._spin, name='demo-executor', daemon=True)
         self._spinner.start()
 
@@ -137,12 +168,20 @@ class DemoGraph:
                           time.perf_counter() - start)
 
     def close(self):
-        """Stop the executor, the corrector and the context."""
+        """Stop the executor, finish the recording, stop the corrector and the context.
+
+        Returns the messages recorded per topic (empty without a recording).
+        """
         import rclpy
         self.executor.shutdown(timeout_sec=2.0)
+        counts = {}
+        if self.recorder is not None:
+            counts = self.recorder.close()
+            self.recorder.destroy_node()
         self.corrector.destroy_node()
         rclpy.shutdown(context=self.context)
         self._spinner.join(timeout=2.0)
+        return counts
 
 
 def make_plant(kind, plant_config, heights):
@@ -255,6 +294,7 @@ def main(args) -> int:
     rows, first = [], None
     start = time.perf_counter()
     graph = DemoGraph(config, args)
+    recorded = {}
     try:
         for seed in seeds:
             pair, mu, _, terrain = run_pair(graph, plant_config, seed, args, progress)
@@ -262,7 +302,10 @@ def main(args) -> int:
             if first is None:
                 first = (pair, mu, terrain, seed)
     finally:
-        graph.close()
+        recorded = graph.close()     # also on Ctrl-C: the bag is finished and readable
+        if graph.recorder is not None:
+            print(f'recorded {sum(recorded.values())} messages into {args.record}: '
+                  + ', '.join(f'{t} {n}' for t, n in sorted(recorded.items())), flush=True)
     print(format_table(rows))
     total = {}
     for mode in ('baseline', 'corrected'):
