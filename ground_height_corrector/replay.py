@@ -41,6 +41,7 @@ ESTIMATE_TYPE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 WALKING_TYPE = 'std_msgs/msg/Float64MultiArray'
 TOUCHDOWN_TYPE = 'geometry_msgs/msg/PointStamped'
 TOLERANCE = 1e-9            # [m] a recorded answer this close to the replayed one matches
+HISTORY = 32               # K curves per walking-parameter set kept for re-synchronising
 EXIT_TRUNCATED = 1          # replayed what could be read of a damaged or unfinished bag
 CSV_COLUMNS = ('stamp', 'frame_id', 'mu', 'sigma', 'recorded_z', 'replayed_z', 'offset',
                'difference', 'source', 'status', 'touchdown_z', 'residual',
@@ -108,6 +109,24 @@ class Row:
             self.status = 'differs'
 
 
+def _reproduces(solution, recorded: float) -> bool:
+    return solution is not None and abs(solution.z_exp - recorded) <= TOLERANCE
+
+
+def _later_state_explains(before, after, recorded: float) -> bool:
+    """Tell whether the cache with a finished solve explains the record, and without not.
+
+    ``before``/``after`` are the cached answers (None: a miss) without and with the
+    solve's curve; ``recorded`` the node's answer (NaN: none). A hit answers at once
+    (and would have been recorded); a miss goes to the worker, which can give any value.
+    """
+    if math.isnan(recorded):
+        return before is not None and after is None
+    if _reproduces(before, recorded):
+        return False
+    return _reproduces(after, recorded) or (before is not None and after is None)
+
+
 @dataclasses.dataclass(eq=False)
 class _Request:
     """An accepted estimate in the replica: its row, walking parameters and evidence."""
@@ -145,6 +164,7 @@ class NodeReplica:
         self._active: _Request | None = None
         self._queued: _Request | None = None
         self._pending: list[_Request] = []    # answerable, oldest first
+        self._history: dict[tuple, list] = {}  # walking key -> curves computed, oldest first
 
     def warm_up(self) -> float:
         """Compile or load the kernels and cache the warm-up curve, as the node does."""
@@ -152,7 +172,7 @@ class NodeReplica:
         self.solver.warm_up()
         sigma = self.config.node.warm_up_sigma
         if sigma > 0.0:
-            self.solver.solve(0.0, sigma, self.config.walking)
+            self._remember(self.solver.solve(0.0, sigma, self.config.walking).curve)
         return time.perf_counter() - start
 
     # -- inputs ---------------------------------------------------------------------------
@@ -215,14 +235,45 @@ class NodeReplica:
             self._answer(request, mu, 0.0, 'gait_falls')
         else:
             self._settle_active(request)
+            self._settle_late(request)
             cached = self.solver.solve_cached(mu, checked.sigma, request.walking)
+            if not _reproduces(cached, row.recorded):
+                cached = self._resynchronise(request) or cached
             if cached is not None:
                 self._answer_solution(request, cached)
             else:
                 self._enqueue(request)
         return row
 
+    def _resynchronise(self, request: _Request):
+        """Adopt an earlier K curve that explains a recorded answer the cache does not.
+
+        When the inferred order of solves went wrong, the node's cache held another
+        curve of these walking parameters than the replica's; if one the replica has
+        computed before answers exactly as recorded, the node had that one (the
+        recorded answer came from the executor's cache look-up). Counted.
+        """
+        row = request.row
+        if math.isnan(row.recorded):
+            return None
+        key = walking_key(request.walking)
+        for curve in reversed(self._history.get(key, ())):
+            solution = self.solver.solve_with(row.mu, row.sigma, curve, remember=False)
+            if _reproduces(solution, row.recorded):
+                self.solver.store(curve)
+                self.counts['resynchronised'] += 1
+                return self.solver.solve_cached(row.mu, row.sigma, request.walking)
+        return None
+
     # -- the worker -----------------------------------------------------------------------
+    def _remember(self, curve) -> None:
+        if curve is None:
+            return
+        history = self._history.setdefault(curve.walking, [])
+        if not any(c is curve for c in history):
+            history.append(curve)
+            del history[:-HISTORY]
+
     def _settle_queue(self) -> None:
         """Start a queued estimate the node answered before an accepted one arrives.
 
@@ -233,6 +284,27 @@ class NodeReplica:
         if (queued is not None and queued.state == 'pending' and queued.answer_time is not None
                 and active is not None and active.answer_time is None):
             self._finish_active()
+
+    def _settle_late(self, request: _Request) -> None:
+        """Let the running solve finish first if the node's executor handled ``request`` late.
+
+        An executor callback can run well after the message arrived (a busy machine):
+        if the request's recorded answer is what the cache gives with the running
+        solve's curve, and that solve's answer went out before this one's, the
+        executor took the request only after that solve had finished.
+        """
+        active, row = self._active, request.row
+        if (active is None or active.answer_time is None or request.answer_time is None
+                or active.answer_time >= request.answer_time):
+            return
+        curve = getattr(active.solution, 'curve', None)
+        if curve is None or walking_key(request.walking) != curve.walking:
+            return
+        now = self.solver.solve_with(row.mu, row.sigma, self.solver.peek_curve(curve.walking),
+                                     remember=False)
+        later = self.solver.solve_with(row.mu, row.sigma, curve, remember=False)
+        if _later_state_explains(now, later, row.recorded):
+            self.advance(active.answer_time + 1)
 
     def _settle_active(self, request: _Request) -> None:
         """Decide whether an unanswered active solve finished before ``request`` arrived.
@@ -250,13 +322,7 @@ class NodeReplica:
         before = self.solver.solve_with(row.mu, row.sigma,
                                         self.solver.peek_curve(curve.walking), remember=False)
         after = self.solver.solve_with(row.mu, row.sigma, curve, remember=False)
-        if math.isnan(row.recorded):
-            finished = before is not None and after is None
-        else:
-            finished = (after is not None and abs(after.z_exp - row.recorded) <= TOLERANCE
-                        and not (before is not None
-                                 and abs(before.z_exp - row.recorded) <= TOLERANCE))
-        if finished:
+        if _later_state_explains(before, after, row.recorded):
             self._finish_active()
 
     def _enqueue(self, request: _Request) -> None:
@@ -289,6 +355,7 @@ class NodeReplica:
         solution = request.solution
         if solution is not None:
             self.solver.commit(solution)
+            self._remember(solution.curve)
         if request.state == 'pending':
             if solution is None:
                 self._answer(request, request.row.mu, 0.0, 'gait_falls')
@@ -535,9 +602,11 @@ def summary_lines(result: ReplayResult, limit: int = 10) -> list[str]:
             f'estimate (by header stamp and frame), {result.unpaired_answers} unpaired; '
             f'{status["match"]} reproduced within {TOLERANCE:g} m'
             + (f' (max |difference| {max(matched):.2g} m)' if matched else '')
+            + (f' ({c["resynchronised"]} after taking the node\'s cache to have held an '
+               'earlier curve)' if c['resynchronised'] else '')
             + f', {status["fallback"]} equal the deadline fallback instead of the full '
-            f'answer, {status["differs"]} differ; {status["unanswered"]} estimates without '
-            'a recorded answer')
+            f'answer, {status["differs"]} differ, {status["superseded"]} superseded in the '
+            f'replay; {status["unanswered"]} estimates without a recorded answer')
         differing = [r for r in rows if r.status == 'differs']
         for r in differing[:limit]:
             lines.append(f'  differs: stamp {r.stamp_ns * 1e-9:.9f} s, μ {r.mu:+.6f} m, '
