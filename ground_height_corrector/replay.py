@@ -4,12 +4,13 @@
 walking parameters, in log-time order, through :class:`NodeReplica`: the same input
 checks (``ros.inputs``), the same parameter validation, the same warm-up curve and the
 same order of cache look-up, full solve and grid extension as the node. The solver is
-deterministic given that sequence, so every answer the node computed (from the cache
-or by its worker) is reproduced bit for bit. What cannot be reproduced from a bag is
-timing: an answer the node published at its deadline (the fallback: the cached curve,
-else μ plus the last offset, else μ) is recognised by comparing the recorded answer
-with that fallback, and reported as such. Recorded answers are paired with estimates
-by header stamp and frame id (the node copies the estimate's header).
+deterministic given the order in which solves start and finish; that order depends on
+timing (the node's worker runs beside its executor), which a bag shows only through
+the recorded answers, so :class:`NodeReplica` infers it from them. An answer the node
+published at its deadline (the fallback: the cached curve, else μ plus the last
+offset, else μ) is recognised by comparing the recorded answer with that fallback.
+Recorded answers are paired with estimates by header stamp and frame id (the node
+copies the estimate's header).
 
 Touchdowns (``geometry_msgs/PointStamped``, ``point.z`` = measured ground height,
 ``header.stamp`` and ``frame_id`` = those of the estimate the foothold was planned
@@ -145,14 +146,20 @@ class NodeReplica:
     validation), ``_handle_estimate`` (checks, passthrough, cached answer, else the
     worker's one-slot mailbox where a newer miss replaces a queued one) and the worker
     (one solve at a time; its curve enters the cache when it finishes; an answer
-    supersedes every older pending estimate). When the node's worker finished a solve
-    is what a bag does not say directly: for an answered solve it is the log time of
-    its recorded answer; for an unanswered (superseded) one it is inferred from the
-    next estimate's recorded answer — whichever cache state reproduces it.
+    supersedes every older pending estimate). What a bag does not say is timing; it
+    is inferred from the recorded answers: an answered solve finished when its answer
+    went out; an unanswered (superseded) one, or an executor callback that ran late,
+    is placed where the next recorded answer is reproduced; if the cache then still
+    disagrees with a recorded answer, an earlier curve that reproduces it is taken to
+    be what the node held (counted as ``resynchronised``). Without recorded answers
+    every solve finishes before the next input.
     """
 
-    def __init__(self, config: params.Config):
+    def __init__(self, config: params.Config, timing: bool = True):
         from ground_height_corrector.node import GAIT_ERRORS
+        # Without recorded answers there is no evidence of timing: each solve is taken
+        # to finish before the next input arrives.
+        self.timing = timing
         self._gait_errors = GAIT_ERRORS
         self.config = config
         self.solver = Solver(config)
@@ -334,6 +341,8 @@ class NodeReplica:
         self._queued = request
         if self._active is None:
             self._start_next()
+        if not self.timing and self._active is not None:
+            self._finish_active()
 
     def _start_next(self) -> None:
         request, self._queued = self._queued, None
@@ -467,7 +476,7 @@ def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
         msg = bag_message.message
         z = msg.pose.pose.position.z if bag_message.topic == topics['corrected'] else msg.point.z
         side[bag_message.topic][_key(msg.header)].append((float(z), bag_message.log_time))
-    replica = NodeReplica(config)
+    replica = NodeReplica(config, timing=topics['corrected'] is not None)
     log('warming up the solver (compiling the kernels on a first run) ...')
     warm_up_s = replica.warm_up()
     rows = []

@@ -1,4 +1,4 @@
-"""The closed-loop demo over real ROS topics (a short run in a subprocess)."""
+"""The closed-loop demo over real ROS topics (a short run in a subprocess), and its bag."""
 
 import os
 import subprocess
@@ -6,15 +6,19 @@ import sys
 
 import pytest
 
+from ground_height_corrector import replay
+from ground_height_corrector.bags.reader import BagReader
+
 
 @pytest.mark.ros
-def test_short_demo_runs_both_modes_and_writes_the_figure(tmp_path):
+def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_path):
     env = dict(os.environ)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'   # set by conftest
     out = tmp_path / 'demo'
+    bag = out / 'demo.mcap'
     proc = subprocess.run(
         [sys.executable, '-m', 'ground_height_corrector.cli', 'demo', '--steps', '15',
-         '--seed', '4,5', '--out', str(out)],
+         '--seed', '4,5', '--out', str(out), '--record', str(bag)],
         env=env, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'Traceback' not in proc.stderr and 'never retrieved' not in proc.stderr
@@ -27,3 +31,20 @@ def test_short_demo_runs_both_modes_and_writes_the_figure(tmp_path):
     assert float(rows[0][7]) == 0.0 and float(rows[1][7]) > 0.0
     assert 'corrected vs baseline:' in proc.stdout
     assert (out / 'demo.png').stat().st_size > 20000
+
+    # The bag holds every demo topic; replaying it reproduces the corrector's answers.
+    reader = BagReader(bag)
+    assert reader.truncation is None
+    counts = {name: t.message_count for name, t in reader.topics.items()}
+    assert counts['/surface_estimate'] == 60 and counts['/footstep_request'] >= 60
+    assert counts['/walking_parameters'] >= 60 and counts['/diagnostics'] >= 1
+    assert f'recorded {sum(counts.values())} messages into {bag}' in proc.stdout
+    result = replay.replay(reader, replay.recorded_config(reader), log=lambda *_: None)
+    answered = [r for r in result.rows if r.status != 'unanswered']
+    assert len(answered) == counts['/corrected_surface'] and result.unpaired_answers == 0
+    reproduced = [r for r in answered if r.status in ('match', 'fallback')]
+    # The baseline runs send estimates faster than the corrector solves: some answers
+    # depend on an inferred timing. Every corrected-run answer waits for its estimate.
+    assert len(reproduced) >= 0.9 * len(answered), replay.summary_lines(result)
+    assert all(abs(r.recorded - r.z_exp) <= replay.TOLERANCE for r in answered
+               if r.status == 'match')
