@@ -27,13 +27,14 @@ REQUIREMENTS := requirements.txt requirements-validation.txt
 LINT_PATHS := ground_height_corrector test setup.py
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test lint demo bench stress analyze validate clean distclean
+.PHONY: help venv test lint demo replay bench stress analyze validate clean distclean
 
 help:
 	@echo 'ground_height_corrector targets (the first use creates $(VENV) with pinned dependencies):'
 	@echo '  make test       whole pytest suite, lint included, stress tests excluded'
 	@echo '  make lint       flake8 with docstring checks (ament_flake8/ament_pep257 style)'
-	@echo '  make demo       ground-height-corrector demo'
+	@echo '  make demo       ground-height-corrector demo, recorded into out/demo/demo.mcap'
+	@echo '  make replay     ground-height-corrector replay out/demo/demo.mcap --out out/replay'
 	@echo '  make bench      python -m ground_height_corrector.bench'
 	@echo '  make stress     the tests marked stress'
 	@echo '  make analyze    ground-height-corrector analyze --out out/analyze'
@@ -75,6 +76,9 @@ lint: $(STAMP)
 
 demo: $(STAMP)
 	'$(CLI)' demo --record out/demo/demo.mcap
+
+replay: $(STAMP)
+	'$(CLI)' replay out/demo/demo.mcap --out out/replay
 
 bench: $(STAMP)
 	'$(VPY)' -m ground_height_corrector.bench
