@@ -1,6 +1,6 @@
 """Bags: rosbag2's MCAP layout, recording real topics, the reader's errors, offline replay.
 
-The recording tests run the node in-process (test_node_inprocess's Graph: real DDS on
+The recording tests run the node in-process (the support package's Graph: real DDS on
 loopback) with a BagRecorder next to it; the file is then decoded with the MCAP ROS 2
 package's own decoder, not only with ours. Bad bags go through the command line.
 """
@@ -35,7 +35,8 @@ from ground_height_corrector.bags.recorder import (  # noqa: E402
     BagRecorder, PARAMETERS_METADATA, RecordedTopic, parameters_metadata)
 from ground_height_corrector.bags.writer import BagWriter  # noqa: E402
 from ground_height_corrector.model import params  # noqa: E402
-from test_node_inprocess import Graph, TIMEOUT, estimate, walking  # noqa: E402
+from support.inprocess import Graph, TIMEOUT  # noqa: E402
+from support.messages import estimate, walking  # noqa: E402
 
 ESTIMATE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 TOPICS = (RecordedTopic('surface_estimate', PoseWithCovarianceStamped),
@@ -74,7 +75,7 @@ class Recording:
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
         end = time.monotonic() + TIMEOUT
-        while self.graph.node._output.get_subscription_count() < 2:
+        while self.graph.node.outputs.corrected.get_subscription_count() < 2:
             assert time.monotonic() < end, 'the recorder did not match the node'
             time.sleep(0.02)
         time.sleep(0.3)      # the probe's publishers reach the recorder too
