@@ -58,6 +58,8 @@ ground_height_corrector:
       max_half_width: 0.15       # [m] largest l simulated (beyond it every run falls)
       min_sigma: 1.0e-5          # [m] σ below this returns μ without simulating
       num_threads: 0             # [-] numba threads for the batch, 0 = all cores
+      table_file: ""             # K table from `ground-height-corrector table build`; "" = none
+      table_required: true       # unusable table_file: true = refuse to start, false = warn
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -1,4 +1,4 @@
-"""Command line: ``ground-height-corrector {optimize,analyze,demo,validate,bench}``."""
+"""Command line: ``ground-height-corrector {optimize,analyze,table,demo,validate,bench}``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import json
 import os
 import statistics
 import sys
+
+import numpy as np
 
 from ground_height_corrector.model.params import ConfigError, load_config
 
@@ -38,12 +40,19 @@ def cmd_optimize(args) -> int:
     if args.distribution:
         groups.setdefault('solver', {})['distribution'] = args.distribution
     config = _config(args, **groups)
-    solver = Solver(config)
+    table = None
+    if args.table:
+        from ground_height_corrector import table as ktable
+        table = ktable.load(args.table, config)
+    solver = Solver(config, table=table)
     startup_s = solver.warm_up()      # JIT / cache loading is never part of compute_ms
     times, solution = [], None
     for _ in range(max(1, args.repeat)):
-        # Walking parameters treated as new every time: no cached K curve.
-        solution = solver.solve(args.height, args.sigma, config.walking, use_cache=False)
+        # Walking parameters treated as new every time: no cached K curve. With a
+        # table, a gait inside it is answered from the table (source 'table').
+        solution = solver.solve_table(args.height, args.sigma, config.walking)
+        if solution is None:
+            solution = solver.solve(args.height, args.sigma, config.walking, use_cache=False)
         times.append(solution.compute_ms)
     out = solution.as_dict()
     out.update({'indicator': solver.indicator_label(), 'step_length': config.walking.step_length,
@@ -80,6 +89,30 @@ def cmd_analyze(args) -> int:
             print(f'  sigma = {sol.sigma * 1000:4.1f} mm: z_exp,opt - mu = '
                   f'{sol.offset * 1000:+.2f} mm ({sol.optimum.cost:.4f} vs '
                   f'{sol.optimum.cost_at_mu:.4f} at mu)')
+    return 0
+
+
+def cmd_table_build(args) -> int:
+    """Build a K table over a grid of gaits and write it to a file."""
+    from ground_height_corrector import analysis
+    from ground_height_corrector import table as ktable
+    config = _config(args)
+    axes = {name: ktable.parse_axis(getattr(args, option), name)
+            for name, option in (('step_length', 'step_lengths'),
+                                 ('step_duration', 'step_durations'),
+                                 ('swing_height', 'swing_heights'))
+            if getattr(args, option) is not None}
+    sigmas = ktable.parse_axis(args.sigmas, 'sigmas')
+    count = int(np.prod([axes.get(n, np.linspace(*ktable.DEFAULT_AXES[n])).size
+                         for n in ktable.AXES]))
+    progress = analysis.Progress(count, 'table')
+    table = ktable.build(config, axes, (sigmas[0], sigmas[-1]), args.processes, progress)
+    table.save(args.out)
+    print(json.dumps({'out': args.out, 'gaits': table.gaits, 'z_points': int(table.z.size),
+                      'z_spacing_m': table.spacing, 'sigma_range_m': list(table.sigma_range),
+                      'bytes_on_disk': os.path.getsize(args.out), 'bytes_in_memory': table.nbytes,
+                      'build_s': round(table.build_seconds, 2),
+                      'fingerprint': table.fingerprint}))
     return 0
 
 
@@ -123,7 +156,25 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument('--grid', type=int, default=None, help='z-tilde points simulated')
     opt.add_argument('--repeat', type=int, default=1,
                      help='report the median compute_ms of R solves (JIT always excluded)')
+    opt.add_argument('--table', default=None,
+                     help='K table file (table build): answer a gait inside it from the table')
     opt.set_defaults(func=cmd_optimize)
+
+    tab = sub.add_parser('table', help='K tables over the walking-parameter space')
+    tab_sub = tab.add_subparsers(dest='table_command', required=True)
+    tb = tab_sub.add_parser('build', help='simulate K on a grid of gaits into a .npz file')
+    tb.add_argument('--out', required=True, help='output file (.npz)')
+    tb.add_argument('--step-lengths', default=None, metavar='A:B:N',
+                    help='step-length axis [m] (default 0.25:0.45:9)')
+    tb.add_argument('--step-durations', default=None, metavar='A:B:N',
+                    help='step-duration axis [s] (default 0.7:0.9:3)')
+    tb.add_argument('--swing-heights', default=None, metavar='A:B:N',
+                    help='swing-height axis [m] (default 0.025:0.035:3)')
+    tb.add_argument('--sigmas', default='0.005:0.02:2', metavar='A:B:N',
+                    help='σ range served [m]: z̃ spans the solver grid of the largest at the '
+                         'spacing of the smallest (default 0.005:0.02:2)')
+    tb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
+    tb.set_defaults(func=cmd_table_build)
 
     ana = sub.add_parser('analyze', help="the paper's Section IV study: CSV and figures")
     ana.add_argument('--step-lengths', default='0.25,0.3,0.35,0.4,0.45')

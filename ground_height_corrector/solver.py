@@ -32,6 +32,11 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import Optimum, make_distribution, optimal_height
 
 WALKING_FIELDS = ('step_length', 'step_duration', 'swing_height', 'double_support_ratio')
+# A known gait warm-starts the periodic-state Newton of a new one if every walking field
+# is within this distance (same order as WALKING_FIELDS): close enough for 1-2 Newton steps.
+WARM_START_RANGE = (0.05, 0.1, 0.01, 0.05)
+PERIODIC_STATES_KEPT = 256
+WARM_START_FIT = 8           # known gaits of the affine fit of the periodic state
 
 
 def walking_key(walking) -> tuple:
@@ -75,7 +80,7 @@ class Solution:
     sigma: float
     z_exp: float
     offset: float
-    source: str            # 'simulated', 'extended', 'cache', 'last_offset', 'mu'
+    source: str            # 'simulated', 'extended', 'cache', 'table', 'last_offset', 'mu'
     simulated: int         # z̃ points simulated for this answer
     compute_ms: float      # wall time of this answer (simulation + optimisation)
     curve: KCurve | None = None
@@ -115,8 +120,15 @@ class LatencyStats:
 class Solver:
     """Eq. 5 for a stream of estimates, with a K-curve cache per walking-parameter set."""
 
-    def __init__(self, config, num_threads: int | None = None):
+    def __init__(self, config, num_threads: int | None = None, warm_start: bool = True,
+                 table=None):
         self.config = config
+        # A KTable (table.py) built for this model, answering gaits inside it at once.
+        self.table = table
+        # Periodic states of the gaits seen (small, kept longer than the Scenarios): a
+        # new gait's Newton starts from the nearest one's (see PeriodicOrbit).
+        self.warm_start = warm_start
+        self._periodic: collections.OrderedDict[tuple, np.ndarray] = collections.OrderedDict()
         sol = config.solver
         self.grid_points = sol.grid_points
         threads = sol.num_threads if num_threads is None else num_threads
@@ -174,13 +186,52 @@ class Solver:
             if scenario is not None:
                 self._scenarios.move_to_end(key)
                 return scenario
-        values = dict(zip(WALKING_FIELDS, key))
-        scenario = Scenario(self.config.replace(walking=values))
+        scenario = self._new_scenario(key)
         with self._lock:
             self._scenarios[key] = scenario
             while len(self._scenarios) > self.cache_size:
                 self._scenarios.popitem(last=False)
         return scenario
+
+    def _new_scenario(self, key: tuple) -> Scenario:
+        """Build the Scenario of a gait, its Newton warm-started from the nearest gait seen."""
+        config = self.config.with_walking(dict(zip(WALKING_FIELDS, key)))
+        scenario = Scenario(config, warm_start=self.nearest_periodic_state(key))
+        with self._lock:
+            self._periodic[key] = scenario.initial_state
+            self._periodic.move_to_end(key)
+            while len(self._periodic) > PERIODIC_STATES_KEPT:
+                self._periodic.popitem(last=False)
+        return scenario
+
+    def nearest_periodic_state(self, key: tuple) -> np.ndarray | None:
+        """Best guess of a new gait's periodic state from the gaits seen, or None.
+
+        Only gaits within WARM_START_RANGE count. With enough of them, an affine fit of
+        the periodic state over the walking fields (least squares on the nearest
+        ones) predicts it to second order, so the Newton usually needs one step;
+        otherwise the nearest gait's state (first order, two steps).
+        """
+        if not self.warm_start:
+            return None
+        with self._lock:
+            known = list(self._periodic.items())
+        scale = np.asarray(WARM_START_RANGE)
+        target = np.asarray(key) / scale
+        near = [(float(np.max(np.abs(np.asarray(k) / scale - target))), k, y) for k, y in known]
+        near = sorted((n for n in near if n[0] <= 1.0), key=lambda n: n[0])[:WARM_START_FIT]
+        if not near:
+            table = self.table
+            walking = dict(zip(WALKING_FIELDS, key))
+            return table.periodic_state(walking) if table and table.contains(walking) else None
+        if len(near) < WARM_START_FIT:
+            return near[0][2]
+        offsets = np.array([np.asarray(k) / scale - target for _, k, _ in near])
+        offsets = offsets[:, np.ptp(offsets, axis=0) > 0.0]    # fields that do not vary
+        design = np.hstack([np.ones((len(near), 1)), offsets])
+        states = np.array([y for _, _, y in near])
+        coef, _, rank, _ = np.linalg.lstsq(design, states, rcond=None)
+        return coef[0] if rank == design.shape[1] else near[0][2]
 
     def _simulate(self, scenario: Scenario, key: tuple, z: np.ndarray) -> KCurve:
         numba.set_num_threads(self.num_threads)
@@ -229,8 +280,7 @@ class Solver:
         with self._lock:
             self.cache_misses += 1
         self.prepare()              # the helpers wake while the Scenario is built
-        scenario = self.scenario(walking) if use_cache else Scenario(
-            self.config.replace(walking=dict(zip(WALKING_FIELDS, key))))
+        scenario = self.scenario(walking) if use_cache else self._new_scenario(key)
         if cached is not None and self._extension_size(cached, half_width) < self.grid_points:
             curve, simulated = self._extend(scenario, cached, half_width)
             source = 'extended'
@@ -281,6 +331,30 @@ class Solver:
         with self._lock:
             self.cache_hits += 1
         return self._optimise(mu, sigma, curve, 0, 'cache', start)
+
+    def solve_table(self, mu: float, sigma: float, walking=None) -> Solution | None:
+        """Answer from the K table's interpolated curve (source 'table'), or None.
+
+        None when there is no table, the gait is outside it (or has another
+        double-support ratio) or σ is outside the σ range it serves. Never
+        simulates; safe from any thread.
+        """
+        start = time.perf_counter()
+        table = self.table
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        key = walking_key(walking)
+        values = dict(zip(WALKING_FIELDS, key))
+        if table is None or not table.serves(sigma) or not table.contains(values):
+            return None
+        # The table's full z̃ resolution (at least the exact solve's): the fall cliffs
+        # sit to within its spacing, not the coarser one of a wide-σ exact grid.
+        part = table.subgrid(self.half_width(sigma), table.spacing)
+        if part is None:
+            return None
+        curve = KCurve(key, table.z[part], table.curve(values)[part], {}, {})
+        return self._optimise(mu, sigma, curve, 0, 'table', start)
 
     def fallback(self, mu: float, sigma: float, walking=None) -> Solution:
         """Best answer without simulating: cached curve, else μ + last offset, else μ."""

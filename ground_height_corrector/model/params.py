@@ -50,6 +50,10 @@ class Spec:
         elif self.kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ConfigError(f'{name}: expected an integer, got {value!r}')
+        elif self.kind is bool:
+            if not isinstance(value, bool):
+                raise ConfigError(f'{name}: expected true or false, got {value!r}')
+            return value
         elif self.kind is str:
             if not isinstance(value, str):
                 raise ConfigError(f'{name}: expected a string, got {value!r}')
@@ -126,6 +130,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'max_half_width': Spec(float, 1e-3, 2.0, 'm', 'largest grid half-width l'),
         'min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this returns μ'),
         'num_threads': Spec(int, 0, 256, '-', 'numba threads (0 = all cores)'),
+        'table_file': Spec(str, doc='K table (table build) answering gaits inside it at '
+                                    'once; empty: none'),
+        'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
+                                         '(false: warn, run without it)'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
@@ -202,6 +210,24 @@ class Config:
                 raise ConfigError(f'unknown parameter group {group!r}')
             flat[group] = {**flat[group], **dict(values)}
         return from_dict(flat)
+
+    def with_walking(self, values: Mapping[str, Any]) -> 'Config':
+        """``replace(walking=values)`` re-validating only what a new gait can break.
+
+        The other groups are unchanged and valid; the walking group and the
+        cross-group checks are validated as ``replace`` does (a fifth of its cost,
+        which matters on the per-gait path of the solver).
+        """
+        specs = SCHEMA['walking']
+        merged = {**dataclasses.asdict(self.walking), **dict(values)}
+        extra = set(merged) - set(specs)
+        if extra:
+            raise ConfigError(f'unknown parameter(s) in walking: {sorted(extra)}')
+        walking = WalkingParams(**{name: spec.check(f'walking.{name}', merged[name])
+                                   for name, spec in specs.items()})
+        config = dataclasses.replace(self, walking=walking)
+        _check_consistency(config)
+        return config
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """Nested plain dict, the shape of the YAML's ``ros__parameters``."""

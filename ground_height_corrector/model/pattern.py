@@ -183,8 +183,11 @@ class Pattern:
         return int(hits[0])
 
 
-def _feet(gait: Gait, t: np.ndarray, planned: np.ndarray, foot: int):
-    """Kinematics of one foot relative to the FoR and its plate index."""
+def _feet(gait: Gait, t: np.ndarray, planned: np.ndarray, foot):
+    """Kinematics of a foot relative to the FoR and its plate index.
+
+    ``foot`` (0 or 1) may be an array broadcasting against ``t``.
+    """
     T, tss = gait.step_duration, gait.t_ss
     s, v = gait.step_length, gait.speed
     # Latest foothold j of this foot whose swing has started: (j-1)T <= t, j = foot mod 2.
@@ -301,11 +304,12 @@ def _at_times(gait, t, heights, gravity):
     bx, bxd, bxdd = body_x(gait, t, gravity)
     bz, bzd, bzdd = _body_z(gait, t, heights)
     bodies[:, 0] = np.stack([bx, bz, bxd, bzd, bxdd, bzdd], axis=-1)
-    plates = []
-    for foot in (0, 1):
-        bodies[:, 1 + foot], plate = _feet(gait, t, heights, foot)
-        plates.append(plate)
-    return bodies, np.stack(plates, axis=-1)
+    # Both feet in one vectorised evaluation (row f of the (2, len(t)) arrays is foot f):
+    # the same element-wise operations as one foot at a time, at half the call overhead.
+    feet, plates = _feet(gait, np.broadcast_to(t, (2, t.size)), heights,
+                         np.arange(2)[:, None])
+    bodies[:, 1:] = feet.transpose(1, 0, 2)
+    return bodies, plates.T
 
 
 def _samples(gait, dt, half_index, heights, gravity):

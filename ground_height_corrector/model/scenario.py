@@ -70,7 +70,8 @@ class Scenario:
     ground once; ``batch`` then integrates only what differs between offsets.
     """
 
-    def __init__(self, config, planned_heights: np.ndarray | None = None):
+    def __init__(self, config, planned_heights: np.ndarray | None = None,
+                 warm_start: np.ndarray | None = None):
         self.config = config
         sim = config.simulation
         self.gait = Gait.from_config(config)
@@ -84,16 +85,34 @@ class Scenario:
         # Real ground = planned ground; offsets are added on the changed plates.
         self.ground, self.changed, self.arm = ground_schedule(
             self.pattern, self.pattern.planned, sim.change_footstep)
-        self.initial_state, self.periodic_residual = periodic_state(
-            self.pattern, self.prm, self.dt, self.samples_per_step,
-            sim.periodic_tolerance, sim.periodic_max_iterations)
+        orbit = PeriodicOrbit(self.pattern, self.prm, self.dt, self.samples_per_step)
+        self.initial_state, self.periodic_residual = orbit.solve(
+            sim.periodic_tolerance, sim.periodic_max_iterations, warm_start)
+        self.periodic_iterations = orbit.iterations
         self.split = int(np.argmax(self.changed.any(axis=1)))   # first changed sample
-        state = self.initial_state.reshape(4, 1).copy()
-        acc = dyn.new_accumulators(1)
-        dyn.simulate_lanes_serial(self.pattern.table, self.ground, self.changed, self.arm,
-                                  0, self.split, self.dt, self.prm, state, acc, np.zeros(1))
-        self.prefix_state, self.prefix_acc = state[:, 0].copy(), acc[:, 0].copy()
+        self.prefix_state, self.prefix_acc = self._flat_prefix(orbit)
         self._reference = None
+
+    def _flat_prefix(self, orbit: 'PeriodicOrbit'):
+        """State and accumulators at ``split``: the flat walk every lane shares.
+
+        Its first step is the one-step map the Newton's last check already integrated
+        (same kernel, same start, the same zero ground, no changed plate): reused when
+        that holds, so the result is bit for bit that of integrating from t = 0.
+        """
+        samples = self.samples_per_step
+        reusable = (orbit.last_state is not None and self.split > samples
+                    and not self.ground[:samples + 1].any()
+                    and not self.changed[:samples + 1].any())
+        if reusable:
+            state = orbit.last_state.reshape(4, 1).copy()
+            acc, n0 = orbit.last_acc.reshape(dyn.N_ACC, 1).copy(), samples
+        else:
+            state = self.initial_state.reshape(4, 1).copy()
+            acc, n0 = dyn.new_accumulators(1), 0
+        dyn.simulate_lanes_serial(self.pattern.table, self.ground, self.changed, self.arm,
+                                  n0, self.split, self.dt, self.prm, state, acc, np.zeros(1))
+        return state[:, 0].copy(), acc[:, 0].copy()
 
     def batch(self, offsets: np.ndarray, parallel: bool = True) -> dict[str, np.ndarray]:
         """Raw indicators of runs with the changed ground at ``offsets`` (z̃) [m]."""
@@ -147,11 +166,14 @@ class Scenario:
         return RunResult(trace[:rows], {k: float(v[0]) for k, v in raw.items()}, self.pattern)
 
 
-def step_map(pattern, prm, dt, samples, states: np.ndarray) -> np.ndarray:
-    """Flat-ground one-step map S: state at t = 0 -> state at t = T, for many states."""
+def step_map(pattern, prm, dt, samples, states: np.ndarray, acc=None) -> np.ndarray:
+    """Flat-ground one-step map S: state at t = 0 -> state at t = T, for many states.
+
+    ``acc`` (N_ACC, lanes), if given, receives the lanes' accumulators.
+    """
     lanes = states.shape[1]
     out = np.ascontiguousarray(states, dtype=np.float64).copy()
-    acc = dyn.new_accumulators(lanes)
+    acc = dyn.new_accumulators(lanes) if acc is None else acc
     zeros = np.zeros((samples + 1, 2))
     dyn.simulate_lanes_serial(pattern.table, zeros, zeros, zeros, 0, samples, dt, prm, out,
                               acc, np.zeros(lanes))
@@ -159,32 +181,75 @@ def step_map(pattern, prm, dt, samples, states: np.ndarray) -> np.ndarray:
     return out
 
 
-def periodic_state(pattern, prm, dt, samples, tolerance=1e-9, max_iterations=12):
-    """Find the fixed point y* = S(y*) of the one-step map by Newton's method.
+# Per-coordinate scales (z, ż, φ, φ̇) of the finite differences and the residual norm.
+_SCALE = np.array([1e-3, 1e-2, 1e-3, 1e-2])
+_EPS = 1e-6
+
+
+class PeriodicOrbit:
+    """Newton's method for the fixed point y* = S(y*) of the one-step map.
 
     The pattern is periodic with the step period (feet swap, the sagittal dynamics
     do not see which foot is which), so y* is the state on the periodic orbit at
     the start of a step. The Jacobian comes from four perturbed lanes integrated
-    together with the nominal one. Start: resting on one spring, upright.
-    Returns (y*, residual |S(y*) − y*|).
+    together with the nominal one (one chunk: as cheap as the nominal lane alone).
+    Cold start: resting on one spring, upright (4 maps at Table I). Warm start: the
+    periodic state of a nearby gait (typically 2 maps); a warm start that does not
+    converge falls back to the cold start, so it can cost time but never the answer.
+    After ``solve``, ``last_state``/``last_acc`` hold lane 0 of the final (converged)
+    map, S(y*) and its accumulators, for the caller to continue from.
     """
-    weight = prm[dyn.P_MASS] * prm[dyn.P_G]
-    y = np.array([-weight / prm[dyn.P_K], 0.0, 0.0, 0.0])
-    # Per-coordinate scales for the finite differences and the residual norm.
-    scale = np.array([1e-3, 1e-2, 1e-3, 1e-2])
-    eps = 1e-6
-    residual = np.inf
-    for iteration in range(max_iterations):
-        probes = np.repeat(y[:, None], 5, axis=1)
-        probes[np.arange(4), np.arange(1, 5)] += eps * scale
-        mapped = step_map(pattern, prm, dt, samples, probes)
-        f0 = mapped[:, 0] - y
-        residual = float(np.max(np.abs(f0) / scale))
-        if not np.isfinite(residual):
-            raise RuntimeError('the flat-ground gait falls: no periodic state '
-                               '(check the walking and stabiliser parameters)')
-        if residual < tolerance:
-            break
-        jac = (mapped[:, 1:] - mapped[:, :1]) / (eps * scale)[None, :] - np.eye(4)
-        y = y - np.linalg.solve(jac, f0)
-    return y, residual
+
+    def __init__(self, pattern, prm, dt, samples):
+        self.pattern, self.prm, self.dt, self.samples = pattern, prm, dt, samples
+        self.iterations = 0
+        self.last_state = self.last_acc = None
+
+    def cold_start(self) -> np.ndarray:
+        """Resting on one contact spring, upright and still."""
+        return np.array([-self.prm[dyn.P_MASS] * self.prm[dyn.P_G] / self.prm[dyn.P_K],
+                         0.0, 0.0, 0.0])
+
+    def solve(self, tolerance=1e-9, max_iterations=12, warm_start=None):
+        """Return (y*, residual |S(y*) − y*| scaled); warm_start: a guess, or None."""
+        if warm_start is not None:
+            try:
+                y, residual = self._newton(np.array(warm_start, dtype=float), tolerance,
+                                           max_iterations)
+                if residual < tolerance:
+                    return y, residual
+            except RuntimeError:
+                pass
+        return self._newton(self.cold_start(), tolerance, max_iterations)
+
+    def _newton(self, y, tolerance, max_iterations):
+        residual = np.inf
+        self.iterations = 0
+        self.last_state = self.last_acc = None
+        for _ in range(max_iterations):
+            self.iterations += 1
+            probes = np.repeat(y[:, None], 5, axis=1)
+            probes[np.arange(4), np.arange(1, 5)] += _EPS * _SCALE
+            acc = dyn.new_accumulators(5)
+            mapped = step_map(self.pattern, self.prm, self.dt, self.samples, probes, acc)
+            f0 = mapped[:, 0] - y
+            residual = float(np.max(np.abs(f0) / _SCALE))
+            if not np.isfinite(residual):
+                raise RuntimeError('the flat-ground gait falls: no periodic state '
+                                   '(check the walking and stabiliser parameters)')
+            if residual < tolerance:
+                self.last_state, self.last_acc = mapped[:, 0].copy(), acc[:, 0].copy()
+                break
+            jac = (mapped[:, 1:] - mapped[:, :1]) / (_EPS * _SCALE)[None, :] - np.eye(4)
+            y = y - np.linalg.solve(jac, f0)
+        return y, residual
+
+
+def periodic_state(pattern, prm, dt, samples, tolerance=1e-9, max_iterations=12,
+                   warm_start=None):
+    """Find the fixed point y* = S(y*) of the one-step map (see ``PeriodicOrbit``).
+
+    Returns (y*, residual |S(y*) − y*|), the residual scaled per coordinate.
+    """
+    return PeriodicOrbit(pattern, prm, dt, samples).solve(tolerance, max_iterations,
+                                                          warm_start)

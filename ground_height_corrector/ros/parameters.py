@@ -142,7 +142,8 @@ def explain_rejection(name: str, default: Any, given: Any, exc: Exception) -> st
     return f'{name}: {exc}'
 
 
-_KIND_NAMES = {float: 'floating-point number', int: 'integer', str: 'string', list: 'list'}
+_KIND_NAMES = {float: 'floating-point number', int: 'integer', str: 'string', list: 'list',
+               bool: 'boolean'}
 
 
 def markdown_table(config: params.Config | None = None) -> str:

@@ -1,0 +1,360 @@
+"""K table: K(z̃) precomputed on a grid of gaits, interpolated during walking. No ROS.
+
+The paper (Sec. V-B) proposes computing K offline and interpolating it online.
+A table holds, for every node of a (step length s, step duration T, swing
+height h) grid at one double-support ratio, the configured cost K(z̃) on one z̃
+grid, and the gait's periodic state (a warm start for exact solves). A gait
+inside the grid is answered from the multilinear interpolation of the eight
+surrounding curves, node value by node value (no simulation).
+
+z̃ grid: the solver simulates ±l(σ) with ``grid_points`` samples. The table's
+grid spans ±l(σ_max), the widest σ it serves, at the spacing the solver uses
+for σ_min, the narrowest: every σ in [σ_min, σ_max] is answered on a sub-grid
+(every k-th node, z̃ = 0 included) at least as fine as the exact solve's.
+
+A table is only valid for the model that built it: the file stores a
+fingerprint (SHA-256) of every parameter K depends on — robot, contact,
+stabiliser, simulation, falls, indicator (K is the configured cost) and the
+double-support ratio — and ``load`` refuses a table whose fingerprint differs,
+naming the parameters that differ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import time
+import zipfile
+
+import numpy as np
+
+from ground_height_corrector.model.params import ConfigError
+
+FORMAT = 'ground_height_corrector K table'
+VERSION = 1
+AXES = ('step_length', 'step_duration', 'swing_height')
+# Parameter groups K depends on (walking is a table axis, except the ratio).
+MODEL_GROUPS = ('robot', 'contact', 'stabilizer', 'simulation', 'falls', 'indicator')
+DEFAULT_AXES = {'step_length': (0.25, 0.45, 9), 'step_duration': (0.7, 0.9, 3),
+                'swing_height': (0.025, 0.035, 3)}
+DEFAULT_SIGMAS = (0.005, 0.02)     # [m] σ range served
+_NODE_TOLERANCE = 1e-9             # relative: a gait this close to a bound is inside
+
+
+class TableError(ConfigError):
+    """A K table that cannot be used: missing, truncated, corrupt or for another model."""
+
+
+def model_parameters(config) -> dict:
+    """Every parameter K depends on, as plain JSON-able values (the fingerprint's input)."""
+    values = {group: dataclasses.asdict(getattr(config, group)) for group in MODEL_GROUPS}
+    values['indicator'] = {k: list(v) if isinstance(v, tuple) else v
+                           for k, v in values['indicator'].items()}
+    values['walking'] = {'double_support_ratio': config.walking.double_support_ratio}
+    return values
+
+
+def fingerprint(config) -> str:
+    """SHA-256 of ``model_parameters`` (canonical JSON, floats in full precision)."""
+    text = json.dumps(model_parameters(config), sort_keys=True, separators=(',', ':'))
+    return hashlib.sha256(f'{VERSION}:{text}'.encode()).hexdigest()
+
+
+def parse_axis(text: str, name: str) -> np.ndarray:
+    """``a:b:n`` -> n equally spaced values from a to b (``a`` alone: one value)."""
+    parts = text.split(':')
+    try:
+        if len(parts) == 1:
+            values = np.array([float(parts[0])])
+        elif len(parts) == 3:
+            values = np.linspace(float(parts[0]), float(parts[1]), int(parts[2]))
+        else:
+            raise ValueError
+    except ValueError:
+        raise ConfigError(f'--{name.replace("_", "-")} {text!r}: expected a:b:n or a '
+                          'single value') from None
+    if values.size < 1 or not np.all(np.isfinite(values)) or np.any(np.diff(values) <= 0):
+        raise ConfigError(f'--{name.replace("_", "-")} {text!r}: need n >= 1 increasing '
+                          'finite values')
+    return values
+
+
+def z_grid(config, sigma_min: float, sigma_max: float) -> np.ndarray:
+    """Return the table's z̃ grid: ±l(σ_max) at the solver's spacing for σ_min (see above)."""
+    from ground_height_corrector.solver import Solver
+    solver = Solver(config)
+    widest = solver.half_width(sigma_max)
+    spacing = solver.spacing(solver.half_width(sigma_min))
+    half_nodes = int(math.ceil(widest / spacing - 1e-9))
+    return spacing * np.arange(-half_nodes, half_nodes + 1)
+
+
+@dataclasses.dataclass(frozen=True)
+class KTable:
+    """K(z̃) on a gait grid; see the module docstring. Immutable, safe from any thread."""
+
+    axes: tuple            # three ascending 1-D arrays: s [m], T [s], h [m]
+    z: np.ndarray          # uniform z̃ grid [m], symmetric, z̃ = 0 at the centre
+    k: np.ndarray          # (len s, len T, len h, len z) K values
+    periodic: np.ndarray   # (len s, len T, len h, 4) periodic states
+    double_support_ratio: float
+    sigma_range: tuple     # (σ_min, σ_max) [m] served
+    fingerprint: str
+    model: dict            # model_parameters of the config that built it
+    build_seconds: float = math.nan
+
+    @property
+    def spacing(self) -> float:
+        """z̃ spacing [m]."""
+        return float(self.z[1] - self.z[0])
+
+    @property
+    def gaits(self) -> int:
+        """Number of gait nodes."""
+        return int(np.prod(self.k.shape[:3]))
+
+    def contains(self, walking: dict) -> bool:
+        """Tell whether a gait lies inside the grid (and has the table's ratio)."""
+        if not math.isclose(walking['double_support_ratio'], self.double_support_ratio,
+                            rel_tol=1e-12, abs_tol=1e-15):
+            return False
+        for axis, name in zip(self.axes, AXES):
+            v, slack = walking[name], _NODE_TOLERANCE * max(1.0, abs(axis[-1]))
+            if not (axis[0] - slack <= v <= axis[-1] + slack):
+                return False
+        return True
+
+    def _corners(self, walking: dict):
+        """Yield indices and weights of the 2^3 surrounding nodes (multilinear)."""
+        per_axis = []
+        for axis, name in zip(self.axes, AXES):
+            if axis.size == 1:
+                per_axis.append(((0, 1.0),))
+                continue
+            v = min(max(walking[name], axis[0]), axis[-1])
+            i = int(min(np.searchsorted(axis, v, side='right') - 1, axis.size - 2))
+            w = (v - axis[i]) / (axis[i + 1] - axis[i])
+            per_axis.append(((i, 1.0 - w), (i + 1, w)))
+        for (i, wi) in per_axis[0]:
+            for (j, wj) in per_axis[1]:
+                for (m, wm) in per_axis[2]:
+                    weight = wi * wj * wm
+                    if weight != 0.0:
+                        yield (i, j, m), weight
+
+    def _interpolate(self, values: np.ndarray, walking: dict) -> np.ndarray:
+        out = None
+        for index, weight in self._corners(walking):
+            term = weight * values[index]
+            out = term if out is None else out + term
+        return out
+
+    def curve(self, walking: dict) -> np.ndarray:
+        """K on ``z`` for a gait inside the table (multilinear in s, T, h)."""
+        return self._interpolate(self.k, walking)
+
+    def periodic_state(self, walking: dict) -> np.ndarray:
+        """Interpolated periodic state (a Newton warm start, not an answer)."""
+        return self._interpolate(self.periodic, walking)
+
+    def serves(self, sigma: float) -> bool:
+        """Tell whether σ lies in the served range."""
+        lo, hi = self.sigma_range
+        return lo * (1.0 - 1e-9) <= sigma <= hi * (1.0 + 1e-9)
+
+    def subgrid(self, half_width: float, spacing: float) -> slice:
+        """Slice of ``z`` spanning ±half_width no coarser than ``spacing`` (None: too wide)."""
+        stride = max(1, int(math.floor(spacing / self.spacing + 1e-9)))
+        centre = self.z.size // 2
+        n = int(math.ceil(half_width / (stride * self.spacing) - 1e-9))
+        if centre - n * stride < 0:
+            return None
+        return slice(centre - n * stride, centre + n * stride + 1, stride)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of the arrays [bytes]."""
+        return int(self.k.nbytes + self.periodic.nbytes + self.z.nbytes
+                   + sum(a.nbytes for a in self.axes))
+
+    # -- files ------------------------------------------------------------------------
+    def save(self, path: str) -> None:
+        """Write the table atomically (a temporary file renamed over ``path``)."""
+        meta = {'format': FORMAT, 'version': VERSION, 'fingerprint': self.fingerprint,
+                'model': self.model, 'double_support_ratio': self.double_support_ratio,
+                'sigma_range': list(self.sigma_range), 'axes': list(AXES),
+                'build_seconds': self.build_seconds}
+        directory = os.path.dirname(os.path.abspath(path))
+        tmp = os.path.join(directory, f'.{os.path.basename(path)}.{os.getpid()}.tmp')
+        try:
+            with open(tmp, 'wb') as stream:
+                np.savez_compressed(stream, meta=np.array(json.dumps(meta)), z=self.z, k=self.k,
+                                    periodic=self.periodic, step_length=self.axes[0],
+                                    step_duration=self.axes[1], swing_height=self.axes[2])
+                stream.flush()
+                os.fsync(stream.fileno())
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def load(path: str, config=None) -> KTable:
+    """Read a table; with ``config``, refuse one built for another model. Raises TableError."""
+    if not os.path.isfile(path):
+        raise TableError(f'K table {path}: no such file')
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in ('meta', 'z', 'k', 'periodic', *AXES)}
+        meta = json.loads(str(arrays['meta']))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
+            json.JSONDecodeError) as exc:
+        raise TableError(f'K table {path} is truncated or corrupt ({type(exc).__name__}: '
+                         f'{exc}); build it again with `table build`') from None
+    if not isinstance(meta, dict) or meta.get('format') != FORMAT:
+        raise TableError(f'{path} is not a K table of this package')
+    if meta.get('version') != VERSION:
+        raise TableError(f'K table {path} has format version {meta.get("version")}, this '
+                         f'version reads {VERSION}; build it again with `table build`')
+    table = _checked(path, meta, arrays)
+    if config is not None and table.fingerprint != fingerprint(config):
+        raise TableError(f'K table {path} was built for another model: '
+                         f'{_differences(table.model, model_parameters(config))}; build it '
+                         'again for this configuration with `table build`')
+    return table
+
+
+def _checked(path, meta, arrays) -> KTable:
+    """Build the KTable of a file's contents, checking shapes and values."""
+    axes = tuple(np.asarray(arrays[name], dtype=float) for name in AXES)
+    z, k, periodic = (np.asarray(arrays[n], dtype=float) for n in ('z', 'k', 'periodic'))
+    shape = tuple(a.size for a in axes)
+    problems = []
+    if any(a.ndim != 1 or a.size < 1 or np.any(np.diff(a) <= 0) for a in axes):
+        problems.append('gait axes not ascending')
+    if z.ndim != 1 or z.size < 3 or z.size % 2 == 0 or not np.allclose(
+            np.diff(z), z[1] - z[0], rtol=1e-9, atol=0.0) or abs(z[z.size // 2]) > 1e-12:
+        problems.append('z grid not uniform, odd and centred on 0')
+    if k.shape != shape + (z.size,) or periodic.shape != shape + (4,):
+        problems.append(f'curve array shape {k.shape} does not match the axes {shape}')
+    elif not (np.all(np.isfinite(k)) and np.all(np.isfinite(periodic))):
+        problems.append('non-finite values')
+    try:
+        sigma_range = tuple(float(v) for v in meta['sigma_range'])
+        ratio = float(meta['double_support_ratio'])
+        digest, model = str(meta['fingerprint']), dict(meta['model'])
+    except (KeyError, TypeError, ValueError):
+        problems.append('incomplete header')
+    if problems:
+        raise TableError(f'K table {path} is corrupt: {"; ".join(problems)}')
+    return KTable(axes, z, k, periodic, ratio, sigma_range, digest, model,
+                  float(meta.get('build_seconds', math.nan)))
+
+
+def _differences(built: dict, current: dict) -> str:
+    """Say which model parameters differ between two ``model_parameters``."""
+    diffs = []
+    for group in sorted(set(built) | set(current)):
+        a, b = built.get(group, {}), current.get(group, {})
+        for name in sorted(set(a) | set(b)):
+            if a.get(name) != b.get(name):
+                diffs.append(f'{group}.{name} {a.get(name)!r} in the table, '
+                             f'{b.get(name)!r} configured')
+    return '; '.join(diffs[:6]) + (' …' if len(diffs) > 6 else '') or 'fingerprint differs'
+
+
+def use_configured(config, log_warning=None) -> KTable | None:
+    """Return the table ``solver.table_file`` names, or None (empty; or unusable and not required).
+
+    An unusable file raises TableError when ``solver.table_required``; otherwise the
+    reason goes to ``log_warning`` and the solver runs without a table.
+    """
+    path = config.solver.table_file
+    if not path:
+        return None
+    try:
+        return load(os.path.expanduser(path), config)
+    except TableError as exc:
+        if config.solver.table_required:
+            raise
+        if log_warning is not None:
+            log_warning(f'{exc}; running without a table (solver.table_required is false)')
+        return None
+
+
+# -- building ---------------------------------------------------------------------------
+
+_BUILD: dict = {}
+
+
+def _build_init(values: dict, z) -> None:
+    """Worker set-up: one numba thread (the processes are the parallelism), the config."""
+    import numba
+
+    from ground_height_corrector.model.params import from_dict
+    numba.set_num_threads(1)
+    _BUILD.update(config=from_dict(values), z=z)
+
+
+def _build_one(gait: tuple) -> tuple:
+    """K on the table grid and the periodic state of one gait (a worker process)."""
+    from ground_height_corrector.model.scenario import Scenario
+    config = _BUILD['config'].with_walking(dict(zip(AXES, gait)))
+    try:
+        scenario = Scenario(config)
+    except RuntimeError as exc:
+        return gait, None, None, str(exc)
+    k, _ = scenario.cost(_BUILD['z'], parallel=False)
+    return gait, k, scenario.initial_state, None
+
+
+def build(config, axes: dict | None = None, sigma_range=DEFAULT_SIGMAS, processes: int = 0,
+          progress=None) -> KTable:
+    """Simulate K for every gait of the grid, in ``processes`` processes (0: one per core).
+
+    Every node is an exact, cold-started solve (bit for bit what a Solver without
+    warm start computes on the same z̃). A gait whose flat walk falls is an error.
+    """
+    axes = {**{n: np.linspace(*DEFAULT_AXES[n]) for n in AXES}, **(axes or {})}
+    axis_values = tuple(np.asarray(axes[n], dtype=float) for n in AXES)
+    sigma_min, sigma_max = (float(v) for v in sigma_range)
+    if not 0.0 < sigma_min <= sigma_max:
+        raise ConfigError(f'σ range {sigma_range}: need 0 < σ_min <= σ_max')
+    for name, values in zip(AXES, axis_values):
+        config.with_walking({name: float(values[0])})      # range checks, clear errors
+        config.with_walking({name: float(values[-1])})
+    z = z_grid(config, sigma_min, sigma_max)
+    shape = tuple(a.size for a in axis_values)
+    gaits = [tuple(float(a[i]) for a, i in zip(axis_values, index))
+             for index in np.ndindex(*shape)]
+    k = np.empty(shape + (z.size,))
+    periodic = np.empty(shape + (4,))
+    processes = processes or os.cpu_count() or 1
+    start = time.perf_counter()
+    results = {}
+    if processes > 1:
+        ctx = multiprocessing.get_context('spawn')
+        with ctx.Pool(processes, initializer=_build_init, initargs=(config.as_dict(), z)) as pool:
+            for result in pool.imap_unordered(_build_one, gaits, chunksize=1):
+                results[result[0]] = result
+                if progress is not None:
+                    progress.advance()
+    else:
+        _build_init(config.as_dict(), z)
+        for gait in gaits:
+            results[gait] = _build_one(gait)
+            if progress is not None:
+                progress.advance()
+    for index, gait in zip(np.ndindex(*shape), gaits):
+        _, curve, state, error = results[gait]
+        if error is not None:
+            raise ConfigError(f'the model falls on flat ground at '
+                              f'{dict(zip(AXES, gait))}: {error}; shrink the table range')
+        k[index], periodic[index] = curve, state
+    return KTable(axis_values, z, k, periodic, float(config.walking.double_support_ratio),
+                  (sigma_min, sigma_max), fingerprint(config), model_parameters(config),
+                  time.perf_counter() - start)

@@ -1,0 +1,196 @@
+"""K table: build, file checks, model fingerprint, interpolation; warm-started Newton."""
+
+import os
+
+import numpy as np
+import pytest
+
+from ground_height_corrector import table as ktable
+from ground_height_corrector.cli import main as cli_main
+from ground_height_corrector.model.params import load_config
+from ground_height_corrector.model.scenario import Scenario
+from ground_height_corrector.solver import Solver, WALKING_FIELDS
+
+AXES = {'step_length': np.array([0.33, 0.35, 0.37]), 'step_duration': np.array([0.8]),
+        'swing_height': np.array([0.028, 0.032])}
+
+
+def gait(s, T=0.8, h=0.03, dsr=0.2):
+    return dict(zip(WALKING_FIELDS, (s, T, h, dsr)))
+
+
+@pytest.fixture(scope='module')
+def config():
+    return load_config()
+
+
+@pytest.fixture(scope='module')
+def small(config):
+    """Six gaits, σ 10 mm only (z̃ on ±60 mm at 0.75 mm), built in this process."""
+    return ktable.build(config, AXES, (0.01, 0.01), processes=1)
+
+
+@pytest.fixture()
+def saved(small, tmp_path):
+    path = str(tmp_path / 'k.npz')
+    small.save(path)
+    return path
+
+
+def test_nodes_are_the_exact_cold_solves_bit_for_bit(config, small):
+    assert small.z.size == 161 and small.z[80] == 0.0
+    for i, s in enumerate(AXES['step_length']):
+        for m, h in enumerate(AXES['swing_height']):
+            scenario = Scenario(config.with_walking(gait(s, h=h)))
+            k, _ = scenario.cost(small.z)
+            assert np.array_equal(small.curve(gait(s, h=h)), k)
+            assert np.array_equal(small.k[i, 0, m], k)
+            assert np.array_equal(small.periodic[i, 0, m], scenario.initial_state)
+
+
+def test_interpolation_is_multilinear_between_nodes(small):
+    mid = small.curve(gait(0.34, h=0.029))
+    corners = small.k[0:2, 0, 0:2]
+    np.testing.assert_allclose(mid, corners.mean(axis=(0, 1)), rtol=0, atol=1e-15)
+
+
+def test_table_answer_is_within_the_error_bound_on_a_small_grid(config, small):
+    """Between nodes 20 mm apart in s and 4 mm in h, z_exp stays within 0.2 mm."""
+    table_solver = Solver(config, table=small)
+    exact = Solver(config, warm_start=False)
+    for walking in (gait(0.345, h=0.031), gait(0.362, h=0.0285)):
+        answer = table_solver.solve_table(0.1, 0.01, walking)
+        assert answer.source == 'table' and answer.simulated == 0
+        reference = exact.solve(0.1, 0.01, walking, use_cache=False)
+        assert abs(answer.z_exp - reference.z_exp) <= 2e-4
+
+
+def test_table_answers_only_inside_its_gaits_and_sigmas(config, small):
+    solver = Solver(config, table=small)
+    assert solver.solve_table(0.0, 0.01, gait(0.35)) is not None
+    assert solver.solve_table(0.0, 0.01, gait(0.40)) is None           # s outside
+    assert solver.solve_table(0.0, 0.01, gait(0.35, T=0.85)) is None   # T outside
+    assert solver.solve_table(0.0, 0.01, gait(0.35, dsr=0.25)) is None
+    assert solver.solve_table(0.0, 0.02, gait(0.35)) is None           # σ not served
+    assert Solver(config).solve_table(0.0, 0.01, gait(0.35)) is None   # no table
+
+
+def test_saved_table_loads_back_equal(config, small, saved):
+    loaded = ktable.load(saved, config)
+    assert loaded.fingerprint == small.fingerprint == ktable.fingerprint(config)
+    assert np.array_equal(loaded.k, small.k) and np.array_equal(loaded.z, small.z)
+    for a, b in zip(loaded.axes, small.axes):
+        assert np.array_equal(a, b)
+
+
+def test_table_for_another_model_is_refused_naming_the_difference(config, saved):
+    other = config.replace(contact={'stiffness': 90000.0})
+    with pytest.raises(ktable.TableError, match='contact.stiffness'):
+        ktable.load(saved, other)
+    cost = config.replace(indicator={'fall_penalty': 2.0})
+    with pytest.raises(ktable.TableError, match='indicator.fall_penalty'):
+        ktable.load(saved, cost)
+    ratio = config.replace(walking={'double_support_ratio': 0.25})
+    with pytest.raises(ktable.TableError, match='double_support_ratio'):
+        ktable.load(saved, ratio)
+    # What K does not depend on does not matter.
+    ktable.load(saved, config.replace(solver={'grid_points': 81}, node={'cache_size': 4}))
+
+
+@pytest.mark.parametrize('damage', ['missing', 'empty', 'truncated', 'garbage', 'not_a_table',
+                                    'version', 'shape', 'nan'])
+def test_bad_table_files_are_clear_errors(config, saved, tmp_path, damage):
+    path = str(tmp_path / 'bad.npz')
+    data = open(saved, 'rb').read()
+    if damage == 'empty':
+        open(path, 'wb').close()
+    elif damage == 'truncated':
+        open(path, 'wb').write(data[:len(data) // 2])
+    elif damage == 'garbage':
+        open(path, 'wb').write(os.urandom(2000))
+    elif damage == 'not_a_table':
+        np.savez(path, meta=np.array('{"format": "something else"}'), z=np.zeros(3),
+                 k=np.zeros(3), periodic=np.zeros(3), step_length=np.zeros(1),
+                 step_duration=np.zeros(1), swing_height=np.zeros(1))
+    elif damage in ('version', 'shape', 'nan'):
+        with np.load(saved) as stored:
+            arrays = {name: stored[name] for name in stored.files}
+        if damage == 'version':
+            arrays['meta'] = np.array(str(arrays['meta']).replace('"version": 1', '"version": 99'))
+        elif damage == 'shape':
+            arrays['k'] = arrays['k'][:, :, :1]
+        else:
+            arrays['k'] = arrays['k'].copy()
+            arrays['k'][0, 0, 0, 5] = np.nan
+        np.savez(path, **arrays)
+    with pytest.raises(ktable.TableError) as info:
+        ktable.load(path, config)
+    assert 'K table' in str(info.value) or 'not a K table' in str(info.value)
+
+
+def test_configured_table_required_or_warned(config, saved, tmp_path):
+    assert ktable.use_configured(config) is None            # table_file empty: off
+    ok = config.replace(solver={'table_file': saved})
+    assert ktable.use_configured(ok).gaits == 6
+    missing = str(tmp_path / 'none.npz')
+    with pytest.raises(ktable.TableError, match='no such file'):
+        ktable.use_configured(config.replace(solver={'table_file': missing}))
+    warnings = []
+    lax = config.replace(solver={'table_file': missing, 'table_required': False})
+    assert ktable.use_configured(lax, warnings.append) is None
+    assert len(warnings) == 1 and 'running without a table' in warnings[0]
+
+
+def test_cli_build_and_optimize_with_the_table(tmp_path, capsys):
+    out = str(tmp_path / 'cli.npz')
+    assert cli_main(['table', 'build', '--out', out, '--step-lengths', '0.34:0.36:2',
+                     '--step-durations', '0.8', '--swing-heights', '0.03',
+                     '--sigmas', '0.01', '--processes', '2']) == 0
+    assert '"gaits": 2' in capsys.readouterr().out
+    assert cli_main(['optimize', '--height', '0.1', '--sigma', '0.01', '--step-length', '0.345',
+                     '--table', out]) == 0
+    assert '"source": "table"' in capsys.readouterr().out
+    assert cli_main(['table', 'build', '--out', out, '--step-lengths', '0.4:0.3:2']) == 2
+    assert 'increasing' in capsys.readouterr().err
+
+
+# -- warm-started periodic state ---------------------------------------------------------
+
+def test_warm_started_newton_meets_the_tolerance_and_matches_the_cold_start(config):
+    z = np.linspace(-0.06, 0.06, 161)
+    near = Scenario(config)
+    for walking in (gait(0.352), gait(0.36, T=0.82, h=0.031), gait(0.30, T=0.75)):
+        cfg = config.with_walking(walking)
+        cold = Scenario(cfg)
+        warm = Scenario(cfg, warm_start=near.initial_state)
+        assert warm.periodic_residual < cfg.simulation.periodic_tolerance
+        assert warm.periodic_iterations <= cold.periodic_iterations
+        np.testing.assert_allclose(warm.cost(z)[0], cold.cost(z)[0], rtol=0, atol=1e-9)
+
+
+def test_a_useless_warm_start_falls_back_to_the_cold_start(config):
+    cold = Scenario(config)
+    bad = Scenario(config, warm_start=np.array([1.0, 50.0, 0.5, 50.0]))   # falls at once
+    assert np.array_equal(bad.initial_state, cold.initial_state)
+
+
+def test_solver_warm_starts_from_known_gaits_within_1e9_of_cold(config):
+    warm, cold = Solver(config), Solver(config, warm_start=False)
+    first = True
+    for s in (0.35, 0.351, 0.353, 0.349, 0.352, 0.354, 0.348, 0.3505, 0.3525, 0.347):
+        a = warm.solve(0.0, 0.01, gait(s))
+        b = cold.solve(0.0, 0.01, gait(s))
+        if first:       # nothing to start from: bit for bit the cold solve
+            assert np.array_equal(a.curve.k, b.curve.k) and a.z_exp == b.z_exp
+            first = False
+        np.testing.assert_allclose(a.curve.k, b.curve.k, rtol=0, atol=1e-9)
+    iterations = warm.scenario(gait(0.3515)).periodic_iterations
+    assert iterations < cold.scenario(gait(0.3515)).periodic_iterations
+
+
+def test_solver_without_warm_start_is_the_plain_scenario_bit_for_bit(config):
+    solver = Solver(config, warm_start=False)
+    for s in (0.31, 0.312):
+        curve = solver.solve(0.0, 0.01, gait(s)).curve
+        k, _ = Scenario(config.replace(walking=gait(s))).cost(curve.z)
+        assert np.array_equal(curve.k, k)
