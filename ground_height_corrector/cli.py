@@ -165,14 +165,14 @@ def build_parser() -> argparse.ArgumentParser:
     tb = tab_sub.add_parser('build', help='simulate K on a grid of gaits into a .npz file')
     tb.add_argument('--out', required=True, help='output file (.npz)')
     tb.add_argument('--step-lengths', default=None, metavar='A:B:N',
-                    help='step-length axis [m] (default 0.25:0.45:9)')
+                    help='step-length axis [m] (default 0.25:0.45:5)')
     tb.add_argument('--step-durations', default=None, metavar='A:B:N',
                     help='step-duration axis [s] (default 0.7:0.9:3)')
     tb.add_argument('--swing-heights', default=None, metavar='A:B:N',
-                    help='swing-height axis [m] (default 0.025:0.035:3)')
-    tb.add_argument('--sigmas', default='0.005:0.02:2', metavar='A:B:N',
+                    help='swing-height axis [m] (default 0.025:0.035:5)')
+    tb.add_argument('--sigmas', default='0.005:0.01:2', metavar='A:B:N',
                     help='σ range served [m]: z̃ spans the solver grid of the largest at the '
-                         'spacing of the smallest (default 0.005:0.02:2)')
+                         'spacing of the smallest (default 0.005:0.01:2)')
     tb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
     tb.set_defaults(func=cmd_table_build)
 

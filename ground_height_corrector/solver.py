@@ -121,10 +121,12 @@ class Solver:
     """Eq. 5 for a stream of estimates, with a K-curve cache per walking-parameter set."""
 
     def __init__(self, config, num_threads: int | None = None, warm_start: bool = True,
-                 table=None):
+                 table=None, table_cliffs: bool = False):
         self.config = config
-        # A KTable (table.py) built for this model, answering gaits inside it at once.
+        # A KTable (table.py) built for this model, answering gaits inside it at once
+        # (with table_cliffs, its fall cliffs interpolated as positions: KTable.curve).
         self.table = table
+        self.table_cliffs = table_cliffs
         # Periodic states of the gaits seen (small, kept longer than the Scenarios): a
         # new gait's Newton starts from the nearest one's (see PeriodicOrbit).
         self.warm_start = warm_start
@@ -353,7 +355,7 @@ class Solver:
         part = table.subgrid(self.half_width(sigma), table.spacing)
         if part is None:
             return None
-        curve = KCurve(key, table.z[part], table.curve(values)[part], {}, {})
+        curve = KCurve(key, table.z[part], table.curve(values, self.table_cliffs)[part], {}, {})
         return self._optimise(mu, sigma, curve, 0, 'table', start)
 
     def fallback(self, mu: float, sigma: float, walking=None) -> Solution:

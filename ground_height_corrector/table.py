@@ -39,9 +39,11 @@ VERSION = 1
 AXES = ('step_length', 'step_duration', 'swing_height')
 # Parameter groups K depends on (walking is a table axis, except the ratio).
 MODEL_GROUPS = ('robot', 'contact', 'stabilizer', 'simulation', 'falls', 'indicator')
-DEFAULT_AXES = {'step_length': (0.25, 0.45, 9), 'step_duration': (0.7, 0.9, 3),
-                'swing_height': (0.025, 0.035, 3)}
-DEFAULT_SIGMAS = (0.005, 0.02)     # [m] σ range served
+# The default grid: the smallest of the interpolation study that keeps z_exp within
+# 0.2 mm of the exact 161-point solve for σ = 5 and 10 mm over Table I's range.
+DEFAULT_AXES = {'step_length': (0.25, 0.45, 5), 'step_duration': (0.7, 0.9, 3),
+                'swing_height': (0.025, 0.035, 5)}
+DEFAULT_SIGMAS = (0.005, 0.01)     # [m] σ range served
 _NODE_TOLERANCE = 1e-9             # relative: a gait this close to a bound is inside
 
 
@@ -153,9 +155,42 @@ class KTable:
             out = term if out is None else out + term
         return out
 
-    def curve(self, walking: dict) -> np.ndarray:
-        """K on ``z`` for a gait inside the table (multilinear in s, T, h)."""
-        return self._interpolate(self.k, walking)
+    def curve(self, walking: dict, cliffs: bool = False) -> np.ndarray:
+        """K on ``z`` for a gait inside the table (multilinear in s, T, h).
+
+        Plain multilinear interpolation of two curves whose fall cliffs lie at
+        different z̃ makes a staircase: a z̃ where one node falls and the other
+        does not gets a K between the fall penalty and the walking value. With
+        ``cliffs``, the cliff positions (the last falling node on each side of
+        z̃ = 0) are interpolated instead, every node curve is extended flat past its
+        own cliff for the walking part, and K beyond the interpolated cliffs is the
+        fall penalty: one sharp cliff moving with the gait, as the exact curves
+        have. Node curves with a walking run beyond a cliff use the plain form.
+        Measured: it halves the mean K error but not the largest z_exp error, so
+        the plain form is the default.
+        """
+        corners = list(self._corners(walking))
+        if not cliffs:
+            return sum(w * self.k[index] for index, w in corners)
+        penalty = float(self.model['indicator']['fall_penalty'])
+        n, centre = self.z.size, self.z.size // 2
+        nodes = np.arange(n)
+        inner = np.zeros(n)
+        left = right = 0.0
+        for index, w in corners:
+            k = self.k[index]
+            fell = k >= penalty
+            lo = int(np.max(np.nonzero(fell[:centre])[0], initial=-1))
+            hi = centre + int(np.min(np.nonzero(fell[centre:])[0], initial=n - centre))
+            if not (np.all(fell[:lo + 1]) and np.all(fell[hi:])) or hi - lo < 2:
+                return sum(w * self.k[i] for i, w in corners)
+            inner += w * k[np.clip(nodes, lo + 1, hi - 1)]
+            left += w * lo
+            right += w * hi
+        out = inner
+        out[nodes <= math.floor(left + 0.5)] = penalty
+        out[nodes >= math.floor(right + 0.5)] = penalty
+        return out
 
     def periodic_state(self, walking: dict) -> np.ndarray:
         """Interpolated periodic state (a Newton warm start, not an answer)."""

@@ -80,13 +80,13 @@ def exact_answers(config, gaits, spacing=None) -> list[dict]:
     return answers
 
 
-def errors(config, table, gaits, answers) -> dict:
+def errors(config, table, gaits, answers, cliffs=False) -> dict:
     """z_exp errors per σ and K-curve errors of ``table`` against the exact answers."""
-    solver = Solver(config, table=table)
+    solver = Solver(config, table=table, table_cliffs=cliffs)
     z_err = {sigma: [] for sigma in SIGMAS}
     k_max, k_mean, k_far = [], [], []
     for walking, row in zip(gaits, answers):
-        curve = table.curve(walking)
+        curve = table.curve(walking, cliffs)
         for sigma in SIGMAS:
             z_exact, z, k = row[sigma]
             z_err[sigma].append(abs(solver.solve_table(0.0, sigma, walking).z_exp - z_exact))
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
                                                   'swing_heights'))}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     start = time.perf_counter()
-    fine = ktable.build(config, axes)
+    fine = ktable.build(config, axes, (0.005, 0.02))
     print(f'fine table: {fine.gaits} gaits in {fine.build_seconds:.1f} s', file=sys.stderr)
     gaits = random_gaits(fine, args.gaits, args.seed)
     answers = exact_answers(config, gaits)

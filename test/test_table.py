@@ -49,7 +49,7 @@ def test_nodes_are_the_exact_cold_solves_bit_for_bit(config, small):
 
 
 def test_interpolation_is_multilinear_between_nodes(small):
-    mid = small.curve(gait(0.34, h=0.029))
+    mid = small.curve(gait(0.34, h=0.03))
     corners = small.k[0:2, 0, 0:2]
     np.testing.assert_allclose(mid, corners.mean(axis=(0, 1)), rtol=0, atol=1e-15)
 
