@@ -120,9 +120,15 @@ class Worker:
         straightforward_solve(self.config, walking_sequence(0, self.base), self.kernel)
         self.timer = PartTimer()
         wrap = self.timer.wrap
+        # Config validation and the Newton under their names in either version of the code.
         wrap(params.Config, 'replace', 'config')
+        if hasattr(params.Config, 'with_walking'):
+            wrap(params.Config, 'with_walking', 'config')
         wrap(scenario, 'build_pattern', 'pattern')
-        wrap(scenario, 'periodic_state', 'periodic_state')
+        if hasattr(scenario, 'PeriodicOrbit'):
+            wrap(scenario.PeriodicOrbit, 'solve', 'periodic_state')
+        else:
+            wrap(scenario, 'periodic_state', 'periodic_state')
         wrap(dyn, 'simulate_lanes_serial', 'serial kernel (prefix)')
         wrap(lanes.LanePool, 'run', 'batch')
         wrap(solver_module, 'optimal_height', 'eq. 5')
@@ -143,6 +149,7 @@ class Worker:
         z_ref = straightforward_solve(self.config, walking, self.kernel)
         reference = time.perf_counter() - start
         return {'wall': wall, 'cpu': cpu, 'parts': parts, 'reference': reference,
+                'newton_maps': getattr(self.solver.scenario(walking), 'periodic_iterations', 0),
                 'z_exp': solution.z_exp, 'z_ref': z_ref, 'source': solution.source}
 
 
@@ -187,7 +194,7 @@ def _summary(values) -> dict:
 
 def breakdown(args) -> int:
     """Run the part-by-part timing of this tree (and of ``--base``), interleaved."""
-    with tempfile.TemporaryDirectory(prefix='ghc-gait-bench-') as tmp:
+    with tempfile.TemporaryDirectory(prefix='ghc-gait-bench-', dir=args.work_dir) as tmp:
         variants = {'this tree': _start_worker(None, args.threads, os.path.join(tmp, 'c1'))}
         if args.base:
             old = _export(args.base, os.path.join(tmp, 'src'))
@@ -213,6 +220,7 @@ def breakdown(args) -> int:
             'ratio': float(np.median([r['wall'] / r['reference'] for r in runs])),
             'parts': {p: _summary([r['parts'].get(p, 0.0) for r in runs]) for p in parts},
             'z_exp_vs_reference_max': float(max(abs(r['z_exp'] - r['z_ref']) for r in runs)),
+            'newton_maps': float(np.median([r.get('newton_maps', 0) for r in runs])),
         }
     print(render(report, args), end='')
     if args.json:
@@ -237,6 +245,8 @@ def render(report: dict, args) -> str:
         lines.append(f'| **{title}** | ' + ' | '.join(
             f"**{r[key]['median']:.3f}** ({r[key]['p99']:.2f})" for r in report.values())
             + ' |')
+    lines.append('| one-step maps of the Newton (median; the old code does not count them) | '
+                 + ' | '.join(f"{r['newton_maps']:g}" for r in report.values()) + ' |')
     lines.append('| solve / reference (median of per-repetition ratios) | ' + ' | '.join(
         f"{r['ratio']:.3f}" for r in report.values()) + ' |')
     return '\n'.join(lines) + '\n'
@@ -323,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
     brk.add_argument('--reps', type=int, default=60)
     brk.add_argument('--threads', type=int, default=2)
     brk.add_argument('--json', default=None, help='also write the raw numbers here')
+    brk.add_argument('--work-dir', default=None, help='where the temporary code copy and '
+                     'numba caches go (default: the system temporary directory)')
     brk.set_defaults(func=breakdown)
     var = sub.add_parser('varying', help='walking parameters changing every estimate')
     var.add_argument('--table', required=True, help='K table file (table build)')

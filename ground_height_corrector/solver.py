@@ -35,7 +35,7 @@ WALKING_FIELDS = ('step_length', 'step_duration', 'swing_height', 'double_suppor
 # A known gait warm-starts the periodic-state Newton of a new one if every walking field
 # is within this distance (same order as WALKING_FIELDS): close enough for 1-2 Newton steps.
 WARM_START_RANGE = (0.05, 0.1, 0.01, 0.05)
-PERIODIC_STATES_KEPT = 256
+PERIODIC_STATES_KEPT = 64
 WARM_START_FIT = 8           # known gaits of the affine fit of the periodic state
 
 
@@ -217,23 +217,26 @@ class Solver:
         if not self.warm_start:
             return None
         with self._lock:
-            known = list(self._periodic.items())
+            if not self._periodic:
+                known_keys = states = np.empty((0, 4))
+            else:
+                known_keys = np.array(list(self._periodic.keys()))
+                states = np.array(list(self._periodic.values()))
         scale = np.asarray(WARM_START_RANGE)
-        target = np.asarray(key) / scale
-        near = [(float(np.max(np.abs(np.asarray(k) / scale - target))), k, y) for k, y in known]
-        near = sorted((n for n in near if n[0] <= 1.0), key=lambda n: n[0])[:WARM_START_FIT]
-        if not near:
+        offsets = (known_keys - np.asarray(key)) / scale
+        distance = np.max(np.abs(offsets), axis=1) if len(offsets) else np.empty(0)
+        order = np.argsort(distance, kind='stable')
+        near = order[distance[order] <= 1.0][:WARM_START_FIT]
+        if near.size == 0:
             table = self.table
             walking = dict(zip(WALKING_FIELDS, key))
             return table.periodic_state(walking) if table and table.contains(walking) else None
-        if len(near) < WARM_START_FIT:
-            return near[0][2]
-        offsets = np.array([np.asarray(k) / scale - target for _, k, _ in near])
-        offsets = offsets[:, np.ptp(offsets, axis=0) > 0.0]    # fields that do not vary
-        design = np.hstack([np.ones((len(near), 1)), offsets])
-        states = np.array([y for _, _, y in near])
-        coef, _, rank, _ = np.linalg.lstsq(design, states, rcond=None)
-        return coef[0] if rank == design.shape[1] else near[0][2]
+        if near.size < WARM_START_FIT:
+            return states[near[0]]
+        varying = offsets[near][:, np.ptp(offsets[near], axis=0) > 0.0]   # drop fixed fields
+        design = np.hstack([np.ones((near.size, 1)), varying])
+        coef, _, rank, _ = np.linalg.lstsq(design, states[near], rcond=None)
+        return coef[0] if rank == design.shape[1] else states[near[0]]
 
     def _simulate(self, scenario: Scenario, key: tuple, z: np.ndarray) -> KCurve:
         numba.set_num_threads(self.num_threads)
