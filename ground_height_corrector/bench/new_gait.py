@@ -1,7 +1,7 @@
 """Benchmarks of a new gait: where a full solve's time goes, and gaits that vary every step.
 
-    python -m ground_height_corrector.gait_bench breakdown [--base REV] [--reps N]
-    python -m ground_height_corrector.gait_bench varying [--table FILE] [--estimates N]
+    python -m ground_height_corrector.bench.new_gait breakdown [--base REV] [--reps N]
+    python -m ground_height_corrector.bench.new_gait varying [--table FILE] [--estimates N]
 
 ``breakdown`` times a 161-point ``Solver.solve`` for walking parameters not seen
 before, part by part (pattern, periodic-state Newton, shared prefix, batch, eq. 5,
@@ -325,7 +325,7 @@ def varying(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser."""
-    parser = argparse.ArgumentParser(prog='python -m ground_height_corrector.gait_bench',
+    parser = argparse.ArgumentParser(prog='python -m ground_height_corrector.bench.new_gait',
                                      description=__doc__.split('\n\n')[0])
     sub = parser.add_subparsers(dest='command', required=True)
     brk = sub.add_parser('breakdown', help='a new-gait solve part by part')

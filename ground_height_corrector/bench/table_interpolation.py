@@ -1,6 +1,6 @@
 """How fine must a K table be? Interpolation error against exact solves, by resolution.
 
-    python -m ground_height_corrector.table_study [--out doc/table/interpolation.md]
+    python -m ground_height_corrector.bench.table_interpolation [--out doc/table/interpolation.md]
         [--gaits 60] [--seed 1] [--step-lengths 0.25:0.45:17] [--step-durations 0.7:0.9:5]
         [--swing-heights 0.025:0.035:5]
 
@@ -104,7 +104,7 @@ def errors(config, table, gaits, answers, cliffs=False) -> dict:
 
 def main(argv=None) -> int:
     """Run the study and write the results file."""
-    parser = argparse.ArgumentParser(prog='python -m ground_height_corrector.table_study',
+    parser = argparse.ArgumentParser(prog='python -m ground_height_corrector.bench.table_interpolation',
                                      description=__doc__.split('\n\n')[0])
     parser.add_argument('--out', default='doc/table/interpolation.md')
     parser.add_argument('--gaits', type=int, default=60)
@@ -162,7 +162,7 @@ def render(rows, fine, gaits, argv, seconds, own) -> str:
                          f'({1e3 * np.percentile(v, 95):.3f} p95)' for s, v in own.items())
     lines = ['# K table: interpolation error against exact solves', '',
              'Command:', '', '```',
-             'python -m ground_height_corrector.table_study' + ''.join(f' {a}' for a in argv),
+             'python -m ground_height_corrector.bench.table_interpolation' + ''.join(f' {a}' for a in argv),
              '```', '',
              f'Range: s {fine.axes[0][0]}–{fine.axes[0][-1]} m, T {fine.axes[1][0]}–'
              f'{fine.axes[1][-1]} s, h {fine.axes[2][0]}–{fine.axes[2][-1]} m, '
