@@ -1,4 +1,8 @@
-"""Command line: ``ground-height-corrector {optimize,analyze,table,demo,replay,validate,bench}``."""
+"""Command line: ``ground-height-corrector SUBCOMMAND``.
+
+Subcommands: optimize, analyze, table, demo, replay, validate, bench. Each checks its
+arguments like the node checks its inputs.
+"""
 
 from __future__ import annotations
 

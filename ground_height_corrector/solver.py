@@ -38,6 +38,7 @@ WARM_START_RANGE = (0.05, 0.1, 0.01, 0.05)
 PERIODIC_STATES_KEPT = 64
 WARM_START_FIT = 8           # known gaits of the affine fit of the periodic state
 
+
 def walking_key(walking) -> tuple:
     """Hashable identity of a walking-parameter set (a WalkingParams or a mapping)."""
     if isinstance(walking, dict):

@@ -104,8 +104,9 @@ def errors(config, table, gaits, answers, cliffs=False) -> dict:
 
 def main(argv=None) -> int:
     """Run the study and write the results file."""
-    parser = argparse.ArgumentParser(prog='python -m ground_height_corrector.bench.table_interpolation',
-                                     description=__doc__.split('\n\n')[0])
+    parser = argparse.ArgumentParser(
+        prog='python -m ground_height_corrector.bench.table_interpolation',
+        description=__doc__.split('\n\n')[0])
     parser.add_argument('--out', default='doc/table/interpolation.md')
     parser.add_argument('--gaits', type=int, default=60)
     parser.add_argument('--seed', type=int, default=1)
@@ -162,7 +163,8 @@ def render(rows, fine, gaits, argv, seconds, own) -> str:
                          f'({1e3 * np.percentile(v, 95):.3f} p95)' for s, v in own.items())
     lines = ['# K table: interpolation error against exact solves', '',
              'Command:', '', '```',
-             'python -m ground_height_corrector.bench.table_interpolation' + ''.join(f' {a}' for a in argv),
+             'python -m ground_height_corrector.bench.table_interpolation'
+             + ''.join(f' {a}' for a in argv),
              '```', '',
              f'Range: s {fine.axes[0][0]}–{fine.axes[0][-1]} m, T {fine.axes[1][0]}–'
              f'{fine.axes[1][-1]} s, h {fine.axes[2][0]}–{fine.axes[2][-1]} m, '
