@@ -27,6 +27,14 @@ ground_height_corrector:
       # "weight": |T_stab| ≤ (sole/2)(m_b+2m_f)g whenever a foot touches (paper, Table I);
       # "force":  |T_stab| ≤ (sole/2)·ΣF_contact (the CoP must stay under the sole).
       limit_mode: "weight"
+    calibration:
+      # Corrections of the three-mass model towards the robot it stands for, fitted by
+      # `ground-height-corrector calibrate` (derivations in model/dynamics.py). Not robot
+      # properties: the multibody validation never uses them. These values switch them off.
+      torque_limit_scale: 1.0    # [-] the feet deliver this share of the T_stab limit
+      slip_moment_arm: 0.0       # [m] pitch moment per newton of load on a foot sliding forward
+      slip_speed: 0.05           # [m/s] sliding speed at which friction is fully developed
+      toe_clearance: 0.0         # [m] swing clearance the real toe loses at a plate edge
     walking:
       step_length: 0.35          # [m] s, 0.25…0.45 in the paper
       step_duration: 0.8         # [s] T, one footstep period

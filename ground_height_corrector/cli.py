@@ -1,4 +1,4 @@
-"""Command line: ``ground-height-corrector {optimize,analyze,demo,validate,bench}``."""
+"""Command line: ``ground-height-corrector {optimize,analyze,demo,validate,calibrate,bench}``."""
 
 from __future__ import annotations
 
@@ -95,6 +95,12 @@ def cmd_validate(args) -> int:
     return validation_cli.main(args)
 
 
+def cmd_calibrate(args) -> int:
+    """Fit the reduced model's calibration terms to a reference robot."""
+    from ground_height_corrector import calibrate
+    return calibrate.main(args)
+
+
 def cmd_bench(args) -> int:
     """Benchmarks, side by side in one process."""
     from ground_height_corrector import bench
@@ -151,6 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     if add_validation is not None:
         add_validation(val)
     val.set_defaults(func=cmd_validate)
+
+    cal = sub.add_parser('calibrate', help='fit the reduced model to a reference robot '
+                                           '(the multibody biped or a CSV)')
+    from ground_height_corrector.calibrate import add_arguments as add_calibration
+    add_calibration(cal)
+    cal.set_defaults(func=cmd_calibrate)
 
     bench = sub.add_parser('bench', help='benchmarks, side by side in one process')
     bench.add_argument('bench_args', nargs=argparse.REMAINDER)

@@ -41,13 +41,44 @@ Contacts. Foot j (point contact, the paper's vertical spring-damper): height
 Z_j, penetration δ_j = ground_j − Z_j, F_j = max(0, k_c δ_j − d_c Ż_j) if δ_j > 0
 else 0 — unilateral, it never pulls.
 
-Stabiliser. T_stab = sat(−K_p φ − K_d φ̇), limit (sole/2)(m_b+2m_f)g while any
-foot touches and 0 in flight ("weight" mode, Table I), or (sole/2)·ΣF ("force"
-mode: the CoP stays under the sole).
+Stabiliser. T_stab = sat(−K_p φ − K_d φ̇), limit κ (sole/2)(m_b+2m_f)g while any
+foot touches and 0 in flight ("weight" mode, Table I), or κ (sole/2)·ΣF ("force"
+mode: the CoP stays under the sole). κ = ``calibration.torque_limit_scale``
+(1 in the paper): a real foot delivers less than the whole half sole — the ankle
+sits h_a above the sole, so a horizontal ground force F_x shifts the CoP window by
+−h_a F_x / F_z, and a foot tips over its edge before the CoP reaches it. κ < 1
+lowers the moment the stabiliser can apply, so φ grows faster outside the linear
+range and balance is lost at a smaller |z̃| (a test checks this direction).
+
+Calibration terms (``calibration.*``; the packaged values switch them off and the
+kernels are then bit for bit the paper's model, which a test asserts):
+
+* Touchdown friction. A touching foot j whose world horizontal velocity
+  u_j = v + Ẋ_j = v + a_t,j + b_j φ̇ (v the walking speed; the pattern keeps a
+  foot on the ground at u_j = 0) is not zero slides, and Coulomb friction acts on
+  it: H_j = −μ F_j sat(u_j / v_ε) (regularised over v_ε = ``slip_speed``). Its
+  generalised force in this model is H_j ∂X_j/∂φ = H_j b_j ≈ 0 — the foot is at
+  ground level and the prescribed horizontal motion absorbs H_j. In a robot with
+  compliant legs the impulse of H_j on a foot landing early, still moving forward,
+  pushes the upper body back from its pattern place, which lowers the gravity
+  moment g A and pitches the robot backwards. That is lumped into an equivalent
+  pitch moment  Q_φ,j = ℓ H_j = −c_s F_j sat(u_j / v_ε),  c_s = μ ℓ =
+  ``slip_moment_arm`` [m]. Sign: c_s > 0 and a foot sliding forward (u_j > 0)
+  give φ̈ < 0, the direction of the early contact itself (a test checks it).
+  Only a foot the pattern lowers or holds (ż_j <= 0 in the FoR) counts: the term
+  stands for the touchdown impulse; a foot the pattern lifts off is unloading, and
+  its friction would otherwise brace the robot against a late contact.
+  It adds nothing to the z row (∂X_j/∂z = 0) and enters L0's balance as one
+  more external moment.
+* Toe clearance. The point foot stubs its toe if it is below the new plate when it
+  crosses the edge (mid swing). A real foot's toe reaches the edge earlier, where
+  the swing is lower, and its sole has a thickness: the stub test becomes
+  δ_j + c_t > 0 with c_t = ``toe_clearance`` [m] (c_t > 0: stubs at a smaller
+  early contact).
 
 Angular momentum about the ground point under P (fixed in the co-moving inertial
 frame):  L0 = Σ m (Z Ẋ − X Ż) + Θ φ̇ = z (A_t + φ̇ B) + S_l + φ̇ J − ż A, and
-dL0/dt = g A − Σ F_j a_j + T_stab + z H with H = Σ m Ẍ the horizontal force the
+dL0/dt = g A − Σ F_j a_j + T_stab + Σ Q_φ,j + z H with H = Σ m Ẍ the horizontal force the
 prescribed horizontal motion needs (a test checks this balance).
 
 Integration: classic RK4 at fixed dt (Table I: 1.5 ms), ground heights held over
@@ -65,8 +96,8 @@ from ground_height_corrector.model import pattern as pt
 
 # Parameter vector (float64) handed to every kernel.
 (P_MASS, P_G, P_K, P_D, P_KP, P_KD, P_TLIM, P_FORCE_MODE, P_HALF_SOLE, P_PHI_LIM,
- P_ZMAX, P_PHDMAX) = range(12)
-N_PARAMS = 12
+ P_ZMAX, P_PHDMAX, P_LIMIT_SOLE, P_SLIP_ARM, P_SLIP_GAIN, P_SPEED, P_TOE_CLEARANCE) = range(17)
+N_PARAMS = 17
 
 # Per-lane accumulators (rows of the (N_ACC, lanes) array), the raw indicators.
 (A_PHI_MAX, A_PHI_MIN, A_CON1, A_CON2, A_L0_MIN, A_L0_MAX, A_TSAT, A_COP_MIN, A_T_MIN,
@@ -118,12 +149,18 @@ def parameter_vector(config) -> np.ndarray:
     prm[P_D] = config.contact.damping
     prm[P_KP] = config.stabilizer.kp
     prm[P_KD] = config.stabilizer.kd
-    prm[P_TLIM] = config.torque_limit
+    scale = config.calibration.torque_limit_scale
+    prm[P_TLIM] = scale * config.torque_limit          # 1.0 * x == x: default unchanged
     prm[P_FORCE_MODE] = 1.0 if config.stabilizer.limit_mode == 'force' else 0.0
     prm[P_HALF_SOLE] = 0.5 * config.robot.sole_length
     prm[P_PHI_LIM] = config.falls.phi_limit
     prm[P_ZMAX] = config.falls.max_vertical_offset
     prm[P_PHDMAX] = config.falls.max_pitch_rate
+    prm[P_LIMIT_SOLE] = scale * prm[P_HALF_SOLE]       # force-mode limit per newton
+    prm[P_SLIP_ARM] = config.calibration.slip_moment_arm
+    prm[P_SLIP_GAIN] = 1.0 / config.calibration.slip_speed
+    prm[P_SPEED] = config.walking.step_length / config.walking.step_duration
+    prm[P_TOE_CLEARANCE] = config.calibration.toe_clearance
     return prm
 
 
@@ -180,14 +217,14 @@ def pattern_row(table, i):
 def param_tuple(prm):
     """Return the parameter vector as a tuple."""
     return (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9],
-            prm[10], prm[11])
+            prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16])
 
 
 @njit(**INLINE)
 def _contact(z, zd, phd, s, c, fx, fz, fvx, fvz, ground, p):
-    """Force, lever a_j, penetration and height of one point contact."""
+    """Force, lever a_j, penetration, height and friction moment Q_φ,j of one point contact."""
     a = fx * c + fz * s
-    height = z - fx * s + fz * c
+    height = z - fx * s + fz * c      # z + b_j, in the paper model's order of operations
     rate = zd - fvx * s + fvz * c - a * phd
     pen = ground - height
     # Two plain selects: LLVM if-converts these, but not max() inside a
@@ -195,7 +232,14 @@ def _contact(z, zd, phd, s, c, fx, fz, fvx, fvz, ground, p):
     force = p[P_K] * pen - p[P_D] * rate
     force = force if force > 0.0 else 0.0
     force = force if pen > 0.0 else 0.0
-    return force, a, pen, height
+    # Touchdown friction moment −c_s F sat(u / v_ε), u the foot's world horizontal
+    # velocity (module docstring). c_s = 0 gives −0.0, and x + (−0.0) == x.
+    slip = (p[P_SPEED] + fvx * c + fvz * s + (fz * c - fx * s) * phd) * p[P_SLIP_GAIN]
+    slip = slip if slip < 1.0 else 1.0
+    slip = slip if slip > -1.0 else -1.0
+    slip = slip if fvz <= 0.0 else 0.0     # a landing or standing foot, not one lifting off
+    moment = -p[P_SLIP_ARM] * force * slip
+    return force, a, pen, height, moment
 
 
 @njit(**INLINE)
@@ -208,14 +252,14 @@ def evaluate(z, zd, ph, phd, r, g0, g1, p):
     a_sum = c * r[pt.SX] + s * r[pt.SZ]
     b_sum = -s * r[pt.SX] + c * r[pt.SZ]
     at_sum = c * r[pt.SVX] + s * r[pt.SVZ]
-    f0, a0, pen0, h0 = _contact(z, zd, phd, s, c, r[pt.F0X], r[pt.F0Z], r[pt.F0VX],
-                                r[pt.F0VZ], g0, p)
-    f1, a1, pen1, h1 = _contact(z, zd, phd, s, c, r[pt.F1X], r[pt.F1Z], r[pt.F1VX],
-                                r[pt.F1VZ], g1, p)
+    f0, a0, pen0, h0, q0 = _contact(z, zd, phd, s, c, r[pt.F0X], r[pt.F0Z], r[pt.F0VX],
+                                    r[pt.F0VZ], g0, p)
+    f1, a1, pen1, h1, q1 = _contact(z, zd, phd, s, c, r[pt.F1X], r[pt.F1Z], r[pt.F1VX],
+                                    r[pt.F1VZ], g1, p)
     f_sum = f0 + f1
     t_raw = -p[P_KP] * ph - p[P_KD] * phd
     weight_limit = p[P_TLIM] if f_sum > 0.0 else 0.0
-    limit = p[P_HALF_SOLE] * f_sum if p[P_FORCE_MODE] > 0.0 else weight_limit
+    limit = p[P_LIMIT_SOLE] * f_sum if p[P_FORCE_MODE] > 0.0 else weight_limit
     t_stab = t_raw if t_raw < limit else limit
     t_stab = t_stab if t_stab > -limit else -limit
     saturated = 1.0 if ((f_sum > 0.0) & (abs(t_raw) > limit)) else 0.0
@@ -224,7 +268,8 @@ def evaluate(z, zd, ph, phd, r, g0, g1, p):
     inertia = r[pt.INERTIA]
     rz = (-mass * grav + f_sum - (-s * r[pt.SAX] + c * r[pt.SAZ])
           + 2.0 * phd * at_sum + b_sum * phd * phd)
-    rp = grav * a_sum - f0 * a0 - f1 * a1 + t_stab - r[pt.SH] - 2.0 * phd * r[pt.SXV]
+    rp = (grav * a_sum - f0 * a0 - f1 * a1 + t_stab - r[pt.SH] - 2.0 * phd * r[pt.SXV]
+          + (q0 + q1))
     inv_det = 1.0 / (mass * inertia - a_sum * a_sum)
     zdd = (inertia * rz + a_sum * rp) * inv_det
     phdd = (a_sum * rz + mass * rp) * inv_det
@@ -284,8 +329,10 @@ def record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p):
     t_stab = k1[4]
     finite = np.isfinite(z) & np.isfinite(zd) & np.isfinite(ph) & np.isfinite(phd)
     diverged = (~finite) | (abs(z) > p[P_ZMAX]) | (abs(phd) > p[P_PHDMAX])
-    # Toe stub: the swing foot is below the plate it is passing onto.
-    stub = (arm0 & (k1[7] > 0.0)) | (arm1 & (k1[8] > 0.0))
+    # Toe stub: the swing foot is below the plate it is passing onto (less than the
+    # toe clearance above it; + 0.0 leaves every penetration's sign as it was).
+    clear = p[P_TOE_CLEARANCE]
+    stub = (arm0 & (k1[7] + clear > 0.0)) | (arm1 & (k1[8] + clear > 0.0))
     tilt = abs(ph) > p[P_PHI_LIM]
     reason = FALL_TILT if tilt else FALL_NONE
     reason = FALL_TOE_STUB if stub else reason

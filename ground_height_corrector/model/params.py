@@ -93,6 +93,20 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'limit_mode': Spec(str, unit='', doc='T_stab saturation: weight or contact force',
                            choices=('weight', 'force')),
     },
+    # Corrections of the reduced model towards the robot it stands for (fitted by
+    # ``ground-height-corrector calibrate``; derivations in model/dynamics.py). Not robot
+    # properties: the multibody validation never sees them. The defaults switch them off.
+    'calibration': {
+        'torque_limit_scale': Spec(float, 0.0, 2.0, '-',
+                                   'share of the T_stab limit the real feet deliver',
+                                   low_open=True),
+        'slip_moment_arm': Spec(float, -0.5, 0.5, 'm',
+                                'pitch moment per newton on a foot sliding forward'),
+        'slip_speed': Spec(float, 0.0, 10.0, 'm/s', 'sliding speed of full friction',
+                           low_open=True),
+        'toe_clearance': Spec(float, -0.1, 0.1, 'm',
+                              'swing-foot clearance lost to the real toe at the plate edge'),
+    },
     'walking': {
         'step_length': Spec(float, 0.0, 1.5, 'm', 'step length s'),
         'step_duration': Spec(float, 0.2, 5.0, 's', 'footstep period T'),
@@ -156,6 +170,7 @@ def _frozen(group: str):
 RobotParams = _frozen('robot')
 ContactParams = _frozen('contact')
 StabilizerParams = _frozen('stabilizer')
+CalibrationParams = _frozen('calibration')
 WalkingParams = _frozen('walking')
 SimulationParams = _frozen('simulation')
 FallParams = _frozen('falls')
@@ -165,6 +180,7 @@ NodeParams = _frozen('node')
 
 _GROUP_TYPES = {
     'robot': RobotParams, 'contact': ContactParams, 'stabilizer': StabilizerParams,
+    'calibration': CalibrationParams,
     'walking': WalkingParams, 'simulation': SimulationParams, 'falls': FallParams,
     'indicator': IndicatorParams, 'solver': SolverParams, 'node': NodeParams,
 }
@@ -177,6 +193,7 @@ class Config:
     robot: Any
     contact: Any
     stabilizer: Any
+    calibration: Any
     walking: Any
     simulation: Any
     falls: Any
@@ -210,6 +227,16 @@ class Config:
     def flat_items(self) -> dict[str, Any]:
         """``{'group.name': value}``, the ROS parameter names."""
         return {f'{g}.{k}': v for g, d in self.as_dict().items() for k, v in d.items()}
+
+
+def uncalibrated(config: Config) -> Config:
+    """``config`` with the packaged (neutral) calibration terms: the robot alone.
+
+    What a model of the physical robot (the multibody validation, a plant) must be
+    built from, so that calibrating the reduced model never changes the robot it is
+    compared with.
+    """
+    return config.replace(calibration=read_yaml(default_config_path())['calibration'])
 
 
 def default_config_path() -> str:

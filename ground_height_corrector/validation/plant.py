@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model.params import uncalibrated
 from ground_height_corrector.model.pattern import Gait, bodies_at
 from ground_height_corrector.model.scenario import integer_step_dt
 from ground_height_corrector.sim.plant import StepRecord
@@ -37,6 +38,7 @@ class MujocoWalkingPlant:
     """Walks ``real_heights`` one footstep at a time on the MuJoCo biped."""
 
     def __init__(self, config, real_heights: np.ndarray, keep_trace_every: int = 0, mb=None):
+        config = uncalibrated(config)    # the robot, without the reduced model's corrections
         self.config = config
         self.mb = load_multibody_config(config) if mb is None else mb
         self.gait = Gait.from_config(config)

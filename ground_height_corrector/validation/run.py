@@ -39,7 +39,7 @@ import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
-from ground_height_corrector.model.params import GRAVITY
+from ground_height_corrector.model.params import GRAVITY, uncalibrated
 from ground_height_corrector.model.pattern import Gait, build_pattern
 from ground_height_corrector.model.scenario import integer_step_dt
 from ground_height_corrector.validation.controller import (JointController, joint_reference,
@@ -114,6 +114,9 @@ class MultibodyScenario:
     """The three-mass model's ground-change experiment on the MuJoCo biped."""
 
     def __init__(self, config, mb=None):
+        # The robot alone: the reduced model's calibration terms describe how that model
+        # differs from a robot, not the robot, so they never reach the multibody.
+        config = uncalibrated(config)
         self.config = config
         self.mb = load_multibody_config(config) if mb is None else mb
         self.gait = Gait.from_config(config)

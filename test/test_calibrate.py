@@ -1,0 +1,151 @@
+"""``calibrate``: reference input checks, the fit, its outputs and their load paths."""
+
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from ground_height_corrector import calibrate as cal
+from ground_height_corrector.cli import main
+from ground_height_corrector.model.params import load_config
+from ground_height_corrector.model.scenario import Scenario
+
+TRUE_VALUES = {'torque_limit_scale': 0.7, 'slip_moment_arm': 0.08, 'toe_clearance': 0.003}
+Z = np.round(np.arange(-0.04, 0.0301, 0.001), 5)
+
+
+def _model_rows(values, z=Z, step_lengths=(0.35,)):
+    """Make reference rows with the reduced model itself, at known calibration values."""
+    config = load_config().replace(calibration=values)
+    rows = []
+    for s in step_lengths:
+        raw = Scenario(config.replace(walking={'step_length': s})).batch(z)
+        for i, zi in enumerate(z):
+            rows.append({'step_length': s, 'z_real': zi, 'phi_max': raw['phi_max'][i],
+                         'phi_min': raw['phi_min'][i], 'fell': int(raw['fell'][i])})
+    return rows
+
+
+def _write(path, rows, columns=cal.REQUIRED_COLUMNS):
+    with open(path, 'w', newline='', encoding='utf-8') as stream:
+        writer = csv.DictWriter(stream, fieldnames=columns, extrasaction='ignore')
+        writer.writeheader()
+        writer.writerows(rows)
+    return str(path)
+
+
+@pytest.fixture(scope='module')
+def synthetic_rows():
+    return _model_rows(TRUE_VALUES)
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    assert 'Traceback' not in err
+    return code, out, err
+
+
+def test_missing_columns_are_named(tmp_path, capsys, synthetic_rows):
+    path = _write(tmp_path / 'ref.csv', synthetic_rows, ('step_length', 'z_real', 'phi_max'))
+    code, _, err = _run(capsys, 'calibrate', '--reference', path, '--out', str(tmp_path / 'o'))
+    assert code == 2 and 'phi_min' in err and 'fell' in err
+    assert not (tmp_path / 'o').exists()
+
+
+def test_single_z_real_and_missing_file_are_errors(tmp_path, capsys, synthetic_rows):
+    path = _write(tmp_path / 'one.csv', synthetic_rows[:1])
+    code, _, err = _run(capsys, 'calibrate', '--reference', path, '--out', str(tmp_path / 'o'))
+    assert code == 2 and '1 z_real value' in err
+    code, _, err = _run(capsys, 'calibrate', '--reference', str(tmp_path / 'none.csv'),
+                        '--out', str(tmp_path / 'o'))
+    assert code == 2 and 'cannot read reference' in err
+
+
+def test_bad_values_are_named_with_their_line(tmp_path, capsys, synthetic_rows):
+    rows = [dict(r) for r in synthetic_rows]
+    rows[4]['fell'] = 'maybe'
+    path = _write(tmp_path / 'bad.csv', rows)
+    code, _, err = _run(capsys, 'calibrate', '--reference', path, '--out', str(tmp_path / 'o'))
+    assert code == 2 and 'line 6' in err and 'fell' in err
+
+
+def test_nan_rows_are_dropped_with_a_warning(tmp_path, synthetic_rows):
+    rows = [dict(r) for r in synthetic_rows]
+    rows[10]['phi_max'] = 'nan'
+    rows[11]['phi_min'] = ''
+    ref = cal.read_reference_csv(_write(tmp_path / 'nan.csv', rows))
+    branch = ref.branches[0.35]
+    assert branch.z.size == len(rows) - 2
+    assert any('2 row(s)' in w and '12' in w and '13' in w for w in ref.warnings)
+
+
+def test_no_falls_is_a_warning_and_only_bounds_the_cliffs(tmp_path, synthetic_rows):
+    rows = [r for r in synthetic_rows if -0.01 <= r['z_real'] <= 0.01]
+    ref = cal.read_reference_csv(_write(tmp_path / 'nofall.csv', rows))
+    assert sum('does not fall' in w for w in ref.warnings) == 2
+    # A model falling inside the reference's stable range is penalised, one beyond it not.
+    model = cal.Model(load_config(), ref)
+    res = cal.residuals(ref, model.curves(dict(TRUE_VALUES)))
+    assert all(err == 0.0 for err in res['cliff'].values())
+    res = cal.residuals(ref, model.curves(dict(TRUE_VALUES, toe_clearance=0.02)))
+    assert res['cliff'][(0.35, 'ec')] < -0.003
+
+
+def test_cliffs_are_midway_between_the_last_stable_and_first_fallen_point():
+    z = np.array([-0.03, -0.02, -0.01, 0.0, 0.01, 0.02])
+    fell = np.array([1, 1, 0, 0, 0, 1], dtype=bool)
+    assert cal.cliffs(z, fell) == {'lc': pytest.approx(-0.015), 'ec': pytest.approx(0.015)}
+    assert cal.cliffs(z, np.zeros(6, dtype=bool)) == {'lc': None, 'ec': None}
+
+
+def test_fit_recovers_known_calibration_values_and_writes_usable_params(
+        tmp_path, capsys, synthetic_rows):
+    path = _write(tmp_path / 'ref.csv', synthetic_rows)
+    out = tmp_path / 'out'
+    code, text, err = _run(capsys, 'calibrate', '--reference', path, '--out', str(out))
+    assert code == 0, err
+    assert 'fitting [' in err                                          # progress shown
+    for name in ('calibrated.yaml', 'report.md', 'calibration.png', 'reference.csv',
+                 'fit.json'):
+        assert (out / name).is_file(), name
+    assert not [p for p in os.listdir(tmp_path) if p.startswith('.calibrate-')]
+    config = load_config(str(out / 'calibrated.yaml'))                 # the --config path
+    fitted = config.calibration
+    assert fitted.torque_limit_scale == pytest.approx(0.7, abs=0.03)
+    assert fitted.slip_moment_arm == pytest.approx(0.08, abs=0.015)
+    assert fitted.toe_clearance == pytest.approx(0.003, abs=0.0006)
+    # Everything else is the base config.
+    base = load_config()
+    assert config.replace(calibration=base.calibration.__dict__) == base
+    report = (out / 'report.md').read_text(encoding='utf-8')
+    assert 'calibration.torque_limit_scale' in report and 'σ = 20 mm' in report
+    # The same file through the command line's --config.
+    code, text, err = _run(capsys, '--config', str(out / 'calibrated.yaml'), 'optimize',
+                           '--height', '0.1', '--sigma', '0.01', '--step-length', '0.35')
+    assert code == 0 and '"z_exp"' in text
+
+
+def test_fit_that_does_not_converge_writes_nothing(tmp_path, capsys, synthetic_rows):
+    path = _write(tmp_path / 'ref.csv', synthetic_rows)
+    out = tmp_path / 'out'
+    code, _, err = _run(capsys, 'calibrate', '--reference', path, '--out', str(out),
+                        '--max-evaluations', '20')
+    assert code == 1 and 'did not converge' in err and 'nothing written' in err
+    assert not out.exists()
+    assert not [p for p in os.listdir(tmp_path) if p.startswith('.calibrate-')]
+
+
+def test_reference_the_model_cannot_fit_is_reported(tmp_path, capsys, synthetic_rows):
+    rows = [dict(r) for r in synthetic_rows]
+    for r in rows:                       # a robot ten times as sensitive, falling nowhere
+        r['phi_max'] *= 10.0
+        r['phi_min'] *= 10.0
+        r['fell'] = 0
+    path = _write(tmp_path / 'odd.csv', rows)
+    code, _, err = _run(capsys, 'calibrate', '--reference', path, '--out', str(tmp_path / 'o'),
+                        '--max-evaluations', '400')
+    assert 'cannot fit this reference closely' in err or 'did not converge' in err
+    if code == 0:
+        assert 'cannot fit' in (tmp_path / 'o' / 'report.md').read_text(encoding='utf-8')

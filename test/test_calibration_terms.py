@@ -1,0 +1,124 @@
+"""The reduced model's calibration terms: neutral by default, each in its physical direction."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model.params import load_config, uncalibrated
+from ground_height_corrector.model.scenario import Scenario
+
+from helpers import static_table
+
+GOLDEN = os.path.join(os.path.dirname(__file__), 'data', 'default_k_curve.json')
+
+
+def _unhex(values):
+    return np.array([float.fromhex(v) for v in values])
+
+
+def test_default_k_curve_is_bit_identical_to_the_kernel_before_calibration_terms():
+    # The file holds K, φ_max, φ_min, t_sat and fell over 161 offsets for three step
+    # lengths, written (as float.hex) by the kernel of the commit it names, before the
+    # calibration terms existed. With the packaged (neutral) calibration every bit agrees.
+    with open(GOLDEN, encoding='utf-8') as stream:
+        golden = json.load(stream)
+    z = _unhex(golden['z_real'])
+    config = load_config()
+    for s, curves in golden['curves'].items():
+        k, raw = Scenario(config.replace(walking={'step_length': float(s)})).cost(z, False)
+        got = {'K': k, 'phi_max': raw['phi_max'], 'phi_min': raw['phi_min'],
+               't_sat': raw['t_sat'], 'fell': raw['fell']}
+        for name, values in curves.items():
+            expected = _unhex(values)
+            assert np.array_equal(got[name], expected), (s, name)
+
+
+def _evaluate(config, state, ground=(0.0, 0.0)):
+    """evaluate() on a static pattern (feet fixed in the FoR, so they slide at v)."""
+    table, _ = static_table(config, 1)
+    z, zd, ph, phd = state
+    return dyn.evaluate(z, zd, ph, phd, tuple(float(v) for v in table[0]), ground[0],
+                        ground[1], tuple(dyn.parameter_vector(config)))
+
+
+def test_slip_moment_of_a_foot_sliding_forward_pitches_backwards():
+    base = load_config()
+    arm = 0.1
+    calibrated = base.replace(calibration={'slip_moment_arm': arm})
+    state = (-0.004, 0.0, 0.0, 0.0)            # both feet 4 mm in the ground, sliding at v
+    plain, slip = _evaluate(base, state), _evaluate(calibrated, state)
+    f_sum = plain[2] + plain[3]
+    assert f_sum > 0.0 and slip[2] == plain[2] and slip[3] == plain[3]
+    # Δ(rhs of the φ row) = −c_s ΣF sat(u/v_ε), sat = 1 at u = v = 0.44 m/s >> 0.05 m/s.
+    table, _ = static_table(base, 1)
+    mass, inertia, a_sum = base.total_mass, table[0, 6], table[0, 0]
+    det = mass * inertia - a_sum * a_sum
+    assert slip[1] - plain[1] == pytest.approx(-mass * arm * f_sum / det, rel=1e-9)
+    assert slip[1] < plain[1]                                       # backwards
+    assert slip[0] - plain[0] == pytest.approx(-a_sum * arm * f_sum / det, rel=1e-6, abs=1e-9)
+    # In flight there is no friction.
+    up = (0.05, 0.0, 0.0, 0.0)
+    assert _evaluate(calibrated, up)[1] == _evaluate(base, up)[1]
+
+
+def test_slip_moment_follows_the_sliding_direction():
+    base = load_config()
+    backwards = base.replace(walking={'step_length': 0.0},
+                             calibration={'slip_moment_arm': 0.1})
+    # At v = 0 the static feet do not slide: no friction moment at all.
+    state = (-0.004, 0.0, 0.0, 0.0)
+    assert _evaluate(backwards, state)[1] == pytest.approx(
+        _evaluate(base.replace(walking={'step_length': 0.0}), state)[1], abs=1e-12)
+
+
+def test_torque_limit_scale_lowers_the_stabiliser_limit():
+    base = load_config()
+    state = (-0.004, 0.0, 0.1, 0.0)            # standing, pitched far forward: saturated
+    full = _evaluate(base, state)
+    scaled = _evaluate(base.replace(calibration={'torque_limit_scale': 0.6}), state)
+    assert full[4] == pytest.approx(-base.torque_limit)
+    assert scaled[4] == pytest.approx(-0.6 * base.torque_limit)     # opposes φ > 0
+    force = base.replace(stabilizer={'limit_mode': 'force'},
+                         calibration={'torque_limit_scale': 0.6})
+    out = _evaluate(force, state)
+    assert out[4] == pytest.approx(-0.6 * 0.5 * base.robot.sole_length * (out[2] + out[3]))
+
+
+def _cliffs(config, z):
+    raw = Scenario(config).batch(z)
+    fell = raw['fell'] > 0
+    return z[(z < 0) & fell].max(), z[(z > 0) & fell].min(), raw
+
+
+def test_terms_move_the_cliffs_and_slopes_the_physical_way():
+    base = load_config()
+    z = np.round(np.arange(-0.045, 0.035, 0.0005), 5)
+    lc0, ec0, raw0 = _cliffs(base, z)
+    # Less stabiliser moment: balance lost at a smaller late contact.
+    lc1, _, _ = _cliffs(base.replace(calibration={'torque_limit_scale': 0.7}), z)
+    assert lc1 > lc0 + 0.005
+    # Toe clearance c_t: the toe stubs c_t earlier (within one grid step).
+    _, ec2, _ = _cliffs(base.replace(calibration={'toe_clearance': 0.003}), z)
+    assert ec2 == pytest.approx(ec0 - 0.003, abs=0.0006)
+    # Touchdown friction: more backward tilt under early contact.
+    _, _, raw3 = _cliffs(base.replace(calibration={'slip_moment_arm': 0.08}), z)
+    ec = (z > 0.002) & (z < 0.02)
+    assert np.all(raw3['phi_min'][ec] < raw0['phi_min'][ec])
+
+
+def test_multibody_is_built_from_the_robot_without_calibration_terms():
+    pytest.importorskip('mujoco')
+    from ground_height_corrector.validation.plant import MujocoWalkingPlant
+    from ground_height_corrector.validation.run import MultibodyScenario
+    base = load_config()
+    calibrated = base.replace(calibration={'torque_limit_scale': 0.6, 'slip_moment_arm': 0.1,
+                                           'toe_clearance': 0.004})
+    assert uncalibrated(calibrated) == base
+    a, b = MultibodyScenario(base), MultibodyScenario(calibrated)
+    assert a.config == b.config == base and a.mb == b.mb
+    assert np.array_equal(a.prm, b.prm)
+    heights = np.zeros(12)
+    assert MujocoWalkingPlant(calibrated, heights).config == base
