@@ -1,7 +1,9 @@
 """``calibrate``: reference input checks, the fit, its outputs and their load paths."""
 
 import csv
+import json
 import os
+import time
 
 import numpy as np
 import pytest
@@ -73,12 +75,12 @@ def test_bad_values_are_named_with_their_line(tmp_path, capsys, synthetic_rows):
 
 def test_nan_rows_are_dropped_with_a_warning(tmp_path, synthetic_rows):
     rows = [dict(r) for r in synthetic_rows]
-    rows[10]['phi_max'] = 'nan'
-    rows[11]['phi_min'] = ''
+    rows[35]['phi_max'] = 'nan'
+    rows[36]['phi_min'] = ''
     ref = cal.read_reference_csv(_write(tmp_path / 'nan.csv', rows))
     branch = ref.branches[0.35]
     assert branch.z.size == len(rows) - 2
-    assert any('2 row(s)' in w and '12' in w and '13' in w for w in ref.warnings)
+    assert any('2 row(s)' in w and '37, 38' in w for w in ref.warnings)
 
 
 def test_no_falls_is_a_warning_and_only_bounds_the_cliffs(tmp_path, synthetic_rows):
@@ -115,7 +117,13 @@ def test_fit_recovers_known_calibration_values_and_writes_usable_params(
     fitted = config.calibration
     assert fitted.torque_limit_scale == pytest.approx(0.7, abs=0.03)
     assert fitted.slip_moment_arm == pytest.approx(0.08, abs=0.015)
-    assert fitted.toe_clearance == pytest.approx(0.003, abs=0.0006)
+    # The reference's cliffs are known to ±0.5 mm (1 mm grid), the toe clearance with them.
+    assert fitted.toe_clearance == pytest.approx(0.003, abs=0.0012)
+    fit = json.loads((out / 'fit.json').read_text(encoding='utf-8'))
+    for side in ('lc', 'ec'):
+        got = fit['calibrated']['0.35'][f'cliff_{side}_model']
+        assert got == pytest.approx(fit['calibrated']['0.35'][f'cliff_{side}_reference'],
+                                    abs=0.001)
     # Everything else is the base config.
     base = load_config()
     assert config.replace(calibration=base.calibration.__dict__) == base
@@ -149,3 +157,22 @@ def test_reference_the_model_cannot_fit_is_reported(tmp_path, capsys, synthetic_
     assert 'cannot fit this reference closely' in err or 'did not converge' in err
     if code == 0:
         assert 'cannot fit' in (tmp_path / 'o' / 'report.md').read_text(encoding='utf-8')
+
+
+@pytest.mark.ros
+def test_node_starts_with_a_calibrated_params_file(tmp_path, client):
+    from rcl_interfaces.srv import GetParameters
+    from test_node_process import READY_TIMEOUT, module_cmd, running, source_env
+    values = {'torque_limit_scale': 0.8, 'slip_moment_arm': 0.02, 'toe_clearance': 0.001}
+    path = tmp_path / 'calibrated.yaml'
+    cal.write_params(load_config().replace(calibration=values), str(path), 'test file')
+    with running(module_cmd('--params-file', str(path)), source_env()) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        request = GetParameters.Request(names=[f'calibration.{k}' for k in values])
+        assert client.parameters.wait_for_service(timeout_sec=10.0)
+        future = client.parameters.call_async(request)
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        got = [v.double_value for v in future.result().values]
+        assert got == pytest.approx(list(values.values()))
