@@ -234,8 +234,11 @@ def mujoco_reference(config, step_lengths, z_min=-0.04, z_max=0.03, z_step=0.002
     from ground_height_corrector.validation.run import MultibodyScenario
     say = say or (lambda text: None)
     branches = {}
-    for s in step_lengths:
-        scenario = MultibodyScenario(config.replace(walking={'step_length': float(s)}))
+    scenarios = {}
+    for s in step_lengths:      # every gait checked before the first run
+        scenarios[s] = MultibodyScenario(config.replace(walking={'step_length': float(s)}))
+        scenarios[s].check_reach()
+    for s, scenario in scenarios.items():
         cmp_say = (lambda text, s=s: say(f's = {s:g} m: {text}'))
         z = compare.grid(z_min, z_max, z_step)
         cmp_say(f'multibody: {z.size} runs at z_real = {z[0]:+.4f} .. {z[-1]:+.4f} m')
@@ -649,7 +652,7 @@ def plot(path, reference: Reference, before_curves, after_curves, result, after)
         axr.grid(True, lw=0.3)
         if col == 0:
             axr.legend(fontsize=6, ncol=2)
-    fig.suptitle('Calibrated three-mass model vs reference: ' + ', '.join(
+    fig.suptitle('Calibrated three-mass model vs reference\n' + ', '.join(
         f'{k} = {result.values[k]:.4g}' for k in FITTED), fontsize=9)
     fig.tight_layout()
     fig.savefig(path)

@@ -136,6 +136,11 @@ class MultibodyScenario:
         self.prm = dyn.parameter_vector(config)
         self._flat = None
 
+    def check_reach(self) -> None:
+        """Plan the flat walk now: a ConfigError if the pattern is beyond the legs' reach."""
+        if self._flat is None:
+            self._flat = self._plan(None)
+
     def _plan(self, planned: np.ndarray | None):
         """Bodies at t = n h and their joint references, for multibody planned heights."""
         pattern = build_pattern(self.gait, self.config.robot, self.h, self.total_time,
