@@ -48,7 +48,8 @@ import time
 
 import numpy as np
 
-from ground_height_corrector.analysis import Progress, parse_floats
+from ground_height_corrector import checks
+from ground_height_corrector.analysis import Progress
 from ground_height_corrector.model.params import ConfigError, NODE_NAME, load_config
 from ground_height_corrector.model.scenario import Scenario
 
@@ -701,7 +702,8 @@ def main(args) -> int:
     config = load_config(getattr(args, 'config', None))
     if args.max_evaluations < 20:
         raise CalibrationError('--max-evaluations must be at least 20')
-    step_lengths = parse_floats(args.step_lengths) if args.step_lengths else None
+    step_lengths = (checks.numbers(args.step_lengths, '--step-lengths')
+                    if args.step_lengths else None)
     if args.reference == 'mujoco':
         try:
             import mujoco  # noqa: F401 - only to fail early with a clear message
