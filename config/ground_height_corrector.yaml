@@ -50,6 +50,9 @@ ground_height_corrector:
       weights: [1.0]
       scales: [0.2]              # same units as each indicator (rad, kg m^2/s, s, m)
       fall_penalty: 1.0          # [-] normalised K assigned to a run that falls
+      # "expected_cost": the paper's eq. 5, J = E[K]; "fall_probability": the risk-aware
+      # J = fall_penalty · P_fall + E[K | no fall], P_fall = the mass of p beyond the fall cliffs.
+      objective: "expected_cost"
     solver:
       distribution: "truncated_gaussian"  # or "uniform" (bounds μ ± sqrt(3)σ)
       n_sigma: 3.0               # [-] truncated Gaussian support μ ± n σ

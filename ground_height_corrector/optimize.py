@@ -9,6 +9,21 @@ quadrature over the support with K interpolated (cubic Hermite, limited at the
 jumps to the fall penalty) from its simulated grid, minimised globally on a δ
 grid as fine as the K grid (K need not be convex), and refined by golden-section
 search in the bracket of the best grid point.
+
+Two objectives share that machinery (``indicator.objective``):
+
+* ``expected_cost`` (the paper's eq. 5): J(δ) = E_p[K(e − δ)], a fall costing
+  ``fall_penalty`` inside K.
+* ``fall_probability`` (risk-aware): J(δ) = w · P_fall(δ) + E_p[K(e − δ) | no fall],
+  with w = ``fall_penalty``. The fall set F of z̃ is read off the simulated grid
+  (maximal runs of fallen grid points, their edges — the fall cliffs — half way to
+  the neighbouring standing point, open to ±∞ where the grid ends fallen), and
+  P_fall(δ) = P(e − δ ∈ F) = Σ_i [P(e ≤ b_i + δ) − P(e ≤ a_i + δ)] comes from p's
+  CDF exactly: planning higher (δ > 0) shifts every error e − δ downwards, towards
+  the late-contact cliff. E[K | no fall] = E[K·1_{not F}] / (1 − P_fall), the
+  numerator by the same quadrature as eq. 5 with K set to 0 on the fall points.
+
+Every answer also carries P_fall at the optimum and at δ = 0 (trusting μ).
 """
 
 from __future__ import annotations
@@ -22,6 +37,10 @@ from numba import njit
 from ground_height_corrector.model.dynamics import KERNEL
 
 
+CDF_TRUNCATED_GAUSSIAN, CDF_UNIFORM, CDF_SAMPLES = 0, 1, 2
+OBJECTIVES = ('expected_cost', 'fall_probability')
+
+
 class Distribution:
     """p of the height error e = z − μ, as normalised quadrature nodes and weights."""
 
@@ -31,6 +50,10 @@ class Distribution:
 
     def quadrature(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
         """Nodes e_k on the support no further apart than ``spacing``, weights summing to 1."""
+        raise NotImplementedError
+
+    def cdf_parameters(self) -> tuple[int, float, float]:
+        """(kind, p0, p1) describing the CDF for the numba kernels (see ``_cdf``)."""
         raise NotImplementedError
 
     @property
@@ -68,6 +91,10 @@ class TruncatedGaussian(Distribution):
         weights = weights * np.exp(-0.5 * (nodes / self.sigma) ** 2)
         return nodes, weights / weights.sum()
 
+    def cdf_parameters(self):
+        """Kind 0: the truncated Gaussian CDF, exact."""
+        return CDF_TRUNCATED_GAUSSIAN, float(self.sigma), float(self.n_sigma)
+
 
 @dataclasses.dataclass(frozen=True)
 class Uniform(Distribution):
@@ -91,6 +118,10 @@ class Uniform(Distribution):
         nodes, weights = _simpson_nodes(self.lower, self.upper, spacing)
         return nodes, weights / weights.sum()
 
+    def cdf_parameters(self):
+        """Kind 1: the uniform CDF, exact."""
+        return CDF_UNIFORM, float(self.lower), float(self.upper)
+
 
 @dataclasses.dataclass(frozen=True)
 class Empirical(Distribution):
@@ -110,6 +141,10 @@ class Empirical(Distribution):
         if np.any(weights < 0) or weights.sum() <= 0:
             raise ValueError('empirical counts must be non-negative with a positive sum')
         return nodes, weights / weights.sum()
+
+    def cdf_parameters(self):
+        """Kind 2: the samples' own weights (the quadrature nodes are the samples)."""
+        return CDF_SAMPLES, 0.0, 0.0
 
 
 @njit(**KERNEL)
@@ -166,8 +201,60 @@ def _cost_at(lo, step, values, slopes, nodes, weights, delta):
 
 
 @njit(**KERNEL)
+def _cdf(kind, p0, p1, nodes, weights, x):
+    """P(e <= x) for the distribution described by ``cdf_parameters``."""
+    if kind == CDF_TRUNCATED_GAUSSIAN:          # p0 = σ, p1 = n: N(0, σ²) on ±n σ
+        half = p0 * p1
+        if x <= -half:
+            return 0.0
+        if x >= half:
+            return 1.0
+        # (Φ(x/σ) − Φ(−n)) / (Φ(n) − Φ(−n)), with Φ(t) = (1 + erf(t/√2)) / 2.
+        edge = math.erf(p1 / math.sqrt(2.0))
+        return (math.erf(x / (p0 * math.sqrt(2.0))) + edge) / (2.0 * edge)
+    if kind == CDF_UNIFORM:                     # p0, p1 = lower, upper
+        if x <= p0:
+            return 0.0
+        if x >= p1:
+            return 1.0
+        return (x - p0) / (p1 - p0)
+    total = 0.0                                 # samples: their weights
+    for k in range(nodes.size):
+        if nodes[k] <= x:
+            total += weights[k]
+    return total
+
+
+@njit(**KERNEL)
+def _fall_mass(kind, p0, p1, nodes, weights, fall_lo, fall_hi, delta):
+    """P_fall(δ) = P(e − δ ∈ ∪_i [a_i, b_i]) = Σ_i CDF(b_i + δ) − CDF(a_i + δ)."""
+    total = 0.0
+    for i in range(fall_lo.size):
+        total += (_cdf(kind, p0, p1, nodes, weights, fall_hi[i] + delta)
+                  - _cdf(kind, p0, p1, nodes, weights, fall_lo[i] + delta))
+    return min(max(total, 0.0), 1.0)
+
+
+@njit(**KERNEL)
+def _objective_at(objective, lo, step, values, slopes, nodes, weights, delta, kind, p0, p1,
+                  fall_lo, fall_hi, fall_weight, k_max):
+    """J(δ) of the chosen objective (module docstring); ``values`` as the objective needs."""
+    if objective == 0:                          # eq. 5: values = K
+        return _cost_at(lo, step, values, slopes, nodes, weights, delta)
+    # Risk-aware: values = K with 0 on the fall points, so the sum is E[K·1_{no fall}].
+    p_fall = _fall_mass(kind, p0, p1, nodes, weights, fall_lo, fall_hi, delta)
+    standing = 1.0 - p_fall
+    if standing <= 1e-12:
+        conditional = k_max
+    else:
+        conditional = _cost_at(lo, step, values, slopes, nodes, weights, delta) / standing
+        conditional = min(max(conditional, 0.0), k_max)
+    return fall_weight * p_fall + conditional
+
+
+@njit(**KERNEL)
 def expected_cost(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas):
-    """J(δ) = Σ_k w_k K(e_k − δ) for every δ in ``deltas``."""
+    """J(δ) = Σ_k w_k K(e_k − δ) for every δ in ``deltas`` (eq. 5)."""
     out = np.empty(deltas.size)
     for i in range(deltas.size):
         out[i] = _cost_at(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas[i])
@@ -175,30 +262,73 @@ def expected_cost(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas):
 
 
 @njit(**KERNEL)
-def _golden_section(lo, step, values, slopes, nodes, weights, a, b, iterations):
+def _objective_grid(objective, lo, step, values, slopes, nodes, weights, deltas, kind, p0, p1,
+                    fall_lo, fall_hi, fall_weight, k_max):
+    out = np.empty(deltas.size)
+    for i in range(deltas.size):
+        out[i] = _objective_at(objective, lo, step, values, slopes, nodes, weights, deltas[i],
+                               kind, p0, p1, fall_lo, fall_hi, fall_weight, k_max)
+    return out
+
+
+@njit(**KERNEL)
+def fall_probabilities(kind, p0, p1, nodes, weights, fall_lo, fall_hi, deltas):
+    """P_fall(δ) for every δ in ``deltas``."""
+    out = np.empty(deltas.size)
+    for i in range(deltas.size):
+        out[i] = _fall_mass(kind, p0, p1, nodes, weights, fall_lo, fall_hi, deltas[i])
+    return out
+
+
+@njit(**KERNEL)
+def _golden_section(objective, lo, step, values, slopes, nodes, weights, a, b, iterations,
+                    kind, p0, p1, fall_lo, fall_hi, fall_weight, k_max):
     """Minimise J on [a, b] (the bracket of the best grid point, where J is unimodal)."""
     ratio = (np.sqrt(5.0) - 1.0) / 2.0
     c = b - ratio * (b - a)
     d = a + ratio * (b - a)
-    fc = _cost_at(lo, step, values, slopes, nodes, weights, c)
-    fd = _cost_at(lo, step, values, slopes, nodes, weights, d)
+    fc = _objective_at(objective, lo, step, values, slopes, nodes, weights, c, kind, p0, p1,
+                       fall_lo, fall_hi, fall_weight, k_max)
+    fd = _objective_at(objective, lo, step, values, slopes, nodes, weights, d, kind, p0, p1,
+                       fall_lo, fall_hi, fall_weight, k_max)
     for _ in range(iterations):
         if fc <= fd:
             b, d, fd = d, c, fc
             c = b - ratio * (b - a)
-            fc = _cost_at(lo, step, values, slopes, nodes, weights, c)
+            fc = _objective_at(objective, lo, step, values, slopes, nodes, weights, c, kind,
+                               p0, p1, fall_lo, fall_hi, fall_weight, k_max)
         else:
             a, c, fc = c, d, fd
             d = a + ratio * (b - a)
-            fd = _cost_at(lo, step, values, slopes, nodes, weights, d)
+            fd = _objective_at(objective, lo, step, values, slopes, nodes, weights, d, kind,
+                               p0, p1, fall_lo, fall_hi, fall_weight, k_max)
     if fc <= fd:
         return c, fc
     return d, fd
 
 
+def fall_intervals(k_grid: np.ndarray, fell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The fall set of z̃ as intervals [a_i, b_i] from a uniform grid's fall mask.
+
+    Each maximal run of fallen grid points is one interval; its edges (the fall
+    cliffs) lie half way to the neighbouring standing points, and an interval that
+    reaches an end of the grid is open to ±∞ there (beyond the grid K is its end
+    value, so every run there falls too).
+    """
+    z = np.asarray(k_grid, dtype=float)
+    fell = np.asarray(fell, dtype=bool)
+    half = 0.5 * (z[1] - z[0]) if z.size > 1 else 0.0
+    padded = np.concatenate([[False], fell, [False]]).astype(np.int8)
+    edges = np.diff(padded)
+    starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
+    lo = np.where(starts == 0, -np.inf, z[starts] - half)
+    hi = np.where(stops == z.size - 1, np.inf, z[stops] + half)
+    return np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
+
+
 @dataclasses.dataclass(frozen=True)
 class Optimum:
-    """Result of eq. 5 for one distribution and one K curve."""
+    """Result of eq. 5 (or the risk-aware objective) for one distribution and one K curve."""
 
     z_exp: float            # [m] optimal expected ground height
     offset: float           # [m] z_exp − μ
@@ -206,48 +336,80 @@ class Optimum:
     cost_at_mu: float       # J(0): the expected cost of trusting μ
     deltas: np.ndarray      # δ grid of the global search [m]
     costs: np.ndarray       # J on that grid
+    fall_probability: float = math.nan          # predicted P_fall at the optimum
+    fall_probability_at_mu: float = math.nan    # predicted P_fall at δ = 0
+    objective: str = 'expected_cost'
 
 
 def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
                    k_values: np.ndarray, refine_iterations: int = 40,
-                   constant_outside: bool = False) -> Optimum:
-    """Minimise J over the support of ``distribution`` (eq. 5), given K on a uniform grid.
+                   constant_outside: bool = False, fell: np.ndarray | None = None,
+                   objective: str = 'expected_cost', fall_weight: float = 1.0) -> Optimum:
+    """Minimise J over the support of ``distribution``, given K on a uniform grid.
 
     ``k_grid`` must be uniform and cover [−l, l] (l = distribution width), unless
     ``constant_outside``: then K beyond the grid is its end value (used where the
     grid stops at a width beyond which every run falls). Among equal minima the
-    offset closest to 0 (trusting μ) wins.
+    offset closest to 0 (trusting μ) wins. ``fell`` (the grid's fall mask) gives
+    the predicted fall probabilities; the ``fall_probability`` objective needs it
+    and weighs P_fall by ``fall_weight``.
     """
+    if objective not in OBJECTIVES:
+        raise ValueError(f'unknown objective {objective!r}; choose from {OBJECTIVES}')
     k_grid = np.asarray(k_grid, dtype=float)
     k_values = np.ascontiguousarray(k_values, dtype=float)
+    risk = objective == 'fall_probability'
+    if risk and fell is None:
+        raise ValueError('the fall_probability objective needs the fall mask of the grid')
     step = float(k_grid[1] - k_grid[0])
     lo, hi = distribution.support()
     if hi - lo <= 0.0:
         return Optimum(mu, 0.0, float(k_values[np.argmin(np.abs(k_grid))]), np.nan,
-                       np.zeros(1), np.zeros(1))
+                       np.zeros(1), np.zeros(1), objective=objective)
     width = hi - lo
     if not constant_outside and (k_grid[0] > -width + 1e-12 * max(1.0, width)
                                  or k_grid[-1] < width - 1e-12 * max(1.0, width)):
         raise ValueError(f'K grid [{k_grid[0]:.4g}, {k_grid[-1]:.4g}] does not cover ±{width:.4g}')
     nodes, weights = distribution.quadrature(0.5 * step)
-    slopes = hermite_slopes(k_values, step)
+    kind, p0, p1 = distribution.cdf_parameters()
+    if fell is None:
+        fall_lo = fall_hi = np.zeros(0)
+    else:
+        fall_lo, fall_hi = fall_intervals(k_grid, fell)
+    values = np.where(np.asarray(fell, dtype=bool), 0.0, k_values) if risk else k_values
+    values = np.ascontiguousarray(values)
+    k_max = float(values.max())
+    slopes = hermite_slopes(values, step)
     n_delta = max(3, int(math.ceil(width / step)) + 1)
     deltas = np.linspace(lo, hi, n_delta)
     if not np.any(deltas == 0.0) and lo < 0.0 < hi:
         deltas = np.sort(np.append(deltas, 0.0))
     grid_lo = float(k_grid[0])
-    costs = expected_cost(grid_lo, step, k_values, slopes, nodes, weights, deltas)
+    code = OBJECTIVES.index(objective)
+    extra = (kind, p0, p1, fall_lo, fall_hi, float(fall_weight), k_max)
+    if risk:
+        costs = _objective_grid(code, grid_lo, step, values, slopes, nodes, weights, deltas,
+                                *extra)
+    else:
+        costs = expected_cost(grid_lo, step, values, slopes, nodes, weights, deltas)
     best = costs.min()
     ties = np.nonzero(costs <= best + 1e-12 * max(1.0, abs(best)))[0]
     i = int(ties[np.argmin(np.abs(deltas[ties]))])
     a = deltas[max(i - 1, 0)]
     b = deltas[min(i + 1, deltas.size - 1)]
-    delta, cost = _golden_section(grid_lo, step, k_values, slopes, nodes, weights, a, b,
-                                  refine_iterations)
+    delta, cost = _golden_section(code, grid_lo, step, values, slopes, nodes, weights, a, b,
+                                  refine_iterations, *extra)
     if cost > costs[i]:                        # keep the grid point if refinement lost
         delta, cost = deltas[i], costs[i]
-    cost_at_mu = float(_cost_at(grid_lo, step, k_values, slopes, nodes, weights, 0.0))
-    return Optimum(mu + delta, float(delta), float(cost), cost_at_mu, deltas, costs)
+    cost_at_mu = float(_objective_at(code, grid_lo, step, values, slopes, nodes, weights, 0.0,
+                                     *extra))
+    if fell is None:
+        p_opt = p_mu = math.nan
+    else:
+        p_opt, p_mu = fall_probabilities(kind, p0, p1, nodes, weights, fall_lo, fall_hi,
+                                         np.array([float(delta), 0.0]))
+    return Optimum(mu + delta, float(delta), float(cost), cost_at_mu, deltas, costs,
+                   float(p_opt), float(p_mu), objective)
 
 
 def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:

@@ -50,6 +50,16 @@ class KCurve:
     k: np.ndarray                       # K(z̃)
     raw: dict                           # raw indicators per grid point
     reference: dict                     # raw indicators of the ideal-contact run
+    fell: np.ndarray | None = None      # fall mask per grid point (None: from raw['fell'])
+
+    @property
+    def falls(self) -> np.ndarray:
+        """Fall mask per grid point: the one K was built with, else the kernel's falls."""
+        if self.fell is not None:
+            return self.fell
+        if 'fell' in self.raw:
+            return np.asarray(self.raw['fell']) > 0
+        return np.zeros(self.z.size, dtype=bool)
 
     @property
     def spacing(self) -> float:
@@ -69,7 +79,15 @@ class KCurve:
 
 @dataclasses.dataclass(frozen=True)
 class Solution:
-    """One answer: the expected ground height to plan with, and how it was obtained."""
+    """One answer: the expected ground height to plan with, how it was obtained, its risk.
+
+    The risk fields are what the model predicts for this answer (NaN when no K
+    curve was used: σ below ``solver.min_sigma``, a fallback to μ or the last
+    offset): ``expected_cost`` J at z_exp and ``expected_cost_at_mu`` J at μ, in
+    the configured objective's units (``indicator.objective``), and
+    ``fall_probability`` / ``fall_probability_at_mu``, the fraction of p whose
+    error z̃ lands beyond the model's fall cliffs when planning at z_exp / at μ.
+    """
 
     mu: float
     sigma: float
@@ -81,11 +99,37 @@ class Solution:
     curve: KCurve | None = None
     optimum: Optimum | None = None
 
+    @property
+    def expected_cost(self) -> float:
+        """J at z_exp (NaN without a K curve)."""
+        return self.optimum.cost if self.optimum is not None else math.nan
+
+    @property
+    def expected_cost_at_mu(self) -> float:
+        """J at μ: the expected cost of trusting the perception (NaN without a K curve)."""
+        return self.optimum.cost_at_mu if self.optimum is not None else math.nan
+
+    @property
+    def fall_probability(self) -> float:
+        """Predicted probability of a fall when planning at z_exp (NaN without a K curve)."""
+        return self.optimum.fall_probability if self.optimum is not None else math.nan
+
+    @property
+    def fall_probability_at_mu(self) -> float:
+        """Predicted probability of a fall when planning at μ (NaN without a K curve)."""
+        return self.optimum.fall_probability_at_mu if self.optimum is not None else math.nan
+
     def as_dict(self) -> dict[str, Any]:
-        """JSON-friendly summary."""
+        """JSON-friendly summary (risk fields null without a K curve)."""
+        risk = {name: getattr(self, name) for name in RISK_FIELDS}
         return {'mu': self.mu, 'sigma': self.sigma, 'z_exp': self.z_exp, 'offset': self.offset,
                 'source': self.source, 'grid': self.simulated,
-                'compute_ms': self.compute_ms}
+                'compute_ms': self.compute_ms,
+                **{k: (v if math.isfinite(v) else None) for k, v in risk.items()}}
+
+
+RISK_FIELDS = ('expected_cost', 'expected_cost_at_mu', 'fall_probability',
+               'fall_probability_at_mu')
 
 
 class LatencyStats:
@@ -184,8 +228,8 @@ class Solver:
 
     def _simulate(self, scenario: Scenario, key: tuple, z: np.ndarray) -> KCurve:
         numba.set_num_threads(self.num_threads)
-        k, raw = scenario.cost(z, parallel=True)
-        return KCurve(key, z, k, raw, scenario.reference)
+        k, fell, raw = scenario.cost_and_falls(z, parallel=True)
+        return KCurve(key, z, k, raw, scenario.reference, fell)
 
     @staticmethod
     def _extension_counts(curve: KCurve, half_width: float) -> tuple[int, int]:
@@ -214,7 +258,8 @@ class Solver:
         k = np.concatenate([part.k[:n_left], curve.k, part.k[n_left:]])
         raw = {name: np.concatenate([part.raw[name][:n_left], curve.raw[name],
                                      part.raw[name][n_left:]]) for name in curve.raw}
-        return KCurve(curve.walking, z, k, raw, curve.reference), new_z.size
+        fell = np.concatenate([part.falls[:n_left], curve.falls, part.falls[n_left:]])
+        return KCurve(curve.walking, z, k, raw, curve.reference, fell), new_z.size
 
     def curve(self, walking, half_width: float, use_cache: bool = True
               ) -> tuple[KCurve, int, str]:
@@ -299,7 +344,10 @@ class Solver:
         # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
         # where every run falls, and K is the fall cost further out too.
         clipped = distribution.width > self.config.solver.max_half_width
-        optimum = optimal_height(mu, distribution, curve.z, curve.k, constant_outside=clipped)
+        indicator = self.config.indicator
+        optimum = optimal_height(mu, distribution, curve.z, curve.k, constant_outside=clipped,
+                                 fell=curve.falls, objective=indicator.objective,
+                                 fall_weight=indicator.fall_penalty)
         self._last_offset[curve.walking] = optimum.offset
         return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,
                         1e3 * (time.perf_counter() - start), curve, optimum)

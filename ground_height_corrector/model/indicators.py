@@ -73,12 +73,13 @@ COST_INDICATORS = {
 }
 
 
-def cost(raw: dict[str, np.ndarray], reference: dict[str, np.ndarray], indicator_params,
-         half_sole: float) -> np.ndarray:
-    """K over lanes: Σ w_i I_i / scale_i, ``fall_penalty`` where the run fell.
+def cost_and_falls(raw: dict[str, np.ndarray], reference: dict[str, np.ndarray],
+                   indicator_params, half_sole: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K, fell) over lanes: K = Σ w_i I_i / scale_i, ``fall_penalty`` where the run fell.
 
     ``reference`` is the raw indicator set of the ideal-contact run (z̃ = 0).
-    Non-finite values (an event that never happened) count as a fall.
+    Non-finite values (an event that never happened) count as a fall; ``fell`` is
+    that mask, the one the fall probability of the risk-aware objective integrates.
     """
     total = np.zeros_like(raw['fell'])
     for name, weight, scale in zip(indicator_params.names, indicator_params.weights,
@@ -86,4 +87,10 @@ def cost(raw: dict[str, np.ndarray], reference: dict[str, np.ndarray], indicator
         fn, _unit = COST_INDICATORS[name]
         total = total + float(weight) * fn(raw, reference, half_sole) / float(scale)
     fell = (raw['fell'] > 0) | ~np.isfinite(total)
-    return np.where(fell, indicator_params.fall_penalty, total)
+    return np.where(fell, indicator_params.fall_penalty, total), fell
+
+
+def cost(raw: dict[str, np.ndarray], reference: dict[str, np.ndarray], indicator_params,
+         half_sole: float) -> np.ndarray:
+    """K over lanes (see ``cost_and_falls``)."""
+    return cost_and_falls(raw, reference, indicator_params, half_sole)[0]

@@ -115,7 +115,12 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'names': Spec(list, doc='indicators combined into K'),
         'weights': Spec(list, doc='weight of each indicator'),
         'scales': Spec(list, doc='normalising scale of each indicator'),
-        'fall_penalty': Spec(float, 0.0, 1e6, '-', 'normalised K of a run that falls'),
+        'fall_penalty': Spec(float, 0.0, 1e6, '-',
+                             'K of a run that falls (expected_cost); weight of P_fall '
+                             '(fall_probability)'),
+        'objective': Spec(str, doc='expected_cost: eq. 5; fall_probability: '
+                                   'fall_penalty·P_fall + E[K | no fall]',
+                          choices=('expected_cost', 'fall_probability')),
     },
     'solver': {
         'distribution': Spec(str, doc='height-error distribution',

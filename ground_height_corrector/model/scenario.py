@@ -117,7 +117,12 @@ class Scenario:
         return self._reference
 
     def cost(self, offsets: np.ndarray, parallel: bool = True):
-        """(K(z̃), raw indicators) over ``offsets`` with the configured indicator.
+        """(K(z̃), raw indicators) over ``offsets`` (see ``cost_and_falls``)."""
+        k, _fell, raw = self.cost_and_falls(offsets, parallel)
+        return k, raw
+
+    def cost_and_falls(self, offsets: np.ndarray, parallel: bool = True):
+        """(K(z̃), fall mask, raw indicators) over ``offsets`` with the configured indicator.
 
         The first call also runs the ideal-contact reference, as one more lane of
         the same batch (lanes are independent: bit for bit the run ``reference``
@@ -132,8 +137,9 @@ class Scenario:
             raw = {name: np.delete(v, mid) for name, v in both.items()}
         else:
             raw = self.batch(offsets, parallel)
-        k = ind.cost(raw, self.reference, self.config.indicator, self.prm[dyn.P_HALF_SOLE])
-        return k, raw
+        k, fell = ind.cost_and_falls(raw, self.reference, self.config.indicator,
+                                     self.prm[dyn.P_HALF_SOLE])
+        return k, fell, raw
 
     def run(self, offset: float) -> RunResult:
         """One full run with every sample logged (figures, tests, validation)."""
