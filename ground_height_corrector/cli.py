@@ -1,4 +1,4 @@
-"""Command line: ``ground-height-corrector {optimize,analyze,demo,validate,bench}``."""
+"""Command line: ``ground-height-corrector {optimize,analyze,demo,evaluate,validate,bench}``."""
 
 from __future__ import annotations
 
@@ -50,9 +50,6 @@ def cmd_optimize(args) -> int:
                 'distribution': config.solver.distribution,
                 'compute_ms': statistics.median(times), 'repeat': len(times),
                 'startup_s': startup_s})
-    if solution.optimum is not None:
-        out.update({'expected_cost': solution.optimum.cost,
-                    'expected_cost_at_mu': solution.optimum.cost_at_mu})
     print(json.dumps(out))
     return 0
 
@@ -87,6 +84,12 @@ def cmd_demo(args) -> int:
     """Closed-loop demo over ROS topics."""
     from ground_height_corrector.sim import demo
     return demo.main(args)
+
+
+def cmd_evaluate(args) -> int:
+    """ROS-free closed-loop evaluation of planning policies."""
+    from ground_height_corrector.sim import evaluate
+    return evaluate.main(args)
 
 
 def cmd_validate(args) -> int:
@@ -142,6 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
     if add_demo is not None:
         add_demo(demo)
     demo.set_defaults(func=cmd_demo)
+
+    ev = sub.add_parser('evaluate', help='closed-loop evaluation without ROS: policies, '
+                        'paired statistics with 95 % intervals')
+    from ground_height_corrector.sim.evaluate import add_arguments as add_evaluate
+    add_evaluate(ev)
+    ev.set_defaults(func=cmd_evaluate)
 
     val = sub.add_parser('validate', help='compare with a MuJoCo multibody biped (Fig. 9)')
     try:

@@ -308,7 +308,7 @@ def _golden_section(objective, lo, step, values, slopes, nodes, weights, a, b, i
 
 
 def fall_intervals(k_grid: np.ndarray, fell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The fall set of z̃ as intervals [a_i, b_i] from a uniform grid's fall mask.
+    """Return the fall set of z̃ as intervals [a_i, b_i] from a uniform grid's fall mask.
 
     Each maximal run of fallen grid points is one interval; its edges (the fall
     cliffs) lie half way to the neighbouring standing points, and an interval that

@@ -15,34 +15,18 @@ import time
 
 import numpy as np
 
-from ground_height_corrector.analysis import Progress, parse_floats
+from ground_height_corrector.analysis import Progress
 from ground_height_corrector.model.params import ConfigError, load_config
-from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
-from ground_height_corrector.sim.terrain import Sensor, Terrain
+from ground_height_corrector.sim import stats
+from ground_height_corrector.sim.evaluate import add_setting_arguments, command_line, \
+    make_plant, parse_seeds, plant_config, seed_world, settings_from_args, write_json
 
 DEFAULT_SEEDS = '1,2,3'
 
 
 def add_arguments(parser) -> None:
-    """Options of ``ground-height-corrector demo``."""
-    parser.add_argument('--steps', type=int, default=300, help='footsteps per run')
-    parser.add_argument('--seed', default=DEFAULT_SEEDS,
-                        help='terrain/noise seed(s), comma separated (default %(default)s)')
-    parser.add_argument('--sigma-range', default='0.002,0.015',
-                        help='claimed sensor σ per foothold, uniform in [lo,hi] m')
-    parser.add_argument('--mismatch', default='default',
-                        help="plant vs internal model: 'default' (masses ×1.1, contact "
-                             "stiffness ×1.5, dt ×0.5), 'none', or mass=,stiffness=,dt=")
-    parser.add_argument('--bias', type=float, default=0.0, help='sensor bias [m]')
-    parser.add_argument('--noise-scale', type=float, default=1.0,
-                        help='real noise / claimed σ (mis-calibrated sensor)')
-    parser.add_argument('--max-step', type=float, default=0.03,
-                        help='largest height change between footholds [m]')
-    parser.add_argument('--step-length', type=float, default=None, help='s [m] (config)')
-    parser.add_argument('--plant', choices=('three-mass', 'mujoco'), default='three-mass',
-                        help='the walking robot: the three-mass model with --mismatch, or the '
-                             'MuJoCo multibody biped (needs pip install .[validation]; '
-                             '~0.3 s per step)')
+    """Options of ``ground-height-corrector demo`` (the setting options are evaluate's)."""
+    add_setting_arguments(parser, DEFAULT_SEEDS)
     parser.add_argument('--out', default='out/demo', help='output directory for the PNG')
     parser.add_argument('--no-plot', action='store_true')
 
@@ -63,18 +47,10 @@ class RunSummary:
         """max|φ| per step [rad]."""
         return np.array([r.abs_phi_max for r in self.records])
 
-    def row(self, mu) -> dict:
-        """Summarise the run as one table row."""
-        falls = sum(r.fell for r in self.records)
-        ok = np.array([not r.fell for r in self.records])
-        phi = self.abs_phi[ok] if ok.any() else np.array([np.nan])
-        offsets = [z - mu[j + 1] for j, z in self.heights.items()]
-        return {'run': self.mode, 'seed': self.seed, 'steps': len(self.records), 'falls': falls,
-                'mean': float(np.mean(phi)), 'p95': float(np.percentile(phi, 95)),
-                't_sat': float(sum(r.t_sat for r in self.records)),
-                'offset_mm': 1000 * float(np.mean(offsets)) if offsets else 0.0,
-                'reasons': ','.join(sorted({r.fall_reason for r in self.records if r.fell})),
-                'retries': self.retries, 'seconds': self.seconds}
+    def result(self, setting: str, mu) -> stats.RunResult:
+        """Return the run for the shared statistics."""
+        return stats.RunResult.from_records(setting, self.mode, self.seed, self.records, mu,
+                                            seconds=self.seconds)
 
 
 def _loopback_environment() -> None:
@@ -145,25 +121,15 @@ class DemoGraph:
         self._spinner.join(timeout=2.0)
 
 
-def make_plant(kind, plant_config, heights):
-    """Make the robot that walks the terrain: the three-mass model or the MuJoCo biped."""
-    if kind == 'mujoco':
-        from ground_height_corrector.validation.plant import MujocoWalkingPlant
-        return MujocoWalkingPlant(plant_config, heights)
-    return WalkingPlant(plant_config, heights)
-
-
-def run_pair(graph, plant_config, seed, args, progress):
+def run_pair(graph, setting, plant_cfg, seed, steps, progress):
     """Baseline and corrected walks of one seed; returns (summaries, mu, sigma, terrain)."""
-    terrain = Terrain.generate(args.steps + 8, seed, max_step=args.max_step)
-    sensor = Sensor(parse_floats(args.sigma_range), args.bias, args.noise_scale)
-    mu, sigma = sensor.estimates(terrain, seed)
+    terrain, mu, sigma = seed_world(setting, seed, steps)
     summaries = []
     for mode in ('baseline', 'corrected'):
-        plant = make_plant(args.plant, plant_config, terrain.heights)
-        summaries.append(graph.walk(mode, plant, mu, sigma, args.steps, seed, progress,
-                                    timeout=60.0 + (2.0 if args.plant == 'mujoco' else 0.5)
-                                    * args.steps))
+        plant = make_plant(setting.plant, plant_cfg, terrain.heights)
+        summaries.append(graph.walk(mode, plant, mu, sigma, steps, seed, progress,
+                                    timeout=60.0 + (2.0 if setting.plant == 'mujoco' else 0.5)
+                                    * steps))
     return summaries, mu, sigma, terrain
 
 
@@ -174,15 +140,16 @@ def _overrides(config):
 
 
 def format_table(rows) -> str:
-    """Fixed-width table of run rows."""
+    """Fixed-width table of run rows (``stats.run_summary`` plus ``retries``)."""
     head = (f'{"seed":>4} {"run":9} {"steps":>5} {"falls":>5} {"mean max|φ|":>12} '
             f'{"p95 max|φ|":>11} {"t_sat [s]":>9} {"offset [mm]":>11}  fall reasons')
     lines = [head, '-' * len(head)]
     for r in rows:
-        lines.append(f'{r["seed"]:>4} {r["run"]:9} {r["steps"]:>5} {r["falls"]:>5} '
-                     f'{r["mean"]:>12.4f} {r["p95"]:>11.4f} {r["t_sat"]:>9.2f} '
-                     f'{r["offset_mm"]:>+11.2f}  {r["reasons"]} (retries {r["retries"]}, '
-                     f'{r["seconds"]:.1f} s)')
+        reasons = ', '.join(f'{k} {v}' for k, v in r['falls_by_reason'].items() if v)
+        lines.append(f'{r["seed"]:>4} {r["mode"]:9} {r["steps"]:>5} {r["falls"]:>5} '
+                     f'{r["mean_abs_phi"]:>12.4f} {r["p95_abs_phi"]:>11.4f} '
+                     f'{r["mean_t_sat_s"] * r["steps"]:>9.2f} {r["mean_offset_m"] * 1e3:>+11.2f}'
+                     f'  {reasons} (retries {r["retries"]}, {r["seconds"]:.1f} s)'.rstrip())
     return '\n'.join(lines)
 
 
@@ -225,60 +192,53 @@ def plot(path, pair, mu, terrain, title):
 
 
 def main(args) -> int:
-    """Run the demo for every seed; print the tables; write the PNG."""
+    """Run the demo for every setting and seed; print the tables; write the PNG and JSON."""
     _loopback_environment()
     config = load_config(getattr(args, 'config', None))
     if args.step_length is not None:
         config = config.replace(walking={'step_length': args.step_length})
     if args.steps < 5:
         raise ConfigError('--steps must be at least 5')
-    if args.plant == 'mujoco':
-        # The multibody biped is its own mismatch: distributed masses, servos, soles.
-        mismatch, plant_config = None, config
-    else:
-        mismatch = Mismatch.parse(args.mismatch)
-        plant_config = mismatch.apply(config)
-    plant_text = (mismatch.describe() if mismatch is not None
-                  else 'MuJoCo multibody biped (its own model)')
-    seeds = [int(s) for s in str(args.seed).split(',') if s.strip()]
-    lo, hi = parse_floats(args.sigma_range)
-    if not 0 <= lo <= hi:
-        raise ConfigError('--sigma-range must be lo,hi with 0 <= lo <= hi')
-    print(f'ground_height_corrector demo: {len(seeds)} seed(s) x {args.steps} footsteps, '
-          f'baseline (plan at μ) vs corrected (plan at z_exp,opt), s = '
-          f'{config.walking.step_length} m, σ in [{lo * 1000:g}, {hi * 1000:g}] mm, terrain '
-          f'steps up to ±{args.max_step * 1000:g} mm\n  plant: {plant_text}'
-          f'; sensor bias {args.bias * 1000:+g} mm, noise ×{args.noise_scale:g}; '
-          f'ROS discovery: {os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
+    seeds = parse_seeds(args.seed)
+    settings = settings_from_args(args)
+    print(f'ground_height_corrector demo: {len(settings)} setting(s) × {len(seeds)} seed(s) × '
+          f'{args.steps} footsteps, baseline (plan at μ) vs corrected (plan at z_exp,opt), '
+          f's = {config.walking.step_length} m; ROS discovery: '
+          f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}', flush=True)
-    progress = Progress(2 * args.steps * len(seeds), 'walking')
-    rows, first = [], None
+    progress = Progress(2 * args.steps * len(seeds) * len(settings), 'walking')
     start = time.perf_counter()
+    summaries, first = [], None
     graph = DemoGraph(config, args)
     try:
-        for seed in seeds:
-            pair, mu, _, terrain = run_pair(graph, plant_config, seed, args, progress)
-            rows.extend(s.row(mu) for s in pair)
-            if first is None:
-                first = (pair, mu, terrain, seed)
+        for setting in settings:
+            plant_cfg = plant_config(setting, config)
+            rows, results = [], []
+            for seed in seeds:
+                pair, mu, _, terrain = run_pair(graph, setting, plant_cfg, seed, args.steps,
+                                                progress)
+                for run in pair:
+                    results.append(run.result(setting.name, mu))
+                    rows.append({**stats.run_summary(results[-1]), 'retries': run.retries})
+                if first is None:
+                    first = (pair, mu, terrain, seed, setting)
+            summary = stats.summarize_setting(setting.name, results, 'baseline',
+                                              setting.describe(), setting.parameters())
+            summaries.append(summary)
+            print(format_table(rows))
+            print(stats.format_setting(summary), flush=True)
     finally:
         graph.close()
-    print(format_table(rows))
-    total = {}
-    for mode in ('baseline', 'corrected'):
-        sel = [r for r in rows if r['run'] == mode]
-        total[mode] = (sum(r['falls'] for r in sel), float(np.mean([r['mean'] for r in sel])))
-        print(f'all seeds, {mode:9s}: {total[mode][0]} falls in {sum(r["steps"] for r in sel)} '
-              f'steps, mean max|φ| {total[mode][1]:.4f} rad')
-    verdict = ('fewer falls' if total['corrected'][0] < total['baseline'][0] else
-               'lower mean max|φ|' if total['corrected'][1] < total['baseline'][1] else
-               'NO improvement')
-    print(f'corrected vs baseline: {verdict}; {time.perf_counter() - start:.1f} s')
+    print(f'{time.perf_counter() - start:.1f} s')
     if not args.no_plot:
         os.makedirs(args.out, exist_ok=True)
-        pair, mu, terrain, seed = first
+        pair, mu, terrain, seed, setting = first
         path = os.path.join(args.out, 'demo.png')
-        plot(path, pair, mu, terrain, f'seed {seed}, plant: {plant_text}')
+        plot(path, pair, mu, terrain, f'seed {seed}, setting {setting.name}: '
+                                      f'{setting.describe()}')
         print(f'figure: {path}')
+    if args.json:
+        write_json(args.json, stats.summary_document(summaries, command_line()))
+        print(f'summary: {args.json}')
     sys.stdout.flush()
     return 0

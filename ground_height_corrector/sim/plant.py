@@ -123,6 +123,17 @@ class WalkingPlant:
         """World x of a foothold [m]."""
         return foothold * self.gait.step_length
 
+    def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
+        """(foothold, planned, real) [m] of the two footholds the robot stands on now.
+
+        Before step k these are footholds k − 1 (the foot about to swing) and k
+        (the stance foot); ``planned`` is the height the pattern used for them,
+        before the re-anchoring at the start of the step.
+        """
+        k = self.step
+        return tuple((j, float(self.planned[j + 1]), float(self.real[j + 1]))
+                     for j in (k - 1, k))
+
     def walk(self, planned_next: float) -> StepRecord:
         """Simulate step k with foothold k + 1 planned at ``planned_next`` [m]."""
         k = self.step

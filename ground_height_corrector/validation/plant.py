@@ -80,6 +80,17 @@ class MujocoWalkingPlant:
         """World x of a foothold [m] (scenario numbering; the warm-up happens behind 0)."""
         return foothold * self.gait.step_length
 
+    @property
+    def state(self) -> None:
+        """Return None: the multibody has many more DOFs than the three-mass state."""
+        return None
+
+    def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
+        """(foothold, planned, real) [m] of the two footholds the robot stands on now."""
+        k = self.step
+        return tuple((j, float(self.planned_mb[j + self.warmup + 1]),
+                      float(self.real_mb[j + self.warmup + 1])) for j in (k - 1, k))
+
     def _reference(self, step_mb: int, heights: np.ndarray):
         """Write the references of multibody step ``step_mb`` (one sample before it too)."""
         n0 = step_mb * self.per_step

@@ -1,0 +1,209 @@
+"""Planning policies of the closed-loop evaluation: who decides each foothold's planned height.
+
+A policy sees, before every footstep, a ``StepRequest``: the foothold it plans,
+perception's (μ, σ) for it, the walking parameters, and a read-only view of the
+plant (its state at the start of the step, the step index, the heights of the
+footholds it stands on). It answers the height to plan with. After the step it
+is shown the plant's ``StepRecord`` (``observe``), so that a policy that learns
+from touchdowns (the real height of the foothold, the residual to μ) can.
+
+Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant) and
+``corrected`` (the Solver's z_exp,opt for a corrector configuration). A
+``PolicySpec`` describes one picklably, so evaluation workers build their own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from ground_height_corrector.model.params import ConfigError, read_yaml
+
+
+class PlantView:
+    """Read-only view of a walking plant for policies (no way to change what it walks)."""
+
+    def __init__(self, plant):
+        self._plant = plant
+
+    @property
+    def step(self) -> int:
+        """Index k of the step about to be walked."""
+        return self._plant.step
+
+    @property
+    def state(self) -> np.ndarray | None:
+        """Return the three-mass state at the start of the step (a read-only copy).
+
+        The state is z_FoR, φ_FoR and their rates; None for plants without one (the
+        MuJoCo multibody).
+        """
+        state = getattr(self._plant, 'state', None)
+        if state is None:
+            return None
+        view = np.array(state, dtype=float)
+        view.setflags(write=False)
+        return view
+
+    def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
+        """(foothold, planned, real) [m] of the footholds in contact now."""
+        return self._plant.contact_heights()
+
+
+@dataclasses.dataclass(frozen=True)
+class StepRequest:
+    """What a policy knows before footstep ``plant.step``."""
+
+    foothold: int          # the foothold to plan (touched down at the end of this step)
+    mu: float              # perceived height [m]
+    sigma: float           # claimed standard deviation [m]
+    walking: Any           # WalkingParams the robot walks with
+    plant: PlantView
+
+
+class Policy:
+    """Decides the planned height of each foothold; subclasses override ``plan``."""
+
+    name = 'policy'
+
+    def plan(self, request: StepRequest) -> float:
+        """Height [m] to plan foothold ``request.foothold`` with."""
+        raise NotImplementedError
+
+    def predicted_fall_probability(self) -> float:
+        """Return the model's fall probability for the last plan (NaN: no model)."""
+        return math.nan
+
+    def observe(self, record) -> None:
+        """See what the last step did (a ``StepRecord``); learning policies override this."""
+
+
+class Baseline(Policy):
+    """Trust perception: plan at μ."""
+
+    name = 'baseline'
+
+    def plan(self, request):
+        """μ."""
+        return request.mu
+
+
+class FixedOffset(Policy):
+    """Plan at μ + a constant, whatever σ is."""
+
+    name = 'fixed'
+
+    def __init__(self, offset: float):
+        self.offset = float(offset)
+
+    def plan(self, request):
+        """μ + offset."""
+        return request.mu + self.offset
+
+
+class Corrected(Policy):
+    """The corrector: z_exp,opt of the Solver (its K-curve cache, as in the node)."""
+
+    name = 'corrected'
+
+    def __init__(self, solver):
+        self.solver = solver
+        self.last = None
+
+    def plan(self, request):
+        """z_exp,opt for (μ, σ) and the request's walking parameters."""
+        self.last = self.solver.solve(request.mu, request.sigma, request.walking)
+        return self.last.z_exp
+
+    def predicted_fall_probability(self):
+        """P_fall at z_exp of the last answer."""
+        return math.nan if self.last is None else self.last.fall_probability
+
+
+KINDS = ('baseline', 'corrected', 'fixed')
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySpec:
+    """A policy by value: kind, label, its constant (fixed) or corrector overrides."""
+
+    kind: str
+    label: str
+    offset: float = 0.0
+    overrides: tuple = ()       # ((group, ((name, value), ...)), ...) merged over the config
+    source: str = ''            # the variant file the overrides came from
+
+    def corrector_config(self, config):
+        """Return the corrector's Config: ``config`` with this spec's overrides."""
+        groups = {group: dict(values) for group, values in self.overrides}
+        return config.replace(**groups) if groups else config
+
+    def build(self, config, num_threads: int | None = None) -> Policy:
+        """Make the policy (a fresh Solver for ``corrected``: runs stay independent)."""
+        if self.kind == 'baseline':
+            return Baseline()
+        if self.kind == 'fixed':
+            return FixedOffset(self.offset)
+        from ground_height_corrector.solver import Solver
+        return Corrected(Solver(self.corrector_config(config), num_threads=num_threads))
+
+
+def _frozen_groups(groups: dict) -> tuple:
+    return tuple((g, tuple((k, tuple(v) if isinstance(v, list) else v)
+                           for k, v in sorted(values.items())))
+                 for g, values in sorted(groups.items()))
+
+
+def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySpec]:
+    """``baseline,corrected,fixed`` with ``fixed=M`` [m] and ``corrected=FILE`` variants.
+
+    ``corrected=FILE`` is a corrector whose configuration is FILE (a params file,
+    usually only an ``indicator`` group) merged over the evaluation's; its label is
+    ``corrected:<file stem>``. ``fixed`` alone uses ``fixed_offset``. ``config``,
+    when given, validates each variant now rather than in a worker.
+    """
+    specs = []
+    for item in (x.strip() for x in text.split(',')):
+        if not item:
+            continue
+        kind, sep, value = item.partition('=')
+        kind = kind.strip()
+        if kind not in KINDS:
+            raise ConfigError(f'--policies: unknown policy {kind!r} (choose from '
+                              f'{", ".join(KINDS)})')
+        if kind == 'baseline':
+            if sep:
+                raise ConfigError('--policies: baseline takes no value')
+            specs.append(PolicySpec('baseline', 'baseline'))
+        elif kind == 'fixed':
+            offset = fixed_offset
+            if sep:
+                try:
+                    offset = float(value)
+                except ValueError:
+                    raise ConfigError(f'--policies: {item!r}: not an offset in m') from None
+            if not (math.isfinite(offset) and abs(offset) <= 0.1):
+                raise ConfigError(f'--policies: fixed offset {offset} must be within ±0.1 m')
+            specs.append(PolicySpec('fixed', 'fixed' if not sep else f'fixed{offset * 1e3:+g}mm',
+                                    offset))
+        elif not sep:
+            specs.append(PolicySpec('corrected', 'corrected'))
+        else:
+            path = value.strip()
+            groups = read_yaml(path)
+            stem = os.path.splitext(os.path.basename(path))[0]
+            spec = PolicySpec('corrected', f'corrected:{stem}', overrides=_frozen_groups(groups),
+                              source=path)
+            if config is not None:
+                spec.corrector_config(config)
+            specs.append(spec)
+    labels = [s.label for s in specs]
+    if not specs:
+        raise ConfigError('--policies: name at least one policy')
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f'--policies: a policy is named twice ({", ".join(labels)})')
+    return specs
