@@ -74,7 +74,7 @@ lint: $(STAMP)
 	'$(VPY)' -m flake8 $(LINT_PATHS)
 
 demo: $(STAMP)
-	'$(CLI)' demo
+	'$(CLI)' demo --setting default,hard
 
 bench: $(STAMP)
 	'$(VPY)' -m ground_height_corrector.bench

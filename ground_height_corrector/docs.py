@@ -7,6 +7,7 @@ import re
 import sys
 
 from ground_height_corrector.ros.parameters import markdown_table
+from ground_height_corrector.sim.stats import json_keys_table
 
 README = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'README.md')
 
@@ -27,11 +28,12 @@ def replace_block(text: str, name: str, content: str) -> str:
 
 
 def main(argv=None) -> int:
-    """Rewrite the parameter table of the README from the schema, the YAML and the node."""
+    """Rewrite the README's generated tables: parameters (schema) and JSON keys (stats)."""
     path = os.path.normpath(README)
     with open(path, encoding='utf-8') as stream:
         text = stream.read()
     updated = replace_block(text, 'params-table', markdown_table().rstrip('\n'))
+    updated = replace_block(updated, 'json-keys', json_keys_table().rstrip('\n'))
     if updated != text:
         with open(path, 'w', encoding='utf-8') as stream:
             stream.write(updated)

@@ -91,3 +91,126 @@ def test_make_distribution():
     assert make_distribution('truncated_gaussian', 0.01, 2.0).width == pytest.approx(0.04)
     with pytest.raises(ValueError):
         make_distribution('cauchy', 0.01)
+
+
+# -- the risk-aware objective: fall probability from the fall cliffs -----------------------
+
+from ground_height_corrector.optimize import fall_intervals  # noqa: E402
+
+# The model's fall cliffs [m], half way between 1 mm grid points: runs fall beyond them.
+EC_CLIFF, LC_CLIFF = 0.0255, -0.0335
+
+
+def _cliff_curve(half=0.09, n=181):
+    z = _grid(half, n)
+    fell = (z > EC_CLIFF) | (z < LC_CLIFF)
+    k = np.where(fell, 1.0, np.abs(z) / 0.2)
+    return z, k, fell
+
+
+def _naive_fall_probability(dist_sigma, n_sigma, z, fell, delta, points=400001):
+    """∫ p(e) 1{e − δ falls} de by brute force: a fine e grid, the nearest K-grid point."""
+    e = np.linspace(-n_sigma * dist_sigma, n_sigma * dist_sigma, points)
+    density = np.exp(-0.5 * (e / dist_sigma) ** 2)
+    nearest = np.clip(np.rint((e - delta - z[0]) / (z[1] - z[0])).astype(int), 0, z.size - 1)
+    return float(np.sum(density * fell[nearest]) / np.sum(density))
+
+
+def test_fall_intervals_put_the_cliffs_half_way_and_open_the_ends():
+    z = np.linspace(-0.004, 0.004, 9)                   # 1 mm spacing
+    fell = np.array([1, 1, 0, 0, 1, 0, 0, 0, 1], dtype=bool)
+    lo, hi = fall_intervals(z, fell)
+    np.testing.assert_allclose(lo, [-np.inf, -0.0005, 0.0035])
+    np.testing.assert_allclose(hi, [-0.0025, 0.0005, np.inf])
+    assert fall_intervals(z, np.zeros(9, bool))[0].size == 0
+
+
+@pytest.mark.parametrize('delta', [-0.012, -0.004, 0.0, 0.006, 0.015])
+def test_fall_probability_matches_a_naive_integration(delta):
+    """P_fall(δ) = P(e − δ beyond a cliff): planning higher moves errors towards LC."""
+    sigma = 0.012
+    z, k, fell = _cliff_curve()
+    dist = TruncatedGaussian(sigma, 3.0)
+    # Pin the optimum search to δ by a K that is minimal there; P_fall at μ is always given.
+    result = optimal_height(0.0, dist, z, k, fell=fell)
+    naive_mu = _naive_fall_probability(sigma, 3.0, z, fell, 0.0)
+    assert result.fall_probability_at_mu == pytest.approx(naive_mu, abs=2e-4)
+    from ground_height_corrector.optimize import fall_probabilities
+    nodes, weights = dist.quadrature(0.001)
+    lo, hi = fall_intervals(z, fell)
+    (p,) = fall_probabilities(*dist.cdf_parameters(), nodes, weights, lo, hi,
+                              np.array([delta]))
+    assert p == pytest.approx(_naive_fall_probability(sigma, 3.0, z, fell, delta), abs=2e-4)
+
+
+def test_fall_probability_direction_on_a_one_sided_cliff():
+    """Only early contacts fall: planning higher (δ > 0) must lower P_fall, lower raise it."""
+    from ground_height_corrector.optimize import fall_probabilities
+    z = _grid(0.06, 121)
+    fell = z > 0.0105                                   # first fall at 11 mm
+    dist = TruncatedGaussian(0.01, 3.0)
+    nodes, weights = dist.quadrature(0.001)
+    lo, hi = fall_intervals(z, fell)
+    p = fall_probabilities(*dist.cdf_parameters(), nodes, weights, lo, hi,
+                           np.array([-0.005, 0.0, 0.005]))
+    assert p[0] > p[1] > p[2] > 0.0
+    # With the cliff at +10.5 mm (half way to the last standing point) and no LC cliff:
+    # P(e − δ > 10.5 mm) for the truncated N(0, 1 cm²).
+    from math import erf, sqrt
+    phi = lambda x: 0.5 * (1 + erf(x / sqrt(2)))          # noqa: E731
+    exact = (phi(3.0) - phi(1.05)) / (phi(3.0) - phi(-3.0))
+    assert p[1] == pytest.approx(exact, rel=1e-9)
+
+
+@pytest.mark.parametrize('dist', [Uniform(-0.02, 0.02),
+                                  Empirical(tuple(np.linspace(-0.02, 0.02, 41)))])
+def test_fall_probability_of_the_other_distributions(dist):
+    z, k, fell = _cliff_curve(0.05, 101)
+    result = optimal_height(0.0, dist, z, k, fell=fell)
+    assert result.fall_probability_at_mu == 0.0         # the support stays inside the cliffs
+    from ground_height_corrector.optimize import fall_probabilities
+    nodes, weights = dist.quadrature(0.0005)
+    lo, hi = fall_intervals(z, fell)
+    (p,) = fall_probabilities(*dist.cdf_parameters(), nodes, weights, lo, hi,
+                              np.array([-0.0107]))
+    # e − δ > 25.5 mm ⇔ e > 14.8 mm: 5.2 of U(−20, 20) mm's 40, 6 of the 41 samples.
+    expected = 0.13 if isinstance(dist, Uniform) else 6 / 41
+    assert p == pytest.approx(expected, abs=1e-9)
+
+
+def test_risk_objective_equals_its_definition():
+    """J(δ) = w P_fall(δ) + E[K·1_nofall] / (1 − P_fall) against a naive integration."""
+    sigma, w = 0.012, 10.0
+    z, k, fell = _cliff_curve()
+    dist = TruncatedGaussian(sigma, 3.0)
+    result = optimal_height(0.0, dist, z, k, fell=fell, objective='fall_probability',
+                            fall_weight=w)
+    e = np.linspace(-3 * sigma, 3 * sigma, 200001)
+    density = np.exp(-0.5 * (e / sigma) ** 2)
+    density /= density.sum()
+    for delta, cost in list(zip(result.deltas, result.costs))[::15]:
+        x = e - delta
+        falls = (x > EC_CLIFF) | (x < LC_CLIFF)
+        p_fall = float(np.sum(density * falls))
+        conditional = float(np.sum(density * ~falls * np.abs(x) / 0.2)) / (1 - p_fall)
+        assert cost == pytest.approx(w * p_fall + conditional, abs=2e-3), delta
+
+
+def test_risk_objective_moves_away_from_the_nearer_cliff():
+    """EC cliff nearer than the LC one: the fall-probability optimum plans higher, more so
+    the heavier a fall weighs, and never raises P_fall above trusting μ."""
+    z, k, fell = _cliff_curve()
+    dist = TruncatedGaussian(0.015, 3.0)
+    offsets = []
+    for w in (1.0, 10.0, 100.0):
+        r = optimal_height(0.0, dist, z, k, fell=fell, objective='fall_probability',
+                           fall_weight=w)
+        offsets.append(r.offset)
+        assert r.fall_probability <= r.fall_probability_at_mu + 1e-12
+    assert 0.0 < offsets[0] < offsets[1] <= offsets[2]
+    # Centred between the cliffs (−33.5 … +25.5 mm) is δ = +4 mm.
+    assert offsets[2] == pytest.approx(0.004, abs=7e-4)
+    with pytest.raises(ValueError):
+        optimal_height(0.0, dist, z, k, objective='fall_probability')
+    with pytest.raises(ValueError):
+        optimal_height(0.0, dist, z, k, objective='nonsense')

@@ -7,14 +7,23 @@ from ground_height_corrector.model.params import load_config
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.solver import Solver
 
+# The paper's own cost: K = max|φ| / 0.2, a fall costing 1, eq. 5 as written. Pinned here
+# because the shipped default prices falls differently (README, "Choosing the cost").
+PAPER_INDICATOR = {'objective': 'expected_cost', 'names': ['abs_phi_max'], 'weights': [1.0],
+                   'scales': [0.2], 'fall_penalty': 1.0}
 STEP_LENGTHS = (0.25, 0.3, 0.35, 0.4, 0.45)
+
+
+def paper_config():
+    """The default robot and Table I, with the paper's indicator."""
+    return load_config().replace(indicator=PAPER_INDICATOR)
 Z_REAL = np.round(np.arange(-0.05, 0.0301, 0.0025), 4)
 
 
 @pytest.fixture(scope='module')
 def sweeps():
     """Raw indicators over z_real for every step length of Table I."""
-    config = load_config()
+    config = paper_config()
     out = {}
     for s in STEP_LENGTHS:
         scenario = Scenario(config.replace(walking={'step_length': s}))
@@ -83,7 +92,7 @@ def test_t_sat_is_zero_near_ideal_contact_and_grows_outside(sweeps):
 
 def test_overestimation_for_max_abs_phi():
     """Sec. V: with K = max|φ|, z_exp,opt > μ (EC hurts more than LC)."""
-    solver = Solver(load_config())
+    solver = Solver(paper_config())
     for sigma in (0.005, 0.01, 0.02):
         solution = solver.solve(0.10, sigma)
         assert solution.z_exp > 0.10 + 2e-4, sigma      # at least 0.2 mm above μ

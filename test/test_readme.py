@@ -35,3 +35,9 @@ def test_no_placeholders_left():
     for marker in ('DEMO_TABLE', 'PARAMS_TABLE', 'DIAG_KEYS', 'FIGURES', 'BENCHMARKS',
                    'RELIABILITY', 'VALIDATION'):
         assert marker not in readme, marker
+
+
+def test_json_key_table_is_generated_from_the_statistics():
+    from ground_height_corrector.sim.stats import json_keys_table
+    assert block(_read('README.md'), 'json-keys') == json_keys_table().rstrip('\n'), (
+        'README JSON key table is stale: run python -m ground_height_corrector.docs')

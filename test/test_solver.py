@@ -1,5 +1,7 @@
 """Solver: K-curve cache, grid extension, fallbacks (no ROS)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -107,3 +109,40 @@ def test_warm_up_compiles_everything(solver):
     seconds = solver.warm_up()
     assert seconds > 0.0
     assert solver.solve(0.0, 0.01).z_exp > 0.0
+
+
+def test_solutions_carry_their_predicted_risk(solver):
+    risky = solver.solve(0.0, 0.02)
+    assert 0.0 < risky.fall_probability <= risky.fall_probability_at_mu < 1.0
+    assert risky.expected_cost <= risky.expected_cost_at_mu
+    assert risky.expected_cost == risky.optimum.cost
+    out = risky.as_dict()
+    assert out['fall_probability'] == risky.fall_probability
+    assert out['expected_cost_at_mu'] == risky.optimum.cost_at_mu
+    safe = solver.solve(0.0, 0.002)
+    assert safe.fall_probability == 0.0
+    passthrough = solver.solve(0.0, 0.0)
+    assert math.isnan(passthrough.fall_probability)
+    assert passthrough.as_dict()['fall_probability'] is None
+
+
+def test_fall_mask_of_an_extended_curve_is_the_fresh_one(solver):
+    """The grid's falls follow K's cliffs: beyond ±3 cm every run falls, inside ±1 cm none."""
+    curve = solver.solve(0.0, 0.03).curve
+    assert curve.falls.dtype == bool and curve.falls.shape == curve.z.shape
+    assert np.all(curve.falls[np.abs(curve.z) > 0.045])
+    assert not np.any(curve.falls[np.abs(curve.z) < 0.01])
+    np.testing.assert_array_equal(curve.falls, curve.k >= solver.config.indicator.fall_penalty)
+
+
+def test_the_risk_objective_is_selectable_and_keeps_the_k_curve():
+    config = load_config()
+    risk = Solver(config.replace(indicator={'objective': 'fall_probability',
+                                            'fall_penalty': 30.0}))
+    paper = Solver(config)
+    a, b = risk.solve(0.0, 0.015), paper.solve(0.0, 0.015)
+    np.testing.assert_array_equal(a.curve.falls, b.curve.falls)
+    standing = ~a.curve.falls
+    np.testing.assert_array_equal(a.curve.k[standing], b.curve.k[standing])   # bit for bit
+    assert a.optimum.objective == 'fall_probability'
+    assert a.fall_probability < b.fall_probability       # it prices falls, the paper's K less

@@ -33,6 +33,65 @@ REASONS = tuple(r for r in FALL_REASONS if r != 'none')
 SUMMARY_FORMAT = 'ground_height_corrector.evaluation/1'
 
 
+# The ``--json`` document, level by level: key -> meaning (rad, m, s; NaN written as null).
+JSON_KEYS = {
+    'document': {
+        'format': f'"{SUMMARY_FORMAT}"',
+        'command': 'the command line that wrote the file',
+        'bootstrap': '{resamples, seed, confidence, unit}: how the intervals were computed '
+                     '(unit "seed": resampling whole paired runs)',
+        'settings': 'one entry per setting (below)',
+        'search': 'only with --search-fixed: per setting {setting, candidates: [{offset_m, '
+                  'falls, falls_per_1000, mean_abs_phi}], best_offset_m}',
+    },
+    'setting': {
+        'name': 'preset name (a trailing * when options changed it)',
+        'description': 'σ range, bias, noise scale, terrain, plant',
+        'parameters': '{name, sigma_range, bias, noise_scale, mismatch, max_step, plant}',
+        'seeds': 'the seeds walked', 'steps_per_run': 'footsteps per run',
+        'policies': 'policy label -> pooled figures (below)',
+        'comparisons': 'one per policy other than the baseline (below)',
+        'runs': 'one per (policy, seed) (below)',
+    },
+    'policy': {
+        'runs': 'runs pooled', 'steps': 'footsteps', 'falls': 'footsteps ending in a fall',
+        'falls_per_1000': '1000 · falls / steps',
+        'falls_by_reason': '{tilt, toe_stub, diverged}: fall counts',
+        'mean_abs_phi': 'mean max|φ| over the standing steps [rad]',
+        'p95_abs_phi': '95th percentile of the same [rad]',
+        'mean_offset_m': 'mean planned − μ [m]', 'mean_t_sat_s': 'mean t_sat per step [s]',
+        'predicted_falls_per_1000': "the corrector's own P_fall summed, per 1,000 steps "
+                                    '(null for policies without a model)',
+    },
+    'comparison': {
+        'mode': 'the policy', 'baseline': 'the policy it is paired with',
+        'falls_per_1000_diff': 'policy − baseline, falls per 1,000 steps',
+        'falls_rel_pct': '100 · (policy / baseline − 1) of the fall rates (null: baseline 0)',
+        'mean_abs_phi_diff': 'policy − baseline, mean max|φ| [rad]',
+        'mean_abs_phi_rel_pct': '100 · (policy / baseline − 1) of mean max|φ|',
+        '<statistic>_ci': '[low, high] 95 % paired bootstrap interval of each of the above',
+    },
+    'run': {
+        'setting': 'setting name', 'mode': 'policy label', 'seed': 'terrain/noise seed',
+        'steps': 'footsteps', 'falls': 'falls', 'falls_by_reason': 'as above',
+        'mean_abs_phi': 'mean max|φ| over standing steps [rad]',
+        'p95_abs_phi': '95th percentile [rad]', 'mean_offset_m': 'mean planned − μ [m]',
+        'mean_t_sat_s': 'mean t_sat per step [s]',
+        'predicted_falls': "Σ of the corrector's P_fall (null without a model)",
+        'seconds': 'wall time of the run',
+    },
+}
+
+
+def json_keys_table() -> str:
+    """Markdown table of ``JSON_KEYS`` (the README's JSON section is generated from it)."""
+    lines = ['| level | key | meaning |', '|---|---|---|']
+    for level, keys in JSON_KEYS.items():
+        for key, meaning in keys.items():
+            lines.append(f'| {level} | `{key}` | {meaning.replace("|", chr(92) + "|")} |')
+    return '\n'.join(lines) + '\n'
+
+
 @dataclasses.dataclass
 class RunResult:
     """One walk: per-step arrays of one policy over one seed's terrain."""

@@ -1,0 +1,191 @@
+"""The ROS-free closed-loop evaluation: arguments, policies, paired runs, workers, CLI, JSON."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from ground_height_corrector.cli import main
+from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.sim import evaluate as ev
+from ground_height_corrector.sim import stats
+from ground_height_corrector.sim.plant import WalkingPlant
+from ground_height_corrector.sim.policies import Policy, PolicySpec, parse_policies
+
+
+@pytest.fixture(scope='module')
+def config():
+    return load_config()
+
+
+def _args(**given):
+    names = ('setting', 'sigma_range', 'bias', 'noise_scale', 'mismatch', 'max_step', 'plant')
+    return argparse.Namespace(**{n: given.get(n) for n in names})
+
+
+def test_seeds_are_lists_and_half_open_ranges():
+    assert ev.parse_seeds('1,2,3') == [1, 2, 3]
+    assert ev.parse_seeds('2000:2003,7') == [2000, 2001, 2002, 7]
+    for bad in ('5:3', 'a', '1,1', '', '-1', '1:2:3'):
+        with pytest.raises(ConfigError):
+            ev.parse_seeds(bad)
+
+
+def test_presets_and_explicit_options():
+    assert ev.settings_from_args(_args()) == [ev.PRESETS['default']]
+    hard, bias = ev.settings_from_args(_args(setting='hard,bias+5'))
+    assert hard.sigma_range == (0.01, 0.03) and bias.bias == 0.005
+    (custom,) = ev.settings_from_args(_args(setting='hard', noise_scale=2.0))
+    assert custom.name == 'hard*' and custom.noise_scale == 2.0 and custom.sigma_range[1] == 0.03
+    assert ev.settings_from_args(_args(bias=0.001))[0].name == 'custom'
+    assert ev.PRESETS['mismatch'].mismatch == 'mass=1.25,stiffness=0.6'
+    for bad in (dict(setting='nope'), dict(sigma_range='0.03,0.01'), dict(mismatch='mass=x'),
+                dict(bias=float('nan'))):
+        with pytest.raises(ConfigError):
+            ev.settings_from_args(_args(**bad))
+
+
+def test_policy_specs(tmp_path, config):
+    variant = tmp_path / 'heavy.yaml'
+    variant.write_text('ground_height_corrector:\n  ros__parameters:\n    indicator:\n'
+                       '      fall_penalty: 30.0\n')
+    specs = parse_policies(f'baseline,fixed,fixed=0.004,corrected,corrected={variant}', 0.008,
+                           config)
+    assert [s.label for s in specs] == ['baseline', 'fixed', 'fixed+4mm', 'corrected',
+                                        'corrected:heavy']
+    assert specs[1].offset == 0.008 and specs[2].offset == 0.004
+    assert specs[4].corrector_config(config).indicator.fall_penalty == 30.0
+    assert specs[3].corrector_config(config) == config
+    bad_variant = tmp_path / 'bad.yaml'
+    bad_variant.write_text('ground_height_corrector:\n  ros__parameters:\n    indicator:\n'
+                           '      objective: "nonsense"\n')
+    for bad in ('nonsense', 'baseline=1', 'fixed=abc', 'fixed=0.5', 'baseline,baseline', '',
+                f'corrected={tmp_path}/missing.yaml', f'corrected={bad_variant}'):
+        with pytest.raises(ConfigError):
+            parse_policies(bad, 0.008, config)
+
+
+class Recorder(Policy):
+    """Plans at μ + 1 mm and keeps what it was shown."""
+
+    name = 'recorder'
+
+    def __init__(self):
+        self.requests, self.states, self.records = [], [], []
+
+    def plan(self, request):
+        self.requests.append(request)
+        self.states.append(request.plant.state)
+        return request.mu + 0.001
+
+    def observe(self, record):
+        self.records.append(record)
+
+
+def test_policy_sees_the_state_at_the_start_of_each_step_and_every_record(config):
+    setting = ev.PRESETS['hard']
+    terrain, mu, sigma = ev.seed_world(setting, 3, 25)
+    plant = WalkingPlant(ev.plant_config(setting, config), terrain.heights)
+    policy = Recorder()
+    states_before = []
+    ev.walk(plant, policy, mu, sigma, 25, config.walking,
+            on_step=lambda r: states_before.append(None))
+    assert len(policy.requests) == len(policy.records) == 25
+    assert policy.records == plant.records
+    first = policy.requests[0]
+    assert first.foothold == 1 and first.mu == mu[2] and first.sigma == sigma[2]
+    np.testing.assert_array_equal(policy.states[0], plant.periodic)
+    assert not policy.states[0].flags.writeable
+    # The view is live: the state handed over at step k is the plant's state after step k − 1
+    # (re-anchoring shifts z_FoR at the start of the step, inside walk()).
+    assert not np.array_equal(policy.states[1], policy.states[0])
+    contact = policy.requests[-1].plant.contact_heights()
+    assert [c[0] for c in contact] == [24, 25]
+    assert contact[1][2] == terrain.heights[26]
+    assert all(r.planned == pytest.approx(q.mu + 0.001) for r, q in zip(plant.records,
+                                                                         policy.requests))
+
+
+def test_paired_runs_walk_the_same_world_and_workers_change_nothing(config):
+    setting = ev.PRESETS['hard']
+    policies = [PolicySpec('baseline', 'baseline'), PolicySpec('fixed', 'fixed', 0.01),
+                PolicySpec('corrected', 'corrected')]
+    jobs = [ev.RunJob(setting, p, seed, 30, config.as_dict()) for p in policies
+            for seed in (11, 12)]
+    serial = ev.run_jobs(jobs, 1)
+    parallel = ev.run_jobs(jobs, 2)
+    for a, b in zip(serial, parallel):
+        assert (a.mode, a.seed) == (b.mode, b.seed)
+        np.testing.assert_array_equal(a.abs_phi, b.abs_phi)
+        np.testing.assert_array_equal(a.offsets, b.offsets)
+    base, fixed, corrected = serial[0], serial[2], serial[4]
+    assert base.seed == fixed.seed == corrected.seed == 11
+    np.testing.assert_array_equal(base.offsets, 0.0)
+    np.testing.assert_allclose(fixed.offsets, 0.01, atol=1e-12)
+    assert np.all(corrected.offsets > 0.0)
+    assert np.all((corrected.predicted_fall >= 0) & (corrected.predicted_fall <= 1))
+    # The harness's baseline is a plain walk at μ of the plant over the seed's terrain.
+    terrain, mu, sigma = ev.seed_world(setting, 11, 30)
+    plant = WalkingPlant(ev.plant_config(setting, config), terrain.heights)
+    for j in range(30):
+        plant.walk(mu[j + 2])
+    np.testing.assert_array_equal(base.abs_phi, [r.abs_phi_max for r in plant.records])
+
+
+def _error_lines(capsys):
+    err = capsys.readouterr().err
+    return [line for line in err.splitlines() if 'error:' in line]
+
+
+@pytest.mark.parametrize('argv', [
+    ['evaluate', '--seed', '5:3'], ['evaluate', '--policies', 'magic'],
+    ['evaluate', '--setting', 'nope'], ['evaluate', '--sigma-range', '0.03,0.01'],
+    ['evaluate', '--steps', '2'], ['evaluate', '--jobs', '0'],
+    ['evaluate', '--search-fixed', '0:0.02'], ['evaluate', '--jobs', 'two'],
+    ['evaluate', '--plant', 'robot'], ['evaluate', '--mismatch', 'mass=-1'],
+])
+def test_bad_arguments_are_one_error_line_and_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        code = main(argv)
+        raise SystemExit(code)
+    assert exit_info.value.code == 2
+    lines = _error_lines(capsys)
+    assert len(lines) == 1, lines
+
+
+def test_json_has_the_documented_keys(tmp_path, capsys):
+    path = tmp_path / 'out' / 'summary.json'
+    assert main(['evaluate', '--steps', '12', '--seed', '1,2', '--setting', 'hard',
+                 '--policies', 'baseline,fixed=0.01,corrected', '--jobs', '1', '--quiet',
+                 '--json', str(path)]) == 0
+    out = capsys.readouterr().out
+    assert 'setting hard' in out and 'fixed+10mm' in out and 'falls by reason' in out
+    doc = json.loads(path.read_text())
+    assert set(doc) == set(stats.JSON_KEYS['document']) - {'search'}
+    assert doc['format'] == stats.SUMMARY_FORMAT
+    assert doc['bootstrap']['resamples'] == stats.BOOTSTRAP_RESAMPLES
+    (setting,) = doc['settings']
+    assert set(setting) == set(stats.JSON_KEYS['setting'])
+    assert list(setting['policies']) == ['baseline', 'corrected', 'fixed+10mm']
+    for policy in setting['policies'].values():
+        assert set(policy) == set(stats.JSON_KEYS['policy'])
+    comparison_keys = {k for k in stats.JSON_KEYS['comparison'] if not k.startswith('<')}
+    for comparison in setting['comparisons']:
+        assert set(comparison) == comparison_keys | {
+            k + '_ci' for k in comparison_keys if k not in ('mode', 'baseline')}
+    assert len(setting['runs']) == 6
+    for run in setting['runs']:
+        assert set(run) == set(stats.JSON_KEYS['run']) and run['steps'] == 12
+
+
+def test_fixed_search_reports_the_best_offset(tmp_path, capsys):
+    path = tmp_path / 'search.json'
+    assert main(['evaluate', '--steps', '10', '--seed', '1', '--setting', 'hard',
+                 '--search-fixed', '0:0.01:2', '--jobs', '1', '--quiet',
+                 '--json', str(path)]) == 0
+    assert 'best fixed offset' in capsys.readouterr().out
+    (found,) = json.loads(path.read_text())['search']
+    assert [c['offset_m'] for c in found['candidates']] == [0.0, 0.01]
+    best = min(found['candidates'], key=lambda c: (c['falls'], c['mean_abs_phi']))
+    assert found['best_offset_m'] == best['offset_m']
