@@ -49,10 +49,13 @@ ground_height_corrector:
       names: ["abs_phi_max"]
       weights: [1.0]
       scales: [0.2]              # same units as each indicator (rad, kg m^2/s, s, m)
-      fall_penalty: 1.0          # [-] normalised K assigned to a run that falls
-      # "expected_cost": the paper's eq. 5, J = E[K]; "fall_probability": the risk-aware
-      # J = fall_penalty · P_fall + E[K | no fall], P_fall = the mass of p beyond the fall cliffs.
-      objective: "expected_cost"
+      # "expected_cost": the paper's eq. 5, J = E[K], a fall costing fall_penalty inside K
+      # (the paper: 1.0). "fall_probability" (shipped): J = fall_penalty · P_fall + E[K | no fall],
+      # P_fall = the mass of p beyond the model's fall cliffs. Chosen by the closed-loop study
+      # (doc/evaluation/study.md): pricing a fall like a run that reached |φ| = 0.2 rad hardly
+      # moves the answer; 30 · P_fall cut falls in the hard setting by 9 % instead of 1 %.
+      objective: "fall_probability"
+      fall_penalty: 30.0         # [-] weight of P_fall (fall_probability) or K of a fall (expected_cost)
     solver:
       distribution: "truncated_gaussian"  # or "uniform" (bounds μ ± sqrt(3)σ)
       n_sigma: 3.0               # [-] truncated Gaussian support μ ± n σ

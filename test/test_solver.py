@@ -139,7 +139,8 @@ def test_the_risk_objective_is_selectable_and_keeps_the_k_curve():
     config = load_config()
     risk = Solver(config.replace(indicator={'objective': 'fall_probability',
                                             'fall_penalty': 30.0}))
-    paper = Solver(config)
+    paper = Solver(config.replace(indicator={'objective': 'expected_cost',
+                                             'fall_penalty': 1.0}))
     a, b = risk.solve(0.0, 0.015), paper.solve(0.0, 0.015)
     np.testing.assert_array_equal(a.curve.falls, b.curve.falls)
     standing = ~a.curve.falls

@@ -55,8 +55,13 @@ class Comparison:
 
 
 def cost_indicator(config):
-    """Return the IndicatorParams of K = abs_phi_max (configured scale if it is K)."""
-    ip = config.indicator
+    """Return the IndicatorParams of the paper's K = abs_phi_max, a fall costing 1.
+
+    The configured scale is kept if abs_phi_max is the configured K; the fall
+    penalty and the objective are the paper's whatever the shipped default is, so
+    the model comparison stays the one the paper's eq. 5 makes.
+    """
+    ip = dataclasses.replace(config.indicator, fall_penalty=1.0, objective='expected_cost')
     if list(ip.names) == ['abs_phi_max']:
         return ip
     return dataclasses.replace(ip, names=('abs_phi_max',), weights=(1.0,),
