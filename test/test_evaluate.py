@@ -167,7 +167,7 @@ def test_json_has_the_documented_keys(tmp_path, capsys):
     assert doc['bootstrap']['resamples'] == stats.BOOTSTRAP_RESAMPLES
     (setting,) = doc['settings']
     assert set(setting) == set(stats.JSON_KEYS['setting'])
-    assert list(setting['policies']) == ['baseline', 'corrected', 'fixed+10mm']
+    assert list(setting['policies']) == ['baseline', 'fixed+10mm', 'corrected']
     for policy in setting['policies'].values():
         assert set(policy) == set(stats.JSON_KEYS['policy'])
     comparison_keys = {k for k in stats.JSON_KEYS['comparison'] if not k.startswith('<')}

@@ -24,17 +24,18 @@ tune|all)
         --search-fixed 0:0.02:11 --quiet --json $OUT/tuning_fixed.json
     ;;
 esac
+# The best fixed offsets of step 2 (fewest falls on the tuning seeds): default +4 mm, hard +20 mm.
+FIXED="fixed=0.004,fixed=0.02"
 case "${1:-all}" in
 report|all)
-    # 3. every setting on the reporting seeds: baseline, new default, old (paper) default,
-    #    best fixed offset of the tuning seeds (FIXED, mm -> m)
+    # 3. every setting on the reporting seeds: baseline, the new default, the old (paper)
+    #    default, and both best fixed offsets of the tuning seeds
     step $CLI evaluate --setting default,hard,bias+5,bias-5,noise2,mismatch --seed 2000:2030 \
-        --steps 300 --policies "baseline,corrected,corrected=$V/paper.yaml,fixed" \
-        --fixed-offset "${FIXED:?set FIXED to the best offset of step 2 in m}" --quiet \
+        --steps 300 --policies "baseline,corrected,corrected=$V/paper.yaml,$FIXED" --quiet \
         --json $OUT/report.json
-    # 4. the MuJoCo plant (about 0.3 s per step): fewer seeds and steps
-    step $CLI evaluate --setting mujoco --seed 2000:2010 --steps 150 \
-        --policies "baseline,corrected,corrected=$V/paper.yaml,fixed" \
-        --fixed-offset "$FIXED" --quiet --json $OUT/report_mujoco.json
+    # 4. the MuJoCo plant (about 0.3 s per step): 10 seeds x 100 steps
+    step $CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 \
+        --policies "baseline,corrected,corrected=$V/paper.yaml,fixed=0.004" --quiet \
+        --json $OUT/report_mujoco.json
     ;;
 esac

@@ -241,8 +241,8 @@ def paired_bootstrap(base_runs, other_runs, resamples: int = BOOTSTRAP_RESAMPLES
 def summarize_setting(name: str, runs, baseline: str = 'baseline', description: str = '',
                       parameters: dict | None = None) -> dict:
     """One setting's summary: per policy, per comparison with the baseline, per run."""
-    runs = sorted(runs, key=lambda r: (r.mode, r.seed))
-    modes = list(dict.fromkeys(r.mode for r in runs))
+    modes = list(dict.fromkeys(r.mode for r in runs))       # in the order given
+    runs = sorted(runs, key=lambda r: (modes.index(r.mode), r.seed))
     by_mode = {m: [r for r in runs if r.mode == m] for m in modes}
     comparisons = []
     if baseline in by_mode:
