@@ -76,7 +76,7 @@ lint: $(STAMP)
 	'$(VPY)' -m flake8 $(LINT_PATHS)
 
 demo: $(STAMP)
-	'$(CLI)' demo --record out/demo/demo.mcap
+	'$(CLI)' demo --setting default,hard --record out/demo/demo.mcap
 
 replay: $(STAMP)
 	'$(CLI)' replay out/demo/demo.mcap --out out/replay

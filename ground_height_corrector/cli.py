@@ -1,7 +1,7 @@
 """Command line: ``ground-height-corrector SUBCOMMAND``.
 
-Subcommands: optimize, analyze, table, demo, replay, validate, calibrate, bench. Each
-checks its arguments like the node checks its inputs.
+Subcommands: optimize, analyze, table, demo, evaluate, replay, validate, calibrate, bench.
+Each checks its arguments like the node checks its inputs.
 """
 
 from __future__ import annotations
@@ -70,9 +70,6 @@ def cmd_optimize(args) -> int:
                 'distribution': config.solver.distribution,
                 'compute_ms': statistics.median(times), 'repeat': len(times),
                 'startup_s': startup_s})
-    if solution.optimum is not None:
-        out.update({'expected_cost': solution.optimum.cost,
-                    'expected_cost_at_mu': solution.optimum.cost_at_mu})
     print(json.dumps(out, allow_nan=False))      # strict JSON, or an error
     return 0
 
@@ -139,6 +136,12 @@ def cmd_replay(args) -> int:
     """Replay a recorded bag through the solver, without DDS."""
     from ground_height_corrector import replay
     return replay.main(args)
+
+
+def cmd_evaluate(args) -> int:
+    """ROS-free closed-loop evaluation of planning policies."""
+    from ground_height_corrector.sim import evaluate
+    return evaluate.main(args)
 
 
 def cmd_validate(args) -> int:
@@ -228,6 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     if add_replay is not None:
         add_replay(rep)
     rep.set_defaults(func=cmd_replay)
+
+    ev = sub.add_parser('evaluate', help='closed-loop evaluation without ROS: policies, '
+                        'paired statistics with 95 % intervals')
+    from ground_height_corrector.sim.evaluate import add_arguments as add_evaluate
+    add_evaluate(ev)
+    ev.set_defaults(func=cmd_evaluate)
 
     val = sub.add_parser('validate', help='compare with a MuJoCo multibody biped (Fig. 9)')
     try:
