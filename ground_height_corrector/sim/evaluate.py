@@ -26,7 +26,8 @@ import time
 
 import numpy as np
 
-from ground_height_corrector.analysis import Progress, parse_floats
+from ground_height_corrector import checks
+from ground_height_corrector.analysis import Progress
 from ground_height_corrector.model.params import ConfigError, from_dict, load_config
 from ground_height_corrector.sim import stats
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
@@ -139,7 +140,7 @@ def parse_seeds(text: str) -> list[int]:
             else:
                 seeds.append(int(item))
         except ValueError:
-            raise ConfigError(f'--seed: cannot read {item!r}') from None
+            raise ConfigError(f'--seed: {item!r} is not an integer') from None
     if not seeds:
         raise ConfigError('--seed: give at least one seed')
     if len(set(seeds)) != len(seeds):
@@ -163,7 +164,7 @@ def settings_from_args(args) -> list[Setting]:
             given[field] = value
     if 'sigma_range' in given:
         try:
-            given['sigma_range'] = parse_floats(given['sigma_range'])
+            given['sigma_range'] = checks.numbers(given['sigma_range'], '--sigma-range')
         except ValueError:
             raise ConfigError('--sigma-range must be lo,hi in m') from None
     if not names:
