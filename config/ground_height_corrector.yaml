@@ -71,3 +71,18 @@ ground_height_corrector:
       warn_rate_limit: 2.0       # [s] same warning at most once per this period
       cache_size: 16             # [-] K curves kept (one per walking/model parameter set)
       warm_up_sigma: 0.01        # [m] σ of the K curve cached at start for `walking` (0: none)
+      touchdown_topic: "touchdown"  # geometry_msgs/PointStamped: measured foothold height, stamp of its estimate
+    sensor_model:
+      # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).
+      mode: "bias_scale"         # "off", "bias_scale" (plan with μ + b, c σ) or "empirical"
+      window: 50                 # [touchdowns] forgetting window W, weight (1 − 1/W)^age
+      min_samples: 20            # [touchdowns] in a frame before its b, c are used
+      touchdown_sigma: 0.001     # [m] σ_t, noise of the measured touchdown height
+      outlier_threshold: 3.0     # [σ] |e − b| / sd where a touchdown counts half (a stone)
+      bias_bound: 0.05           # [m] |b| used is at most this
+      scale_min: 0.25            # [-] c used is at least this
+      scale_max: 4.0             # [-] c used is at most this
+      max_residual: 0.1          # [m] |z_touch − μ| beyond this: rejected as absurd
+      empirical_min_samples: 100 # [touchdowns] in a frame before the empirical p is used
+      pairing_max_age: 10.0      # [s] a touchdown for an estimate received longer ago is late
+      state_file: ""             # JSON file the learned model persists in ("" = none)

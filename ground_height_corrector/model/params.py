@@ -38,6 +38,7 @@ class Spec:
     doc: str = ''
     choices: tuple[str, ...] = ()
     low_open: bool = False   # True: the value must be strictly above `low`
+    runtime: bool = False    # may change while the node runs (see ros/parameters.is_runtime)
 
     def check(self, name: str, value: Any) -> Any:
         """Return ``value`` converted to the spec's type, or raise ConfigError."""
@@ -144,13 +145,43 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'cache_size': Spec(int, 1, 1024, '-', 'K curves kept'),
         'warm_up_sigma': Spec(float, 0.0, 1.0, 'm',
                               'σ whose K curve for the configured walking is cached at start'),
+        'touchdown_topic': Spec(str, doc='touchdown (measured foothold height) input topic'),
+    },
+    # The sensor-error model learned from touchdowns (sensor_model.py). Run-time settable:
+    # what only changes how the stored touchdowns are weighted or used (they are refitted);
+    # read-only: what sizes the history or defines what a stored touchdown means (the state
+    # file's fingerprint), and the file itself.
+    'sensor_model': {
+        'mode': Spec(str, doc='off, bias_scale (plan with μ + b, c σ) or empirical '
+                     '(learned shape too)', choices=('off', 'bias_scale', 'empirical'),
+                     runtime=True),
+        'window': Spec(int, 2, 1000, 'touchdowns', 'forgetting window W (weight 1 − 1/W per '
+                       'touchdown)'),
+        'min_samples': Spec(int, 1, 10000, 'touchdowns', 'touchdowns before b, c are used',
+                            runtime=True),
+        'touchdown_sigma': Spec(float, 1e-5, 0.1, 'm', 'noise of the touchdown height itself'),
+        'outlier_threshold': Spec(float, 1.5, 20.0, 'σ', 'normalised residual where a '
+                                  'touchdown counts half (stone, slip)', runtime=True),
+        'bias_bound': Spec(float, 0.0, 1.0, 'm', 'largest |b| used', runtime=True),
+        'scale_min': Spec(float, 0.0, 1.0, '-', 'smallest c used', low_open=True,
+                          runtime=True),
+        'scale_max': Spec(float, 1.0, 100.0, '-', 'largest c used', runtime=True),
+        'max_residual': Spec(float, 0.0, 10.0, 'm', '|z_touch − μ| beyond this is rejected '
+                             'as absurd', low_open=True),
+        'empirical_min_samples': Spec(int, 1, 100000, 'touchdowns',
+                                      'touchdowns before the empirical p is used',
+                                      runtime=True),
+        'pairing_max_age': Spec(float, 0.01, 3600.0, 's', 'a touchdown for an estimate '
+                                'received longer ago is late', runtime=True),
+        'state_file': Spec(str, doc='JSON file the learned model persists in (empty: none)'),
     },
 }
 
 
 def _frozen(group: str):
     fields = [(name, Any) for name in SCHEMA[group]]
-    return dataclasses.make_dataclass(group.capitalize() + 'Params', fields, frozen=True)
+    title = ''.join(part.capitalize() for part in group.split('_'))
+    return dataclasses.make_dataclass(title + 'Params', fields, frozen=True)
 
 
 RobotParams = _frozen('robot')
@@ -162,11 +193,13 @@ FallParams = _frozen('falls')
 IndicatorParams = _frozen('indicator')
 SolverParams = _frozen('solver')
 NodeParams = _frozen('node')
+SensorModelParams = _frozen('sensor_model')
 
 _GROUP_TYPES = {
     'robot': RobotParams, 'contact': ContactParams, 'stabilizer': StabilizerParams,
     'walking': WalkingParams, 'simulation': SimulationParams, 'falls': FallParams,
     'indicator': IndicatorParams, 'solver': SolverParams, 'node': NodeParams,
+    'sensor_model': SensorModelParams,
 }
 
 
@@ -183,6 +216,7 @@ class Config:
     indicator: Any
     solver: Any
     node: Any
+    sensor_model: Any
 
     @property
     def total_mass(self) -> float:
@@ -315,6 +349,17 @@ def _check_consistency(config: Config) -> None:
     sol = config.solver
     if sol.min_half_width > sol.max_half_width:
         raise ConfigError('solver.min_half_width must not exceed solver.max_half_width')
+    sensor = config.sensor_model
+    history = sensor_history_length(sensor.window)
+    for name in ('min_samples', 'empirical_min_samples'):
+        if getattr(sensor, name) > history:
+            raise ConfigError(f'sensor_model.{name} = {getattr(sensor, name)} exceeds the '
+                              f'{history} touchdowns a window of {sensor.window} keeps')
+
+
+def sensor_history_length(window: int, kept_weight: float = 1e-3) -> int:
+    """Touchdowns a sensor model with window W keeps: forgetting weight (1 − 1/W)^age ≥ 10⁻³."""
+    return int(math.floor(math.log(kept_weight) / math.log(1.0 - 1.0 / window))) + 1
 
 
 def load_config(path: str | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None
