@@ -351,8 +351,9 @@ class SensorModel:
             return (model.fit if model else None), n, 'off'
         if model is None or model.fit is None or n < p.min_samples:
             return (model.fit if model else None), n, 'waiting'
-        if p.mode == 'empirical' and n >= p.empirical_min_samples \
-                and np.ptp(model.fit.residuals, initial=0.0) > 0.0:
+        residuals = model.fit.residuals
+        if p.mode == 'empirical' and n >= p.empirical_min_samples and residuals.size >= 2 \
+                and residuals.max() > residuals.min():
             return model.fit, n, 'empirical'
         return model.fit, n, 'bias_scale'
 
@@ -366,7 +367,7 @@ class SensorModel:
                 min(max(result.scale, p.scale_min), p.scale_max))
 
     def corrected(self, mu: float, sigma: float, frame: str) -> Correction:
-        """What the solver should plan with for an estimate (μ, σ) in ``frame``.
+        """Return what the solver should plan with for an estimate (μ, σ) in ``frame``.
 
         (μ + b, c σ, None, mode) in bias_scale mode; in empirical mode the distribution of
         the errors around μ + b for this σ (samples c σ r_i). (μ, σ, None, 'off'|'waiting')
@@ -385,8 +386,11 @@ class SensorModel:
         return Correction(mu + b, c * sigma, distribution, mode)
 
     def stats(self, frame: str | None = None) -> dict[str, Any]:
-        """Diagnostics: counters over all frames, the model of ``frame`` (default: the last
-        frame a touchdown was accepted in). Undefined uncertainties are None."""
+        """Diagnostics: counters over all frames, and the model of one frame.
+
+        ``frame`` defaults to the last frame a touchdown was accepted in. Undefined
+        uncertainties (no touchdowns yet) are None.
+        """
         frame = self._last_frame if frame is None else str(frame)
         result, n, mode = self._usable(frame)
         b, c = self.bias_scale(frame)
@@ -415,7 +419,7 @@ class SensorModel:
 
     # -- persistence ---------------------------------------------------------------------------
     def state(self) -> dict:
-        """The learned state as a JSON-ready dict (the raw touchdowns; fits are recomputed)."""
+        """Return the learned state as a JSON-ready dict (the raw touchdowns; fits follow)."""
         return {'format': STATE_FORMAT, 'version': STATE_VERSION,
                 'fingerprint': self.fingerprint(),
                 'frames': {frame: [list(s) for s in model.samples]

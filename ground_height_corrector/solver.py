@@ -137,11 +137,11 @@ class Solver:
         return make_distribution(self.config.solver.distribution, sigma,
                                  self.config.solver.n_sigma)
 
-    def half_width(self, sigma: float) -> float:
-        """Return l for σ: the width of p's support, clamped to the configured range."""
+    def half_width(self, sigma: float, distribution=None) -> float:
+        """Return l for σ (or a given p): the width of p's support, clamped to the range."""
         sol = self.config.solver
-        return float(np.clip(self.distribution(sigma).width, sol.min_half_width,
-                             sol.max_half_width))
+        distribution = self.distribution(sigma) if distribution is None else distribution
+        return float(np.clip(distribution.width, sol.min_half_width, sol.max_half_width))
 
     def spacing(self, half_width: float) -> float:
         """Grid spacing giving ``grid_points`` samples on [−l, l]."""
@@ -258,35 +258,41 @@ class Solver:
         return Solution(mu, sigma, mu + offset, offset, source, 0,
                         1e3 * (time.perf_counter() - start))
 
-    def solve(self, mu: float, sigma: float, walking=None, use_cache: bool = True) -> Solution:
-        """Full answer: simulate what the cache lacks, then eq. 5. Worker thread only."""
-        start = time.perf_counter()
-        walking = self.config.walking if walking is None else walking
-        if not (sigma >= self.config.solver.min_sigma):
-            return self._passthrough(mu, sigma, start)
-        half_width = self.half_width(sigma)
-        curve, simulated, source = self.curve(walking, half_width, use_cache)
-        return self._optimise(mu, sigma, curve, simulated, source, start)
+    def solve(self, mu: float, sigma: float, walking=None, use_cache: bool = True,
+              distribution=None) -> Solution:
+        """Full answer: simulate what the cache lacks, then eq. 5. Worker thread only.
 
-    def solve_cached(self, mu: float, sigma: float, walking=None) -> Solution | None:
-        """Answer from a cached curve that covers σ, or None. Never simulates."""
+        ``distribution``: p of the error around μ to use instead of the configured family
+        for σ (a learned sensor model's; σ then only decides a passthrough).
+        """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
-        half_width = self.half_width(sigma)
+        half_width = self.half_width(sigma, distribution)
+        curve, simulated, source = self.curve(walking, half_width, use_cache)
+        return self._optimise(mu, sigma, curve, simulated, source, start, distribution)
+
+    def solve_cached(self, mu: float, sigma: float, walking=None,
+                     distribution=None) -> Solution | None:
+        """Answer from a cached curve that covers p, or None. Never simulates."""
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        half_width = self.half_width(sigma, distribution)
         curve = self._cached_curve(walking_key(walking))
         if curve is None or not curve.covers(half_width, self.spacing(half_width)):
             return None
         with self._lock:
             self.cache_hits += 1
-        return self._optimise(mu, sigma, curve, 0, 'cache', start)
+        return self._optimise(mu, sigma, curve, 0, 'cache', start, distribution)
 
-    def fallback(self, mu: float, sigma: float, walking=None) -> Solution:
+    def fallback(self, mu: float, sigma: float, walking=None, distribution=None) -> Solution:
         """Best answer without simulating: cached curve, else μ + last offset, else μ."""
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
-        cached = self.solve_cached(mu, sigma, walking)
+        cached = self.solve_cached(mu, sigma, walking, distribution)
         if cached is not None:
             return cached
         last = self._last_offset.get(walking_key(walking))
@@ -294,8 +300,9 @@ class Solver:
             return self._passthrough(mu, sigma, start, 'last_offset', last)
         return self._passthrough(mu, sigma, start)
 
-    def _optimise(self, mu, sigma, curve, simulated, source, start) -> Solution:
-        distribution = self.distribution(sigma)
+    def _optimise(self, mu, sigma, curve, simulated, source, start,
+                  distribution=None) -> Solution:
+        distribution = self.distribution(sigma) if distribution is None else distribution
         # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
         # where every run falls, and K is the fall cost further out too.
         clipped = distribution.width > self.config.solver.max_half_width

@@ -107,3 +107,18 @@ def test_warm_up_compiles_everything(solver):
     seconds = solver.warm_up()
     assert seconds > 0.0
     assert solver.solve(0.0, 0.01).z_exp > 0.0
+
+
+def test_a_given_distribution_replaces_the_configured_one(solver):
+    from ground_height_corrector.optimize import Empirical
+    plain = solver.solve(0.1, 0.004, WALK)
+    same = solver.solve(0.1, 0.004, WALK, distribution=solver.distribution(0.004))
+    assert same.z_exp == plain.z_exp and same.source == 'cache'
+    # Nearly all of p's mass 3 mm above μ (K is least at z̃ = 0): plan about 3 mm higher.
+    lifted = Empirical((-0.009, 0.003, 0.015), (1.0, 1e6, 1.0))
+    moved = solver.solve_cached(0.1, 0.004, WALK, distribution=lifted)
+    assert moved.offset == pytest.approx(0.003, abs=5e-4)
+    # Coverage is decided by the given p's width: a wide one is not in the cache.
+    wide = Empirical((-0.03, 0.0, 0.03))
+    assert solver.solve_cached(0.1, 0.004, WALK, distribution=wide) is None
+    assert solver.fallback(0.1, 0.004, WALK, distribution=wide).source == 'last_offset'
