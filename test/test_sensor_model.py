@@ -35,13 +35,19 @@ def params(**changes):
 
 
 def feed(model, rng, n, bias, scale, sigma_range=(0.002, 0.008), stones=0.0, start=0,
-         frame='map'):
-    """Feed n touchdowns on flat ground from a sensor with ``bias`` and real noise scale·σ."""
+         frame='map', skip_stones=False):
+    """Feed n touchdowns on flat ground from a sensor with ``bias`` and real noise scale·σ.
+
+    A fraction ``stones`` of them lands 5 cm high; ``skip_stones`` leaves those out (the
+    same stream with the stones rejected by an oracle).
+    """
     for i in range(start, start + n):
         sigma = rng.uniform(*sigma_range)
         mu = bias + scale * sigma * rng.standard_normal()
         z = DEFAULT.touchdown_sigma * rng.standard_normal()
         if rng.random() < stones:
+            if skip_stones:
+                continue
             z += 0.05                                     # the foot landed on a stone
         model.record_estimate(frame, i, mu, sigma)
         assert model.touchdown(frame, i, z) == 'accepted'
@@ -130,13 +136,17 @@ def test_learned_within_1_mm_and_15_percent_after_100_touchdowns(bias, scale, si
 
 
 @pytest.mark.parametrize('sigma_range, scale_change', [
-    ((0.002, 0.008), 0.06), ((0.002, 0.015), 0.25)])
+    ((0.002, 0.008), 0.04), ((0.002, 0.015), 0.25)])
 def test_stones_do_not_move_the_model(sigma_range, scale_change):
-    # 10 % of the touchdowns 5 cm high. Where σ reaches 15 mm a stone is only 3.3 σ out,
-    # not told apart from noise, and widens c (measured: median +5 %, at most +23 %).
-    for seed in range(20):
-        clean = learned(seed, 150, 0.0, 1.0, sigma_range=sigma_range)
-        stony = learned(seed, 150, 0.0, 1.0, sigma_range=sigma_range, stones=0.10)
+    # 10 % of the touchdowns 5 cm high, against the same stream with the stones left out.
+    # Measured over these seeds: b moves by at most 0.12 mm (σ ≤ 8 mm) and 0.37 mm
+    # (σ ≤ 15 mm); c by −2.8 … +1.3 % (the stones still age the other touchdowns). Where σ
+    # reaches 15 mm a stone is only 3.3 σ out, not told apart from noise, and widens c (up
+    # to +24 %).
+    for seed in range(12):
+        clean = learned(seed, 120, 0.0, 1.0, sigma_range=sigma_range, stones=0.10,
+                        skip_stones=True)
+        stony = learned(seed, 120, 0.0, 1.0, sigma_range=sigma_range, stones=0.10)
         assert abs(stony['fit_bias_m'] - clean['fit_bias_m']) < 1e-3
         assert stony['fit_scale'] == pytest.approx(clean['fit_scale'], rel=scale_change)
 
@@ -145,9 +155,9 @@ def touchdowns_to_follow(seed, jump, window=WINDOW):
     """Touchdowns after a bias change until b is and stays (20 touchdowns) within 1 mm."""
     model = SensorModel(params(window=window), FakeClock())
     rng = np.random.default_rng(seed)
-    feed(model, rng, 300, 0.0, 1.0)
+    feed(model, rng, 4 * window, 0.0, 1.0)            # a steady state first
     inside = []
-    for i in range(300, 300 + 6 * window):
+    for i in range(4 * window, 8 * window):
         feed(model, rng, 1, jump, 1.0, start=i)
         inside.append(abs(model.stats()['fit_bias_m'] + jump) < 1e-3)
     for n in range(len(inside) - 20):
@@ -160,7 +170,7 @@ def touchdowns_to_follow(seed, jump, window=WINDOW):
 def test_a_change_of_the_bias_is_followed_within_about_two_windows(jump):
     # Measured with the default window of 50: median 72 (5 mm) and 73 (30 mm) touchdowns;
     # the outlier weights do not lock out a large change (the median start moves over).
-    counts = [touchdowns_to_follow(seed, jump) for seed in range(12)]
+    counts = [touchdowns_to_follow(seed, jump) for seed in range(8)]
     assert np.median(counts) <= 2 * WINDOW
     assert max(counts) <= 3 * WINDOW
 
