@@ -307,7 +307,7 @@ class SensorModel:
     def _pair(self, frame: str, stamp, z) -> str:
         if not _finite(z):
             return 'non_finite'
-        entry = self._book.get(frame, {}).get(stamp)
+        entry = self._book.get(frame, {}).get(stamp) if isinstance(stamp, int) else None
         if entry is None:
             return 'unpaired'
         if entry.paired:

@@ -279,6 +279,7 @@ def test_every_rejected_touchdown_has_its_reason():
     assert model.touchdown('map', 100, None) == 'non_finite'
     assert model.touchdown('map', 101, 0.05) == 'unpaired'            # no such stamp
     assert model.touchdown('odom', 100, 0.05) == 'unpaired'           # no such frame
+    assert model.touchdown('map', [100], 0.05) == 'unpaired'          # not a stamp
     assert model.touchdown('map', 100, 0.05 + 0.2) == 'absurd'
     assert model.touchdown('map', 100, 0.05) == 'duplicate'           # already used up
     model.record_estimate('map', 200, 0.05, 0.004)
@@ -288,10 +289,10 @@ def test_every_rejected_touchdown_has_its_reason():
     assert model.touchdown('map', 300, 0.051) == 'accepted'
     assert model.touchdown('map', 300, 0.051) == 'duplicate'
     stats = model.stats()
-    assert stats['paired'] == 1 and stats['touchdowns'] == 10
+    assert stats['paired'] == 1 and stats['touchdowns'] == 11
     assert {r: stats[f'rejected.{r}'] for r in REJECT_REASONS} == {
-        'non_finite': 3, 'absurd': 1, 'unpaired': 2, 'duplicate': 2, 'late': 1}
-    assert stats['rejected_total'] == 9
+        'non_finite': 3, 'absurd': 1, 'unpaired': 3, 'duplicate': 2, 'late': 1}
+    assert stats['rejected_total'] == 10
 
 
 def test_unusable_estimates_are_refused_and_the_book_is_bounded():
