@@ -148,3 +148,18 @@ def test_the_risk_objective_is_selectable_and_keeps_the_k_curve():
     np.testing.assert_array_equal(a.curve.k[standing], b.curve.k[standing])   # bit for bit
     assert a.optimum.objective == 'fall_probability'
     assert a.fall_probability < b.fall_probability       # it prices falls, the paper's K less
+
+
+def test_a_given_distribution_replaces_the_configured_one(solver):
+    from ground_height_corrector.optimize import Empirical
+    plain = solver.solve(0.1, 0.004, WALK)
+    same = solver.solve(0.1, 0.004, WALK, distribution=solver.distribution(0.004))
+    assert same.z_exp == plain.z_exp and same.source == 'cache'
+    # Nearly all of p's mass 3 mm above μ (K is least at z̃ = 0): plan about 3 mm higher.
+    lifted = Empirical((-0.009, 0.003, 0.015), (1.0, 1e6, 1.0))
+    moved = solver.solve_cached(0.1, 0.004, WALK, distribution=lifted)
+    assert moved.offset == pytest.approx(0.003, abs=5e-4)
+    # Coverage is decided by the given p's width: a wide one is not in the cache.
+    wide = Empirical((-0.03, 0.0, 0.03))
+    assert solver.solve_cached(0.1, 0.004, WALK, distribution=wide) is None
+    assert solver.fallback(0.1, 0.004, WALK, distribution=wide).source == 'last_offset'
