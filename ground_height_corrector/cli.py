@@ -9,6 +9,7 @@ import statistics
 import sys
 
 from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.optimize import OBJECTIVES
 
 
 def _config(args, **groups):
@@ -33,6 +34,9 @@ def cmd_optimize(args) -> int:
         scale = {'t_sat': 0.5, 'L0_min_drop': 20.0, 'cop_margin_loss': 0.136}.get(
             args.indicator, base.scales[0])
         groups['indicator'] = {'names': [args.indicator], 'weights': [1.0], 'scales': [scale]}
+    for name in ('objective', 'fall_penalty'):
+        if getattr(args, name) is not None:
+            groups.setdefault('indicator', {})[name] = getattr(args, name)
     if args.grid is not None:
         groups['solver'] = {'grid_points': args.grid}
     if args.distribution:
@@ -55,10 +59,11 @@ def cmd_optimize(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    """Run the paper's Sec. IV study: CSV and figures."""
+    """Run the paper's Sec. IV study: CSV and figures (J with the paper's cost)."""
     from ground_height_corrector import analysis
+    from ground_height_corrector.model.indicators import PAPER_COST
     from ground_height_corrector.solver import Solver
-    config = _config(args)
+    config = _config(args, indicator=PAPER_COST)
     step_lengths = analysis.parse_floats(args.step_lengths)
     z_real = analysis.z_grid(args.z_min, args.z_max, args.z_step)
     progress = analysis.Progress(len(step_lengths), 'simulating')
@@ -122,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument('--swing-height', type=float, default=None, help='h [m]')
     opt.add_argument('--double-support-ratio', type=float, default=None)
     opt.add_argument('--indicator', default=None, help='cost indicator K (default: config)')
+    opt.add_argument('--objective', choices=OBJECTIVES, default=None,
+                     help='expected_cost (eq. 5) or fall_probability (default: config)')
+    opt.add_argument('--fall-penalty', type=float, default=None,
+                     help='K of a fall (expected_cost) or weight of P_fall (default: config)')
     opt.add_argument('--distribution', choices=('truncated_gaussian', 'uniform'), default=None)
     opt.add_argument('--grid', type=int, default=None, help='z-tilde points simulated')
     opt.add_argument('--repeat', type=int, default=1,

@@ -51,3 +51,16 @@ def test_analyze_writes_the_csv_and_figures(tmp_path, capsys):
         png = out / f'{name}.png'
         assert png.stat().st_size > 10000, name
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_optimize_objective_and_fall_penalty_options(capsys):
+    base = ['optimize', '--height', '0.0', '--sigma', '0.02', '--step-length', '0.35']
+    assert main(base + ['--objective', 'expected_cost', '--fall-penalty', '1']) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert main(base) == 0
+    shipped = json.loads(capsys.readouterr().out)
+    # The paper's cost barely moves (+0.6 mm at σ = 20 mm); pricing falls plans higher,
+    # with a lower predicted fall probability.
+    assert 0.0 < paper['offset'] < shipped['offset']
+    assert shipped['fall_probability'] < paper['fall_probability'] < shipped[
+        'fall_probability_at_mu'] + 1e-12

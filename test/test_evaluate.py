@@ -103,8 +103,8 @@ def test_policy_sees_the_state_at_the_start_of_each_step_and_every_record(config
     contact = policy.requests[-1].plant.contact_heights()
     assert [c[0] for c in contact] == [24, 25]
     assert contact[1][2] == terrain.heights[26]
-    assert all(r.planned == pytest.approx(q.mu + 0.001) for r, q in zip(plant.records,
-                                                                         policy.requests))
+    for record, request in zip(plant.records, policy.requests):
+        assert record.planned == pytest.approx(request.mu + 0.001)
 
 
 def test_paired_runs_walk_the_same_world_and_workers_change_nothing(config):

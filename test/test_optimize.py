@@ -197,8 +197,10 @@ def test_risk_objective_equals_its_definition():
 
 
 def test_risk_objective_moves_away_from_the_nearer_cliff():
-    """EC cliff nearer than the LC one: the fall-probability optimum plans higher, more so
-    the heavier a fall weighs, and never raises P_fall above trusting μ."""
+    """EC cliff nearer than the LC one: the fall-probability optimum plans higher.
+
+    More so the heavier a fall weighs, and never with a P_fall above trusting μ's.
+    """
     z, k, fell = _cliff_curve()
     dist = TruncatedGaussian(0.015, 3.0)
     offsets = []

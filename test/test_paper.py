@@ -12,12 +12,12 @@ from ground_height_corrector.solver import Solver
 PAPER_INDICATOR = {'objective': 'expected_cost', 'names': ['abs_phi_max'], 'weights': [1.0],
                    'scales': [0.2], 'fall_penalty': 1.0}
 STEP_LENGTHS = (0.25, 0.3, 0.35, 0.4, 0.45)
+Z_REAL = np.round(np.arange(-0.05, 0.0301, 0.0025), 4)
 
 
 def paper_config():
-    """The default robot and Table I, with the paper's indicator."""
+    """Return the default robot and Table I, with the paper's indicator."""
     return load_config().replace(indicator=PAPER_INDICATOR)
-Z_REAL = np.round(np.arange(-0.05, 0.0301, 0.0025), 4)
 
 
 @pytest.fixture(scope='module')
@@ -97,3 +97,12 @@ def test_overestimation_for_max_abs_phi():
         solution = solver.solve(0.10, sigma)
         assert solution.z_exp > 0.10 + 2e-4, sigma      # at least 0.2 mm above μ
         assert solution.optimum.cost < solution.optimum.cost_at_mu
+
+
+def test_analyze_and_the_multibody_comparison_use_the_pinned_paper_cost():
+    from ground_height_corrector.model.indicators import PAPER_COST
+    from ground_height_corrector.validation.compare import cost_indicator
+    assert {k: (list(v) if isinstance(v, tuple) else v) for k, v in PAPER_COST.items()} == (
+        PAPER_INDICATOR)
+    pinned = cost_indicator(load_config())
+    assert (pinned.objective, pinned.fall_penalty) == ('expected_cost', 1.0)

@@ -61,7 +61,9 @@ def cost_indicator(config):
     penalty and the objective are the paper's whatever the shipped default is, so
     the model comparison stays the one the paper's eq. 5 makes.
     """
-    ip = dataclasses.replace(config.indicator, fall_penalty=1.0, objective='expected_cost')
+    paper = ind.PAPER_COST
+    ip = dataclasses.replace(config.indicator, fall_penalty=paper['fall_penalty'],
+                             objective=paper['objective'])
     if list(ip.names) == ['abs_phi_max']:
         return ip
     return dataclasses.replace(ip, names=('abs_phi_max',), weights=(1.0,),
