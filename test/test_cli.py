@@ -100,3 +100,16 @@ def test_the_console_script_prints_no_traceback():
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and result.stdout == ''
     assert result.stderr.strip() == 'ground-height-corrector: error: --height is nan'
+
+
+def test_optimize_objective_and_fall_penalty_options(capsys):
+    base = ['optimize', '--height', '0.0', '--sigma', '0.02', '--step-length', '0.35']
+    assert main(base + ['--objective', 'expected_cost', '--fall-penalty', '1']) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert main(base) == 0
+    shipped = json.loads(capsys.readouterr().out)
+    # The paper's cost barely moves (+0.6 mm at σ = 20 mm); pricing falls plans higher,
+    # with a lower predicted fall probability.
+    assert 0.0 < paper['offset'] < shipped['offset']
+    assert shipped['fall_probability'] < paper['fall_probability'] < shipped[
+        'fall_probability_at_mu'] + 1e-12
