@@ -7,6 +7,12 @@ cached per walking-parameter set: an estimate with unchanged walking parameters
 costs one eq.-5 optimisation. A larger σ than any cached curve covers extends the
 grid outward at the same spacing (only the new points are simulated).
 
+From a robot state (``solve_from_state``) the K curve is simulated for every
+estimate (the state changes every step, so it is never cached); an invalid or
+missing state gets the periodic answer, with the reason counted. Without a state,
+``solve_ensemble`` uses K averaged over start-of-step states the model is in when
+walking with a sensor of that σ, cached per walking-parameter set and σ band.
+
 Threading: ``solve`` simulates on the calling thread plus the lane pool's
 helpers (one batch at a time; a second caller waits for the first), so the node
 calls it from its worker thread only. ``fallback`` and ``solve_cached`` never
@@ -28,8 +34,16 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
+from ground_height_corrector.model import robot_state
+from ground_height_corrector.model import state_aware
+from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import Optimum, make_distribution, optimal_height
+
+# Ensemble K: σ bands of this ratio, states per band, chain length that samples them.
+ENSEMBLE_BAND_RATIO = 1.25
+ENSEMBLE_STATES = 16
+ENSEMBLE_CHAIN_STEPS = 400
 
 WALKING_FIELDS = ('step_length', 'step_duration', 'swing_height', 'double_support_ratio')
 
@@ -75,11 +89,13 @@ class Solution:
     sigma: float
     z_exp: float
     offset: float
-    source: str            # 'simulated', 'extended', 'cache', 'last_offset', 'mu'
+    source: str            # 'simulated', 'extended', 'cache', 'last_offset', 'mu', 'state',
+    #                        'ensemble'
     simulated: int         # z̃ points simulated for this answer
     compute_ms: float      # wall time of this answer (simulation + optimisation)
     curve: KCurve | None = None
     optimum: Optimum | None = None
+    state_rejected: str | None = None   # why a given robot state was not used (validate)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly summary."""
@@ -130,6 +146,11 @@ class Solver:
         self.cache_misses = 0
         self.extensions = 0
         self.half_sole = 0.5 * config.robot.sole_length
+        self.further_steps = state_aware.DEFAULT_FURTHER_STEPS
+        self._predictors: collections.OrderedDict[tuple, state_aware.StatePredictor] = (
+            collections.OrderedDict())
+        self._ensembles: collections.OrderedDict[tuple, KCurve] = collections.OrderedDict()
+        self.state_rejections: collections.Counter = collections.Counter()
 
     # -- sizing -----------------------------------------------------------------------
     def distribution(self, sigma: float):
@@ -303,6 +324,110 @@ class Solver:
         self._last_offset[curve.walking] = optimum.offset
         return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,
                         1e3 * (time.perf_counter() - start), curve, optimum)
+
+    # -- from the robot's state -----------------------------------------------------------
+    def _remember(self, cache: collections.OrderedDict, key, value) -> None:
+        with self._lock:
+            cache[key] = value
+            cache.move_to_end(key)
+            while len(cache) > self.cache_size:
+                cache.popitem(last=False)
+
+    def state_predictor(self, walking=None) -> state_aware.StatePredictor:
+        """Return the (cached) state-aware predictor of a walking-parameter set."""
+        walking = self.config.walking if walking is None else walking
+        key = (walking_key(walking), self.further_steps)
+        with self._lock:
+            predictor = self._predictors.get(key)
+            if predictor is not None:
+                self._predictors.move_to_end(key)
+                return predictor
+        predictor = state_aware.StatePredictor(self.scenario(walking), self.further_steps)
+        self._remember(self._predictors, key, predictor)
+        return predictor
+
+    def validate_state(self, state: RobotState | None, walking=None, now: float | None = None,
+                       max_age: float | None = None) -> str | None:
+        """Why ``state`` cannot be predicted from (``robot_state.validate``), or None."""
+        walking = self.config.walking if walking is None else walking
+        return robot_state.validate(state, walking_key(walking)[1], self.config.falls,
+                                    self.config.solver.max_half_width, now, max_age)
+
+    def solve_from_state(self, mu: float, sigma: float, walking=None,
+                         state: RobotState | None = None, now: float | None = None,
+                         max_age: float | None = None) -> Solution:
+        """Eq. 5 on K simulated from ``state`` (source 'state'). Worker thread only.
+
+        A missing, stale or implausible state gets ``solve``'s periodic answer, with
+        the reason in ``Solution.state_rejected`` and counted in ``state_rejections``.
+        A state with its footholds' plans walks the plan with the next foothold at
+        μ + the periodic answer's offset (z̃ then varies the real ground around it).
+        """
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        reason = self.validate_state(state, walking, now, max_age)
+        if reason is not None:
+            with self._lock:
+                self.state_rejections[reason] += 1
+            return dataclasses.replace(self.solve(mu, sigma, walking), state_rejected=reason)
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        half_width = self.half_width(sigma)
+        z = np.linspace(-half_width, half_width, self.grid_points)
+        next_plan = None
+        if state.stance_plan is not None:
+            # The plan the runs walk: the next foothold where the periodic answer puts it.
+            next_plan = mu + self.solve(mu, sigma, walking).offset
+        self.prepare()
+        predictor = self.state_predictor(walking)
+        numba.set_num_threads(self.num_threads)
+        k, raw = predictor.cost(state, z, n_threads=self.num_threads, next_plan=next_plan)
+        curve = KCurve(walking_key(walking), z, k, raw, predictor.reference)
+        return self._optimise(mu, sigma, curve, z.size, 'state', start)
+
+    def ensemble_band(self, sigma: float) -> tuple[int, float, float]:
+        """(band index, centre σ, upper σ) of the ensemble band holding σ."""
+        unit = self.config.solver.min_half_width
+        band = int(round(math.log(sigma / unit) / math.log(ENSEMBLE_BAND_RATIO)))
+        return (band, unit * ENSEMBLE_BAND_RATIO ** band,
+                unit * ENSEMBLE_BAND_RATIO ** (band + 0.5))
+
+    def ensemble_curve(self, walking, sigma: float) -> tuple[KCurve, int, str]:
+        """K averaged over the states a σ sensor leaves the model in: (curve, simulated, source).
+
+        The states: a chain of start-of-step states of the model walking flat ground,
+        planning with the periodic answer for the band's σ (``sample_start_states``),
+        ``ENSEMBLE_STATES`` of them picked by φ strata; K is their mean.
+        """
+        band, centre, upper = self.ensemble_band(sigma)
+        key = (walking_key(walking), self.further_steps, band)
+        with self._lock:
+            cached = self._ensembles.get(key)
+        if cached is not None:
+            return cached, 0, 'cache'
+        predictor = self.state_predictor(walking)
+        offset = self.solve(0.0, centre, walking).offset
+        chain = state_aware.sample_start_states(predictor, centre, offset, ENSEMBLE_CHAIN_STEPS,
+                                                n_sigma=self.config.solver.n_sigma)
+        states = state_aware.representative_states(chain, ENSEMBLE_STATES)
+        half_width = self.half_width(upper)
+        z = np.linspace(-half_width, half_width, self.grid_points)
+        self.prepare()
+        numba.set_num_threads(self.num_threads)
+        k, raw = predictor.cost_many(states, z, n_threads=self.num_threads)
+        mean_raw = {name: np.mean(v, axis=0) for name, v in raw.items()}
+        curve = KCurve(key[0], z, k.mean(axis=0), mean_raw, predictor.reference)
+        self._remember(self._ensembles, key, curve)
+        return curve, k.size, 'simulated'
+
+    def solve_ensemble(self, mu: float, sigma: float, walking=None) -> Solution:
+        """Eq. 5 on the ensemble K of σ's band (source 'ensemble'). Worker thread only."""
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        curve, simulated, _ = self.ensemble_curve(walking, sigma)
+        return self._optimise(mu, sigma, curve, simulated, 'ensemble', start)
 
     def indicator_label(self) -> str:
         """Human-readable name of the configured K."""

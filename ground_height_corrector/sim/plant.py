@@ -23,6 +23,7 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model.params import ConfigError, GRAVITY
 from ground_height_corrector.model.pattern import Gait, _samples, build_pattern, pattern_table
+from ground_height_corrector.model.robot_state import FEET, RobotState
 from ground_height_corrector.model.scenario import integer_step_dt, periodic_state
 
 
@@ -123,6 +124,26 @@ class WalkingPlant:
         """World x of a foothold [m]."""
         return foothold * self.gait.step_length
 
+    def _anchor_delta(self) -> float:
+        """Δ the next step re-anchors the plan by: real − planned height of the stance foothold."""
+        k = self.step
+        return self.real[k + 1] - self.planned[k + 1]
+
+    def robot_state(self) -> RobotState:
+        """The state the robot reports before the next step: phase 0, re-anchored plan.
+
+        What ``walk`` starts from: z_FoR after the re-anchoring on the stance foot
+        (which then stands at its planned height), and the rear foothold's real height
+        relative to its re-anchored plan, and both footholds' plans in the world frame.
+        Stance foot: foothold k's (even: left).
+        """
+        k = self.step
+        delta = self._anchor_delta()
+        z, zd, ph, phd = (float(v) for v in self.state)
+        rear_plan = float(self.planned[k] + delta)
+        return RobotState(z - delta * np.cos(ph), zd, ph, phd, 0.0, FEET[k % 2], 0.0,
+                          float(self.real[k]) - rear_plan, float(self.real[k + 1]), rear_plan)
+
     def walk(self, planned_next: float) -> StepRecord:
         """Simulate step k with foothold k + 1 planned at ``planned_next`` [m]."""
         k = self.step
@@ -131,7 +152,7 @@ class WalkingPlant:
         if not np.isfinite(planned_next):
             raise ValueError('planned height must be finite')
         # Re-anchor on the stance foot (see the module docstring).
-        delta = self.real[k + 1] - self.planned[k + 1]
+        delta = self._anchor_delta()
         self.planned[k] += delta
         self.planned[k + 1] += delta
         self.state[0] -= delta * np.cos(self.state[2])

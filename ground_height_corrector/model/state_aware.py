@@ -1,0 +1,286 @@
+"""K(z̃) predicted from the robot's current state instead of its periodic gait.
+
+``Scenario`` starts every run in the periodic flat-ground gait two steps before the
+changed ground. ``StatePredictor`` starts where the robot is (a ``RobotState``):
+at ``phase`` into step 0 of a flat pattern (stance foothold 0), the real ground
+under the feet at the state's contact heights, and the next foothold not yet
+touched — foothold 1 before touchdown, foothold 2 in double support — and every
+later one z̃ off their plan, as in the Scenario. It simulates the rest of the
+current step, the touchdown on the changed foothold and ``further_steps`` steps
+after it; the single lane up to the first changed-plate sample (the prefix) runs
+once from the state, then all z̃ lanes run together from the prefix state — the
+structure of ``Scenario.batch``, with the same kernels.
+
+The pattern is flat in the plan frame (all planned heights 0), built once per gait;
+an estimate only indexes it by the phase. Height differences between the planned
+footholds are not modelled, as in the periodic prediction.
+
+Indicators. The accumulators start at those of normal walking (one step of the
+periodic orbit, t_sat reset to 0), so K is never below the cost of walking
+normally — as the Scenario's flat prefix makes it for the periodic curve — and
+does not depend on how much of the step has passed. Indicators with a reference
+use the periodic Scenario's ideal-contact run: the cost of a state already off
+its gait is measured against normal walking, not against its own z̃ = 0 run.
+From the periodic state at phase 0, with ``further_steps`` making the same
+horizon after the change, the K curve is the Scenario's to round-off.
+
+Without a state, ``sample_start_states`` walks this model over flat ground with a
+sensor of a given σ (a Markov chain of start-of-step states, re-anchored on the
+stance foot like the demo's plant), and ``representative_states`` picks a few of
+them for an ensemble-averaged K.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model import indicators as ind
+from ground_height_corrector.model import lanes
+from ground_height_corrector.model.params import GRAVITY
+from ground_height_corrector.model.pattern import _samples, build_pattern, pattern_table
+from ground_height_corrector.model.robot_state import RobotState
+from ground_height_corrector.model.scenario import ground_schedule
+
+DEFAULT_FURTHER_STEPS = 2
+
+
+class StatePredictor:
+    """State-aware runs for the gait of one ``Scenario`` (its dt, parameters, periodic state)."""
+
+    def __init__(self, scenario, further_steps: int = DEFAULT_FURTHER_STEPS):
+        if further_steps < 0:
+            raise ValueError('further_steps must be >= 0')
+        self.config = scenario.config
+        self.gait = scenario.gait
+        self.dt = scenario.dt
+        self.prm = scenario.prm
+        self.samples = scenario.samples_per_step
+        self.further_steps = int(further_steps)
+        self.periodic = scenario.initial_state.copy()
+        self.reference = scenario.reference
+        self.half_sole = float(self.prm[dyn.P_HALF_SOLE])
+        s = self.samples
+        # Changed foothold c = 1 or 2; the run ends further_steps steps after step c.
+        horizon = (2 + self.further_steps) * self.gait.step_duration
+        self.pattern = build_pattern(self.gait, self.config.robot, self.dt, horizon)
+        self.table = self.pattern.table
+        self.plate_index = self.pattern.plate + 1          # into a heights array
+        # Heights per foothold (index j + 1), long enough for the pattern's body height too.
+        self._heights = np.zeros(max(self.pattern.planned.size, self.pattern.plate.max() + 2))
+        self.changed, self.split, self.end = {}, {}, {}
+        for c in (1, 2):
+            _, changed, arm = ground_schedule(self.pattern, self._heights, c)
+            self.changed[c] = changed
+            self.split[c] = self.pattern.switch_sample(c)
+            self.end[c] = (c + self.further_steps) * s
+        self.arm = arm
+        self.touchdown_sample = self.gait.t_ss / self.dt
+        robot = self.config.robot
+        self.masses = np.array([robot.body_mass, robot.foot_mass, robot.foot_mass])
+        # Accumulators of normal walking: one step of the periodic orbit, t_sat from now on.
+        flat = np.zeros((s + 1, 2))
+        orbit = self.periodic.reshape(4, 1).copy()
+        self.normal_acc = dyn.new_accumulators(1)
+        dyn.simulate_lanes_serial(self.table, flat, flat, flat, 0, s, self.dt, self.prm, orbit,
+                                  self.normal_acc, np.zeros(1))
+        self.normal_acc[dyn.A_TSAT] = 0.0
+
+    # -- where a state sits in the pattern ---------------------------------------------
+    def phase_sample(self, phase: float) -> int:
+        """Integrator sample of ``phase`` [s] in step 0 (nearest, within the step)."""
+        return int(min(max(round(phase / self.dt), 0), self.samples - 1))
+
+    def changed_foothold(self, n0: int) -> int:
+        """The next foothold not yet touched from sample n0: 1 before touchdown, else 2."""
+        return 1 if n0 < self.touchdown_sample else 2
+
+    def plans(self, state: RobotState, c: int, next_plan: float | None) -> np.ndarray | None:
+        """Planned heights per foothold (index j + 1) relative to the stance plan, or None (flat).
+
+        The changed foothold and every later one are planned at ``next_plan`` (in the
+        frame of ``state.stance_plan``); the other foot's foothold at ``other_plan``.
+        """
+        if state.stance_plan is None or next_plan is None:
+            return None
+        plans = self._heights.copy()
+        plans[c + 1:] = next_plan - state.stance_plan
+        other = state.other_plan - state.stance_plan
+        plans[0] = other                     # foothold −1: the rear foot's, before swing
+        if c == 2:
+            plans[2] = other                 # foothold 1: just landed on, double support
+        return plans
+
+    def ground(self, state: RobotState, c: int, plans: np.ndarray | None = None) -> np.ndarray:
+        """Per-sample real ground under each foot: plan + the state's contact heights.
+
+        The changed footholds stand at their plan; a lane adds its z̃.
+        """
+        heights = self._heights.copy() if plans is None else plans.copy()
+        heights[0] += state.other_height     # foothold −1: the rear foot's, before swing
+        heights[1] += state.stance_height    # foothold 0: the stance foot's
+        if c == 2:
+            heights[2] += state.other_height  # foothold 1: just landed on, double support
+        return np.ascontiguousarray(heights[self.plate_index])
+
+    def table_for(self, plans: np.ndarray | None, n0: int) -> np.ndarray:
+        """Pattern table of the plan (rows from sample n0 on; the flat one if None)."""
+        if plans is None or not np.any(plans):
+            return self.table
+        table = np.empty_like(self.table)
+        half = np.arange(2 * n0, table.shape[0])
+        bodies, _ = _samples(self.gait, self.dt, half, plans, GRAVITY)
+        table[2 * n0:] = pattern_table(bodies, self.masses, self.config.robot.body_pitch_inertia)
+        return table
+
+    def prefix(self, state: RobotState, next_plan: float | None = None):
+        """Run ``state`` up to the first changed-plate sample.
+
+        Returns (c, start sample of the batch, ground, state (4,), accumulators (N_ACC,),
+        table).
+        """
+        n0 = self.phase_sample(state.phase)
+        c = self.changed_foothold(n0)
+        plans = self.plans(state, c, next_plan)
+        table = self.table_for(plans, n0)
+        ground = self.ground(state, c, plans)
+        vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
+        acc = self.normal_acc.copy()
+        split = max(n0, self.split[c])
+        if split > n0:
+            dyn.simulate_lanes_serial(table, ground, self.changed[c], self.arm, n0, split,
+                                      self.dt, self.prm, vec, acc, np.zeros(1))
+        return c, split, ground, vec[:, 0], acc[:, 0], table
+
+    def arm_from(self, c: int, start: int) -> np.ndarray:
+        """Plate-switch flags for a batch from ``start``.
+
+        A state past the switch onto foothold c has its swing foot over the changed
+        plate already: the toe-stub check (is the foot below it?) runs at the first
+        sample instead of at the switch it did not see.
+        """
+        if start <= self.split[c]:
+            return self.arm
+        arm = self.arm.copy()
+        arm[start, c % 2] = 1.0
+        return arm
+
+    # -- batches ---------------------------------------------------------------------------
+    def batch_many(self, states, offsets: np.ndarray, parallel: bool = True,
+                   n_threads: int | None = None, next_plan: float | None = None
+                   ) -> dict[str, np.ndarray]:
+        """Raw indicators, shape (len(states), len(offsets)), of every state at every z̃.
+
+        All states must reach the batch at the same sample on the same ground (same
+        phase group and contact heights, or phases past the plate switch are not
+        mixed with earlier ones); all their lanes then run as one batch. With
+        ``next_plan`` and states that carry their plan, the runs walk that plan.
+        """
+        offsets = np.ascontiguousarray(offsets, dtype=np.float64)
+        prefixes = [self.prefix(s, next_plan) for s in states]
+        c, split, ground = prefixes[0][:3]
+        table = prefixes[0][5]
+        for other in prefixes[1:]:
+            if other[0] != c or other[1] != split or not np.array_equal(
+                    other[2][split:], ground[split:]) or other[5] is not table:
+                raise ValueError('states of one batch must share the changed foothold, the '
+                                 'batch start and the ground after it')
+        n = offsets.size
+        state = np.repeat(np.stack([p[3] for p in prefixes], axis=1), n, axis=1)
+        acc = np.repeat(np.stack([p[4] for p in prefixes], axis=1), n, axis=1)
+        all_offsets = np.tile(offsets, len(prefixes))
+        args = (table, ground, self.changed[c], self.arm_from(c, split), split, self.end[c],
+                self.dt,
+                self.prm, state, acc, all_offsets)
+        if parallel:
+            lanes.pool().run(args, numba.get_num_threads() if n_threads is None else n_threads)
+        else:
+            dyn.simulate_lanes_serial(*args)
+        raw = ind.raw_indicators(acc)
+        return {name: v.reshape(len(prefixes), n) for name, v in raw.items()}
+
+    def cost_many(self, states, offsets: np.ndarray, indicator=None, parallel: bool = True,
+                  n_threads: int | None = None, next_plan: float | None = None):
+        """(K, raw) of ``batch_many``, K with ``indicator`` (default: the config's)."""
+        raw = self.batch_many(states, offsets, parallel, n_threads, next_plan)
+        indicator = self.config.indicator if indicator is None else indicator
+        flat = {name: v.reshape(-1) for name, v in raw.items()}
+        k = ind.cost(flat, self.reference, indicator, self.half_sole)
+        return k.reshape(len(states), -1), raw
+
+    def cost(self, state: RobotState, offsets: np.ndarray, indicator=None,
+             parallel: bool = True, n_threads: int | None = None,
+             next_plan: float | None = None):
+        """(K(z̃), raw indicators) over ``offsets`` from one state.
+
+        ``next_plan``: the planned height of the next foothold, in the frame of the
+        state's ``stance_plan`` (ignored for a state without its plan: flat plan).
+        """
+        k, raw = self.cost_many([state], offsets, indicator, parallel, n_threads, next_plan)
+        return k[0], {name: v[0] for name, v in raw.items()}
+
+    # -- states of the model itself ----------------------------------------------------------
+    def orbit_state(self, phase: float = 0.0) -> RobotState:
+        """The periodic flat-ground gait's state at ``phase`` (on its plan: heights 0)."""
+        n0 = self.phase_sample(phase)
+        vec = self.periodic.reshape(4, 1).copy()
+        flat = np.zeros((n0 + 1, 2))
+        dyn.simulate_lanes_serial(self.table, flat, flat, flat, 0, n0, self.dt, self.prm, vec,
+                                  dyn.new_accumulators(1), np.zeros(1))
+        return RobotState.from_vector(vec[:, 0], n0 * self.dt)
+
+    def walk_step(self, state: RobotState, z_tilde: float) -> tuple[RobotState, bool]:
+        """Walk one step from a start-of-step state, next foothold z̃ off its plan.
+
+        Returns the next step's start state, re-anchored on the new stance foot (its
+        plan moves by z̃, z_FoR by −z̃ cos φ, the old stance foothold is then −z̃ off its
+        plan), and whether the step fell (then the periodic state, like the plant).
+        """
+        if self.phase_sample(state.phase) != 0:
+            raise ValueError('walk_step starts at the beginning of a step')
+        s = self.samples
+        ground = self.ground(state, 1)
+        vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
+        acc = dyn.new_accumulators(1)
+        dyn.simulate_lanes_serial(self.table, ground, self.changed[1], self.arm, 0, s, self.dt,
+                                  self.prm, vec, acc, np.full(1, float(z_tilde)))
+        if acc[dyn.A_FELL, 0]:
+            return RobotState.from_vector(self.periodic), True
+        z, zd, ph, phd = vec[:, 0]
+        z -= z_tilde * np.cos(ph)
+        return RobotState(float(z), float(zd), float(ph), float(phd), 0.0,
+                          stance_height=0.0, other_height=-float(z_tilde)), False
+
+
+def sample_start_states(predictor: StatePredictor, sigma: float, offset: float = 0.0,
+                        steps: int = 400, burn_in: int = 20, n_sigma: float = 3.0,
+                        seed: int = 0) -> list[RobotState]:
+    """Start-of-step states of the model walking flat ground with a σ sensor.
+
+    Each step the next foothold is planned at μ + ``offset`` with μ = h + e,
+    e ~ N(0, σ²) truncated to ±n_sigma σ, so it meets z̃ = −e − offset. Falls restart
+    from the periodic state (and are kept in the sample: the robot stands there next).
+    """
+    rng = np.random.default_rng(seed)
+    state = RobotState.from_vector(predictor.periodic)
+    out = []
+    for i in range(burn_in + steps):
+        e = rng.standard_normal()
+        while abs(e) > n_sigma:
+            e = rng.standard_normal()
+        state, _fell = predictor.walk_step(state, -sigma * e - offset)
+        if i >= burn_in:
+            out.append(state)
+    return out
+
+
+def representative_states(states: list[RobotState], count: int) -> list[RobotState]:
+    """``count`` states standing for the sample: the median member of equal-size φ strata.
+
+    φ at the start of a step is what the next touchdown's outcome depends on most;
+    stratifying on it keeps the tails (the states that make falls) in a small set.
+    """
+    order = sorted(range(len(states)), key=lambda i: states[i].phi)
+    groups = np.array_split(np.array(order), min(count, len(states)))
+    return [states[int(g[len(g) // 2])] for g in groups if g.size]
