@@ -45,6 +45,10 @@ ENSEMBLE_BAND_RATIO = 1.25
 ENSEMBLE_STATES = 16
 ENSEMBLE_CHAIN_STEPS = 400
 
+# Plan-aware state answer: candidate offsets [m] and error nodes per candidate.
+PLAN_CANDIDATES = (0.0, 0.006, 0.012, 0.018, 0.024, 0.030)
+PLAN_NODES = 8
+
 WALKING_FIELDS = ('step_length', 'step_duration', 'swing_height', 'double_support_ratio')
 
 
@@ -384,6 +388,36 @@ class Solver:
         k, raw = predictor.cost(state, z, n_threads=self.num_threads, next_plan=next_plan)
         curve = KCurve(walking_key(walking), z, k, raw, predictor.reference)
         return self._optimise(mu, sigma, curve, z.size, 'state', start)
+
+    def solve_from_state_plan(self, mu: float, sigma: float, walking=None,
+                              state: RobotState | None = None, candidates=PLAN_CANDIDATES,
+                              nodes: int = PLAN_NODES, now: float | None = None,
+                              max_age: float | None = None) -> Solution:
+        """Best of ``candidates`` offsets [m], each walking its own plan (source 'state_plan').
+
+        For a state that carries its footholds' plans: J(δ) by quadrature over about
+        ``nodes`` error nodes, one batch per candidate (``StatePredictor.expected_costs``).
+        Otherwise, or for an invalid state, ``solve_from_state``.
+        """
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if (state is None or state.stance_plan is None or not (
+                sigma >= self.config.solver.min_sigma)
+                or self.validate_state(state, walking, now, max_age) is not None):
+            return self.solve_from_state(mu, sigma, walking, state, now, max_age)
+        distribution = self.distribution(sigma)
+        e, w = distribution.quadrature(distribution.width / max(2, nodes))
+        predictor = self.state_predictor(walking)
+        self.prepare()
+        numba.set_num_threads(self.num_threads)
+        costs = predictor.expected_costs(state, mu, candidates, e, w,
+                                         n_threads=self.num_threads)
+        best = costs.min()
+        ties = [i for i, c in enumerate(costs) if c <= best + 1e-12 * max(1.0, abs(best))]
+        i = min(ties, key=lambda i: abs(candidates[i]))
+        offset = float(candidates[i])
+        return Solution(mu, sigma, mu + offset, offset, 'state_plan', len(candidates) * e.size,
+                        1e3 * (time.perf_counter() - start))
 
     def ensemble_band(self, sigma: float) -> tuple[int, float, float]:
         """(band index, centre σ, upper σ) of the ensemble band holding σ."""

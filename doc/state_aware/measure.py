@@ -11,6 +11,7 @@ and a 95 % bootstrap interval over seeds. Runs are spread over worker processes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -25,7 +26,7 @@ SETTINGS = {
     'default': dict(sigma_range=(0.002, 0.015), max_step=0.03),
 }
 POLICIES = ('baseline', 'fixed4', 'fixed8', 'fixed13', 'fixed20', 'periodic_shipped',
-            'periodic', 'state', 'ensemble')
+            'periodic', 'state', 'state_flat', 'state_plan', 'ensemble')
 
 _SOLVERS = {}
 
@@ -69,6 +70,11 @@ def run_one(task):
                 z = risky.solve(m, s).z_exp
             elif policy == 'state':
                 z = risky.solve_from_state(m, s, state=plant.robot_state()).z_exp
+            elif policy == 'state_flat':
+                st = dataclasses.replace(plant.robot_state(), stance_plan=None, other_plan=None)
+                z = risky.solve_from_state(m, s, state=st).z_exp
+            elif policy == 'state_plan':
+                z = risky.solve_from_state_plan(m, s, state=plant.robot_state()).z_exp
             elif policy == 'ensemble':
                 z = risky.solve_ensemble(m, s).z_exp
             else:

@@ -93,7 +93,7 @@ class StatePredictor:
         return int(min(max(round(phase / self.dt), 0), self.samples - 1))
 
     def changed_foothold(self, n0: int) -> int:
-        """The next foothold not yet touched from sample n0: 1 before touchdown, else 2."""
+        """Return the next foothold not yet touched from sample n0: 1 before touchdown, else 2."""
         return 1 if n0 < self.touchdown_sample else 2
 
     def plans(self, state: RobotState, c: int, next_plan: float | None) -> np.ndarray | None:
@@ -220,9 +220,27 @@ class StatePredictor:
         k, raw = self.cost_many([state], offsets, indicator, parallel, n_threads, next_plan)
         return k[0], {name: v[0] for name, v in raw.items()}
 
+    def expected_costs(self, state: RobotState, mu: float, candidates, nodes, weights,
+                       indicator=None, parallel: bool = True, n_threads: int | None = None
+                       ) -> np.ndarray:
+        """J(δ) = Σ_q w_q K(e_q − δ) for each candidate offset δ, each walking its own plan.
+
+        The K of one z̃ depends on the plan too (the swing apex is h above the higher
+        planned foothold, the body follows the plan), so with a state that carries
+        its plan each candidate plans the next foothold at μ + δ and its runs meet
+        the real ground at μ + e_q (error nodes e_q, weights w_q, relative to μ).
+        """
+        nodes = np.asarray(nodes, dtype=np.float64)
+        out = np.empty(len(candidates))
+        for i, delta in enumerate(candidates):
+            k, _ = self.cost(state, nodes - delta, indicator, parallel, n_threads,
+                             next_plan=mu + delta)
+            out[i] = float(np.dot(weights, k))
+        return out
+
     # -- states of the model itself ----------------------------------------------------------
     def orbit_state(self, phase: float = 0.0) -> RobotState:
-        """The periodic flat-ground gait's state at ``phase`` (on its plan: heights 0)."""
+        """Return the periodic flat-ground gait's state at ``phase`` (on its plan: heights 0)."""
         n0 = self.phase_sample(phase)
         vec = self.periodic.reshape(4, 1).copy()
         flat = np.zeros((n0 + 1, 2))

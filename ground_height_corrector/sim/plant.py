@@ -130,7 +130,7 @@ class WalkingPlant:
         return self.real[k + 1] - self.planned[k + 1]
 
     def robot_state(self) -> RobotState:
-        """The state the robot reports before the next step: phase 0, re-anchored plan.
+        """Return the state the robot reports before the next step: phase 0, re-anchored plan.
 
         What ``walk`` starts from: z_FoR after the re-anchoring on the stance foot
         (which then stands at its planned height), and the rear foothold's real height

@@ -1,0 +1,223 @@
+"""State-aware prediction: the robot-state contract, K from a state, solver entries."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from ground_height_corrector.model.params import load_config
+from ground_height_corrector.model.robot_state import REASONS, RobotState, validate
+from ground_height_corrector.model.scenario import Scenario
+from ground_height_corrector.model.state_aware import (
+    StatePredictor, representative_states, sample_start_states)
+from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
+from ground_height_corrector.solver import PLAN_CANDIDATES, Solver
+
+pytestmark = pytest.mark.slow
+
+Z = np.round(np.arange(-40, 41, 2) * 1e-3, 6)     # z̃ grid [m], 2 mm apart
+
+
+@pytest.fixture(scope='module')
+def config():
+    return load_config().replace(indicator={'fall_penalty': 1000.0})
+
+
+@pytest.fixture(scope='module')
+def scenario(config):
+    return Scenario(config)
+
+
+@pytest.fixture(scope='module')
+def predictor(scenario):
+    return StatePredictor(scenario)
+
+
+@pytest.fixture(scope='module')
+def periodic_k(predictor):
+    return predictor.cost(predictor.orbit_state(0.0), Z, parallel=False)[0]
+
+
+def test_periodic_state_reproduces_todays_curve(scenario, predictor, config):
+    """From the periodic state at phase 0 the K curve is the Scenario's (the convention check)."""
+    k_today, raw_today = scenario.cost(Z, parallel=False)
+    for further in (2, 3):
+        p = StatePredictor(scenario, further)
+        k, raw = p.cost(p.orbit_state(0.0), Z, parallel=True)
+        np.testing.assert_allclose(k, k_today, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(raw['fell'], raw_today['fell'])
+    # Through the solver: the same optimum as the periodic answer.
+    solver = Solver(config, num_threads=2)
+    state = solver.state_predictor().orbit_state(0.0)
+    for sigma in (0.005, 0.02):
+        periodic = solver.solve(0.1, sigma)
+        from_state = solver.solve_from_state(0.1, sigma, state=state)
+        assert from_state.source == 'state'
+        np.testing.assert_allclose(from_state.curve.k, periodic.curve.k, rtol=0, atol=1e-12)
+        assert from_state.z_exp == pytest.approx(periodic.z_exp, abs=1e-9)
+
+
+@pytest.mark.parametrize('phase', [0.1, 0.3, 0.66, 0.75])
+def test_orbit_states_at_any_phase_predict_the_same(predictor, periodic_k, phase):
+    # On the periodic orbit the phase only moves the start: before the plate switch and in
+    # double support (then the foothold after the next one is the changed one) K is the same.
+    state = predictor.orbit_state(phase)
+    assert state.phase == pytest.approx(phase, abs=predictor.dt)
+    k, _ = predictor.cost(state, Z, parallel=False)
+    np.testing.assert_allclose(k, periodic_k, rtol=0, atol=1e-12)
+
+
+def test_past_the_plate_switch_the_lowered_swing_foot_stubs_earlier(predictor, periodic_k):
+    """After mid-swing the foot descends: a high foothold stubs it from a smaller z̃."""
+    k, raw = predictor.cost(predictor.orbit_state(0.55), Z, parallel=False)
+    ec = Z > 0
+    first_stub_now = Z[ec][np.argmax(raw['fell'][ec] > 0)]
+    first_stub_periodic = Z[ec][np.argmax(periodic_k[ec] >= 1000.0)]
+    assert first_stub_now < first_stub_periodic
+    assert raw['fall_reason'][Z == first_stub_now][0] == 2        # toe stub
+
+
+def test_a_raised_robot_on_raised_ground_is_the_same_robot(predictor, periodic_k):
+    # Vertical shift: z_FoR, both contact heights and the changed ground all +5 mm is the
+    # periodic gait again, so K(z̃ + 5 mm) = K_periodic(z̃) — a flipped sign of z or of the
+    # heights would shift the curve by 10 mm instead.
+    shift = 0.005
+    state = predictor.orbit_state(0.0)
+    raised = dataclasses.replace(state, z=state.z + shift, stance_height=shift,
+                                 other_height=shift)
+    k, _ = predictor.cost(raised, Z + shift, parallel=False)
+    np.testing.assert_allclose(k, periodic_k, rtol=0, atol=1e-12)
+    k_raised_only_z, _ = predictor.cost(dataclasses.replace(state, z=state.z + shift), Z,
+                                        parallel=False)
+    assert not np.allclose(k_raised_only_z, periodic_k)
+
+
+def test_pitched_forward_makes_late_contacts_costlier(predictor, periodic_k):
+    # φ > 0 is forward: a late contact pitches the robot further forward, an early one
+    # tilts it back, so a forward-pitched start raises K on the LC side and lowers it on the
+    # EC side, and a backward-pitched start does the opposite.
+    state = predictor.orbit_state(0.0)
+    lc = (Z < -0.008) & (periodic_k < 1000)
+    ec = (Z > 0.008) & (periodic_k < 1000)
+    forward, _ = predictor.cost(dataclasses.replace(state, phi=state.phi + 0.02), Z,
+                                parallel=False)
+    backward, _ = predictor.cost(dataclasses.replace(state, phi=state.phi - 0.02), Z,
+                                 parallel=False)
+    assert np.all(forward[lc] > periodic_k[lc]) and np.all(backward[lc] < periodic_k[lc])
+    assert np.all(forward[ec] < periodic_k[ec]) and np.all(backward[ec] > periodic_k[ec])
+
+
+def test_a_state_about_to_fall_costs_the_fall_everywhere(predictor):
+    state = dataclasses.replace(predictor.orbit_state(0.0), phi=0.15, phi_rate=1.5)
+    k, raw = predictor.cost(state, Z, parallel=False)
+    assert np.all(raw['fell'] > 0) and np.all(k == 1000.0)
+
+
+def test_a_foothold_planned_low_is_not_a_toe_stub(predictor):
+    # Walking the plan: the swing apex is h above the higher planned foothold, so a
+    # foothold planned 20 mm below the stance foot but really level with it (z̃ = +20 mm)
+    # is passed at the full swing height, while on the flat plan z̃ = +26 mm stubs the toe.
+    state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
+    z = np.array([0.026])
+    _, flat = predictor.cost(state, z, parallel=False)
+    _, low = predictor.cost(state, z, parallel=False, next_plan=-0.02)
+    assert flat['fell'][0] and flat['fall_reason'][0] == 2
+    assert low['fall_reason'][0] != 2
+    # A level plan is the flat plan exactly.
+    k_level, _ = predictor.cost(state, Z, parallel=False, next_plan=0.0)
+    k_flat, _ = predictor.cost(dataclasses.replace(state, stance_plan=None, other_plan=None),
+                               Z, parallel=False)
+    np.testing.assert_array_equal(k_level, k_flat)
+
+
+def test_the_plants_state_predicts_its_next_step(config):
+    # With plant = model, the prediction from ``WalkingPlant.robot_state`` at the realised
+    # z̃ (walking its plan) falls exactly when the plant falls, step by step.
+    base = load_config()
+    rng = np.random.default_rng(3)
+    heights = np.zeros(60)
+    plant = WalkingPlant(Mismatch.parse('none').apply(base), heights)
+    predictor = StatePredictor(Scenario(base), further_steps=0)
+    agree, falls = 0, 0
+    for _ in range(50):
+        planned = float(rng.normal(0.0, 0.02))
+        state = plant.robot_state()
+        _, raw = predictor.cost(state, np.array([-planned]), parallel=False, next_plan=planned)
+        record = plant.walk(planned)
+        falls += record.fell
+        agree += bool(raw['fell'][0]) == record.fell
+    assert falls >= 2 and agree == 50
+
+
+def test_walk_step_keeps_the_periodic_gait_and_restarts_after_a_fall(predictor):
+    state = predictor.orbit_state(0.0)
+    nxt, fell = predictor.walk_step(state, 0.0)
+    assert not fell
+    np.testing.assert_allclose(nxt.vector, state.vector, atol=1e-9)
+    _, fell = predictor.walk_step(state, 0.05)                  # toe stub
+    assert fell
+    chain = sample_start_states(predictor, 0.0, steps=5, burn_in=0)
+    assert all(np.allclose(s.vector, state.vector, atol=1e-9) for s in chain)
+    noisy = sample_start_states(predictor, 0.02, steps=60)
+    picked = representative_states(noisy, 6)
+    phis = [s.phi for s in picked]
+    assert len(picked) == 6 and phis == sorted(phis) and phis[0] < phis[-1]
+
+
+def _limits():
+    return load_config().falls
+
+
+@pytest.mark.parametrize('change, reason', [
+    (dict(phi=math.nan), 'non_finite'),
+    (dict(z_rate=math.inf), 'non_finite'),
+    (dict(stance_plan=0.0), 'plan_incomplete'),
+    (dict(phi=-0.25), 'tilt'),
+    (dict(z=0.6), 'diverged'),
+    (dict(phi_rate=25.0), 'diverged'),
+    (dict(phase=0.8), 'phase_out_of_range'),
+    (dict(phase=-0.01), 'phase_out_of_range'),
+    (dict(other_height=0.2), 'height_out_of_range'),
+    (dict(stance_plan=0.0, other_plan=0.3), 'height_out_of_range'),
+    (dict(stance_foot='middle'), 'stance_foot'),
+    (dict(stamp=9.0), 'stale'),
+    (dict(stamp=11.0), 'future_stamp'),
+])
+def test_validation_reasons(change, reason):
+    good = RobotState(-0.006, 0.0, 0.01, 0.0, 0.1, 'right', 0.0, 0.0, stamp=9.95)
+    assert validate(good, 0.8, _limits(), 0.15, now=10.0, max_age=0.5) is None
+    bad = dataclasses.replace(good, **change)
+    assert validate(bad, 0.8, _limits(), 0.15, now=10.0, max_age=0.5) == reason
+    assert reason in REASONS
+    assert validate(None, 0.8, _limits(), 0.15) == 'missing'
+
+
+def test_invalid_state_gets_the_periodic_answer_counted(config):
+    solver = Solver(config, num_threads=1)
+    periodic = solver.solve(0.05, 0.01)
+    for state, reason in ((None, 'missing'),
+                          (RobotState(0.0, 0.0, 0.3, 0.0, 0.0), 'tilt')):
+        answer = solver.solve_from_state(0.05, 0.01, state=state)
+        assert answer.state_rejected == reason
+        assert answer.z_exp == periodic.z_exp and answer.source == 'cache'
+    assert solver.state_rejections == {'missing': 1, 'tilt': 1}
+    plan = solver.solve_from_state_plan(0.05, 0.01, state=None)
+    assert plan.state_rejected == 'missing' and plan.z_exp == periodic.z_exp
+
+
+def test_state_plan_and_ensemble_answers(config):
+    solver = Solver(config, num_threads=2)
+    state = dataclasses.replace(solver.state_predictor().orbit_state(0.0), stance_plan=0.0,
+                                other_plan=0.0)
+    answer = solver.solve_from_state_plan(0.05, 0.02, state=state)
+    # Planning a foothold higher lifts the swing apex with it (the EC toe-stub cliff
+    # moves along), so on its own plan the model favours a clear overestimate.
+    assert answer.source == 'state_plan' and answer.offset in PLAN_CANDIDATES
+    assert answer.offset > 0.005
+    first = solver.solve_ensemble(0.05, 0.02)
+    again = solver.solve_ensemble(0.07, 0.021)                 # same σ band: cached curve
+    assert first.source == again.source == 'ensemble'
+    assert first.simulated > 0 and again.simulated == 0
+    assert again.curve is first.curve
+    assert math.isfinite(first.z_exp) and abs(first.offset) < 3 * 0.02
