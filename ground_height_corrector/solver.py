@@ -362,10 +362,10 @@ class Solver:
                          max_age: float | None = None) -> Solution:
         """Eq. 5 on K simulated from ``state`` (source 'state'). Worker thread only.
 
+        The runs walk a flat plan (K depends on z̃ alone, as eq. 5 assumes; the
+        state's footholds' plans, if any, are used by ``solve_from_state_plan``).
         A missing, stale or implausible state gets ``solve``'s periodic answer, with
         the reason in ``Solution.state_rejected`` and counted in ``state_rejections``.
-        A state with its footholds' plans walks the plan with the next foothold at
-        μ + the periodic answer's offset (z̃ then varies the real ground around it).
         """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
@@ -378,14 +378,10 @@ class Solver:
             return self._passthrough(mu, sigma, start)
         half_width = self.half_width(sigma)
         z = np.linspace(-half_width, half_width, self.grid_points)
-        next_plan = None
-        if state.stance_plan is not None:
-            # The plan the runs walk: the next foothold where the periodic answer puts it.
-            next_plan = mu + self.solve(mu, sigma, walking).offset
         self.prepare()
         predictor = self.state_predictor(walking)
         numba.set_num_threads(self.num_threads)
-        k, raw = predictor.cost(state, z, n_threads=self.num_threads, next_plan=next_plan)
+        k, raw = predictor.cost(state, z, n_threads=self.num_threads)
         curve = KCurve(walking_key(walking), z, k, raw, predictor.reference)
         return self._optimise(mu, sigma, curve, z.size, 'state', start)
 
