@@ -124,8 +124,8 @@ def report(rows):
         base_f = [by['baseline', s]['falls'] for s in seeds]
         base_p = [by['baseline', s]['mean_phi'] for s in seeds]
         for policy in POLICIES:
-            if (policy, seeds[0]) not in by:
-                continue
+            if any((policy, s) not in by for s in seeds):
+                continue                       # not run (or not finished) for every seed
             f = [by[policy, s]['falls'] for s in seeds]
             p = [by[policy, s]['mean_phi'] for s in seeds]
             df, flo, fhi = bootstrap(base_f, f, rng)
