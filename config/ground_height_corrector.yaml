@@ -87,3 +87,4 @@ ground_height_corrector:
       warn_rate_limit: 2.0       # [s] same warning at most once per this period
       cache_size: 16             # [-] K curves kept (one per walking/model parameter set)
       warm_up_sigma: 0.01        # [m] σ of the K curve cached at start for `walking` (0: none)
+      autostart: true            # configure and activate at start (false: wait for a lifecycle manager)

@@ -25,6 +25,13 @@ the deadline; the late full result is then discarded, its curve stays cached.
 Walking parameters the model cannot walk at all (no flat-ground periodic gait, or
 every simulated run falls) are answered with μ and a warning, not as a fault.
 
+Lifecycle. A managed node (``rclpy.lifecycle``): configure reads and validates the
+parameters, compiles or loads the kernels and caches the warm-up curve (then logs
+``ready``); activate starts answering; deactivate stops answering and keeps the
+caches; cleanup and shutdown release everything, the worker joined. With
+``node.autostart`` (the default) the constructor configures and activates.
+Transition results and the entities cleanup releases: ``ros/lifecycle.py``.
+
 Parts. Input checks: ``ros/inputs.py``; which answer: ``runtime/policy.py``;
 mailbox, deadlines and worker: ``runtime/dispatch.py``; counters and latencies:
 ``runtime/stats.py``; publishing: ``ros/outputs.py``; the status:
@@ -45,7 +52,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import SetParametersResult
@@ -55,6 +62,7 @@ from ground_height_corrector import jit_cache
 from ground_height_corrector.model import params
 from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
+from ground_height_corrector.ros import lifecycle
 from ground_height_corrector.ros import parameters as rosparams
 from ground_height_corrector.ros.events import no_event_handlers
 from ground_height_corrector.ros.outputs import Outputs
@@ -70,7 +78,7 @@ NODE_NAME = params.NODE_NAME
 SHUTDOWN_JOIN_TIMEOUT = 0.5
 
 
-class StartupError(Exception):
+class StartupError(lifecycle.TransitionFailure):
     """The node cannot start (bad parameter file or value); the message says why."""
 
 
@@ -82,7 +90,7 @@ def _qos_in(depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-class GroundHeightCorrector(Node):
+class GroundHeightCorrector(LifecycleNode):
     """Ground-height correction node; see the module docstring for the contract.
 
     The node declares the parameters, creates the ROS entities and hands every
@@ -97,14 +105,19 @@ class GroundHeightCorrector(Node):
         self._deadline_timer = None
         self._jit_failures_start = len(jit_cache.FAILURES)
         self.dispatcher: Dispatcher | None = None
-        self.stats = Stats(inputs.COUNTERS)
+        self.inputs = self.outputs = None
+        self._faults = faults
+        self.stats = Stats(inputs.COUNTERS + lifecycle.COUNTERS)
         # One logger object per warner: rclpy fixes the severity of a call site (here the
         # warner's one log call) per logger object and raises ValueError if it changes.
         name = self.get_logger().name
         self.log = Log(rclpy.logging.get_logger(name).warning,
                        rclpy.logging.get_logger(name).error, self._warn_period, self.stats.add)
+        self.lifecycle = lifecycle.Lifecycle(self, self.get_logger().error)
         try:
-            self._start(faults)
+            self._config = self._declare_parameters()
+            if self._config.node.autostart:
+                self.lifecycle.autostart()
         except BaseException:
             self.close()
             raise
@@ -117,14 +130,63 @@ class GroundHeightCorrector(Node):
     def _warn_period(self) -> float:
         return self._config.node.warn_rate_limit if self._config is not None else 0.0
 
+    # -- lifecycle ------------------------------------------------------------------------
+    def on_configure(self, state):
+        """Read the parameters, warm up the solver, create the entities (see ros/lifecycle)."""
+        return self.lifecycle.run('configure', self._start, undo=self._release)
+
+    def on_activate(self, state):
+        """Start answering estimates: lifecycle publishers enabled."""
+        return self.lifecycle.run('activate', lambda: self._set_active(state, True))
+
+    def on_deactivate(self, state):
+        """Stop answering; waiting estimates get no answer; caches are kept."""
+        return self.lifecycle.run('deactivate', lambda: self._set_active(state, False))
+
+    def on_cleanup(self, state):
+        """Release everything configure created; the worker is joined."""
+        return self.lifecycle.run('cleanup', self._release)
+
+    def on_shutdown(self, state):
+        """Release everything (from any state)."""
+        return self.lifecycle.run('shutdown', self._release)
+
+    def on_error(self, state):
+        """After a failed transition: release everything, back to unconfigured."""
+        return self.lifecycle.run('error processing', self._release)
+
+    def _set_active(self, state, active: bool) -> None:
+        if not active:
+            self.lifecycle.active = False
+        entities = super().on_activate(state) if active else super().on_deactivate(state)
+        if entities != lifecycle.TransitionCallbackReturn.SUCCESS:
+            raise lifecycle.TransitionFailure('a managed entity refused the transition')
+        if active:
+            self.lifecycle.active = True
+        else:
+            self.stats.add('dropped_at_deactivate', self.dispatcher.drop_pending())
+        if not self.lifecycle.autostarting:
+            self.get_logger().info('active: answering estimates' if active else
+                                   'inactive: estimates are not answered, caches kept')
+
+    def _release(self) -> None:
+        self.lifecycle.active = False
+        if not self.close():
+            self.get_logger().warning('solver worker still inside a kernel: it ends with it')
+        self.lifecycle.release_entities()
+        self.dispatcher = self.inputs = self.outputs = None
+        self._deadline_timer = None
+
     # -- start-up -------------------------------------------------------------------------
-    def _start(self, faults: FaultInjection | None) -> None:
-        self._config = self._declare_parameters()
+    def _start(self) -> None:
+        self._config = self._read_parameters()
         node = self._config.node
+        faults = self._faults
         try:
             faults = FaultInjection.from_env() if faults is None else faults
         except params.ConfigError as exc:
             raise StartupError(str(exc)) from None
+        self.lifecycle.mark()
         if faults.active:
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
         try:
@@ -224,15 +286,19 @@ class GroundHeightCorrector(Node):
                                'parameter file')
         if others:
             self.get_logger().warning(f'ignoring parameter override(s) {others}')
-        values = {name: self.get_parameter(name).value
-                  for name, _, _ in rosparams.declarations(defaults)}
-        try:
-            config = params.from_dict(rosparams.nested(values))
-        except params.ConfigError as exc:
-            raise StartupError(f'invalid parameters: {exc}') from None
+        config = self._read_parameters()
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         return config
+
+    def _read_parameters(self) -> params.Config:
+        """Return the current parameter values, validated as a whole (configure reads them)."""
+        values = {f'{group}.{name}': self.get_parameter(f'{group}.{name}').value
+                  for group, specs in params.SCHEMA.items() for name in specs}
+        try:
+            return params.from_dict(rosparams.nested(values))
+        except params.ConfigError as exc:
+            raise StartupError(f'invalid parameters: {exc}') from None
 
     # -- parameters -----------------------------------------------------------------------
     def _validate_parameters(self, parameters) -> SetParametersResult:
@@ -248,7 +314,8 @@ class GroundHeightCorrector(Node):
             return
         self._config = rosparams.validate_update(self._config, updates)
         if any(name.startswith('walking.') for name, _ in updates):
-            self.inputs.walking_received = True
+            if self.inputs is not None:      # None while unconfigured
+                self.inputs.walking_received = True
             self.stats.add('walking_updates')
         text = 'parameters set: ' + ', '.join(f'{name} = {value}' for name, value in updates)
         if self._applying_topic:         # two call sites: rclpy fixes the severity of each
@@ -286,6 +353,9 @@ class GroundHeightCorrector(Node):
 
     # -- callbacks ------------------------------------------------------------------------
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        if not self.lifecycle.active:
+            self.stats.add('inactive_estimates')
+            return
         self._guarded('surface_estimate', self.inputs.estimate, msg, self.dispatcher.clock(),
                       self._config)
 
@@ -322,13 +392,17 @@ class GroundHeightCorrector(Node):
     def diagnostic_values(self) -> dict:
         """Return the key-values of the diagnostics status (also handy for tests)."""
         dispatcher = self.dispatcher
-        return diag.key_values(self.stats, dispatcher.solver if dispatcher else None,
-                               dispatcher, self._config,
-                               len(jit_cache.FAILURES) - self._jit_failures_start)
+        values = diag.key_values(self.stats, dispatcher.solver if dispatcher else None,
+                                 dispatcher, self._config,
+                                 len(jit_cache.FAILURES) - self._jit_failures_start)
+        values['lifecycle_state'] = self._state_machine.current_state[1]
+        return values
 
     def _send_diagnostics(self) -> None:
         level, message = diag.level_since(self.stats.since_report(),
                                           self.dispatcher.worker_alive)
+        if not self.lifecycle.active and level == 'OK':
+            message = diag.INACTIVE_MESSAGE
         self._diagnostics.publish(diag.status_array(
             self.get_clock().now().to_msg(), level, message, self.diagnostic_values(),
             hardware_id=self.get_fully_qualified_name()))

@@ -177,6 +177,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'cache_size': Spec(int, 1, 1024, '-', 'K curves kept'),
         'warm_up_sigma': Spec(float, 0.0, 1.0, 'm',
                               'σ whose K curve for the configured walking is cached at start'),
+        'autostart': Spec(bool, doc='configure and activate at start (false: unconfigured '
+                                    'until a lifecycle manager configures it)'),
     },
 }
 

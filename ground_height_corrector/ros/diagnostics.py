@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ground_height_corrector.ros.inputs import deadline_s
 
 STATUS_NAME = 'ground_height_corrector: solver'
+INACTIVE_MESSAGE = 'inactive: estimates are not answered'
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR}
 
@@ -40,6 +41,8 @@ def key_values(stats, solver, dispatcher, config, jit_failures: int = 0) -> dict
         'superseded': counts['superseded'],
         'late_results': counts['late_results'],
         'stamp_resets': counts['stamp_resets'],
+        'inactive_estimates': counts.get('inactive_estimates', 0),
+        'dropped_at_deactivate': counts.get('dropped_at_deactivate', 0),
         'rejected_total': sum(v for k, v in counts.items() if k.startswith('rejected.')),
     }
     out.update({k: v for k, v in counts.items() if k.startswith('rejected.')})

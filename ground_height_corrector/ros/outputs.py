@@ -2,7 +2,9 @@
 
 ``corrected_surface`` carries the input's header, x/y, orientation and covariance
 with ``position.z`` = z_exp,opt. A further per-estimate output (a second topic)
-gets its publisher here and is sent from :meth:`Outputs.emit`, next to the first.
+gets its publisher here (a lifecycle publisher, ``create_lifecycle_publisher``, so
+that it is silent while the node is inactive) and is sent from :meth:`Outputs.emit`,
+next to the first.
 """
 
 from __future__ import annotations
@@ -39,10 +41,14 @@ class Outputs:
     def __init__(self, node, topic: str, report_error):
         self._node = node
         self._report_error = report_error      # (key, message), rate-limited
-        self.corrected = node.create_publisher(PoseWithCovarianceStamped, topic, output_qos())
+        # Lifecycle publishers: silent while the node is inactive.
+        self.corrected = node.create_lifecycle_publisher(PoseWithCovarianceStamped, topic,
+                                                         output_qos())
 
     def emit(self, request, answer) -> bool:
-        """Publish the answer of ``request``; False if it could not be sent."""
+        """Publish the answer of ``request``; False if it could not be sent (or inactive)."""
+        if not self.corrected.is_activated:
+            return False
         try:
             self.corrected.publish(corrected_surface(request.payload, answer.z_exp))
         except Exception as exc:  # noqa: BLE001 - e.g. the context is shutting down

@@ -41,7 +41,7 @@ class Request:
     walking: object                 # params.WalkingParams current at arrival
     arrival: float                  # clock() at the subscription callback
     deadline: float                 # clock() by which an answer must be out
-    state: str = 'pending'          # 'pending', 'answered', 'fallback', 'superseded'
+    state: str = 'pending'          # 'pending', 'answered', 'fallback', 'superseded', 'dropped'
 
 
 class Dispatcher:
@@ -174,6 +174,22 @@ class Dispatcher:
                 continue
             self.stats.add('deadline_misses')
             self._answer_fallback_locked(request, 'deadline missed')
+
+    def drop_pending(self) -> int:
+        """Give up every estimate still waiting (the node stops answering); return how many.
+
+        A solve in progress runs to its end and its curve is cached, but nothing is
+        published for it; the deadline timer is cancelled.
+        """
+        with self._lock:
+            dropped = 0
+            for request in (self._active, self._queued):
+                if request is not None and request.state == 'pending':
+                    request.state = 'dropped'
+                    dropped += 1
+            self._queued = None
+            self._rearm_locked()
+        return dropped
 
     def _rearm_locked(self) -> None:
         if self._schedule is not None:
