@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 from std_msgs.msg import Float64MultiArray
 
+from support.inprocess import LifecycleClient
 from support.messages import MU, SIGMA
 from support.process import (
     BAD_FILES, CONFIG, EXECUTABLE, FAULTS_ENV, PACKAGE, READY_TIMEOUT, REPO_ROOT, TIMEOUT,
@@ -100,6 +101,23 @@ def test_bad_inputs_do_not_crash_the_process(client):
                        '(covariance[14]) is inf', 'is negative', 'exceeds node.max_variance'):
             node.wait_line(needle, 2.0)
         assert_clean_exit(node)
+
+
+def test_without_autostart_it_answers_only_after_configure_and_activate(client):
+    with running(module_cmd('-p', 'node.autostart:=false'), source_env()) as node:
+        life = LifecycleClient(client.node, discovery=READY_TIMEOUT)
+        assert life.state() == 'unconfigured'
+        assert 'ready' not in node.text and client.estimates.get_subscription_count() == 0
+        assert life.change('configure')
+        assert 'warmed up in' in node.wait_line('ready', READY_TIMEOUT)
+        assert life.state() == 'inactive'
+        with pytest.raises(AssertionError):            # subscribed, but not answering
+            client.roundtrip((1, 0), timeout=1.0, resend=0.3)
+        assert life.change('activate')
+        node.wait_line('active: answering estimates', TIMEOUT)
+        out = check_contract(client, node)
+        assert out.pose.pose.position.z > MU
+        assert_clean_exit(node, signal.SIGINT)
 
 
 # -- start-up errors -----------------------------------------------------------------------

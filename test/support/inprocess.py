@@ -11,6 +11,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -93,7 +95,7 @@ class Probe:
 class Graph:
     """The node under test in its own executor, a probe in another, one Context."""
 
-    def __init__(self, faults=None, overrides=None):
+    def __init__(self, faults=None, overrides=None, wait_matched=True):
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = None
@@ -112,7 +114,8 @@ class Graph:
                 thread = threading.Thread(target=executor.spin, daemon=True)
                 thread.start()
                 self.threads.append(thread)
-            self._wait_matched()
+            if wait_matched:
+                self._wait_matched()
         except BaseException:
             self.close()
             raise
@@ -183,6 +186,38 @@ def call_service(g, srv_type, name, request, timeout=TIMEOUT):
         return future.result()
     finally:
         g.probe.node.destroy_client(client)
+
+
+class LifecycleClient:
+    """The node's lifecycle services (``~/change_state``, ``~/get_state``) from a test node.
+
+    One client per service for the whole test, so that repeated transitions create
+    nothing new on the test side.
+    """
+
+    def __init__(self, node, node_name='/ground_height_corrector', discovery=TIMEOUT):
+        self._node = node
+        self._change = self._node.create_client(ChangeState, f'{node_name}/change_state')
+        self._get = self._node.create_client(GetState, f'{node_name}/get_state')
+        for client in (self._change, self._get):
+            assert client.wait_for_service(timeout_sec=discovery)
+
+    @staticmethod
+    def _result(future, timeout):
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.002)
+        assert future.done(), 'lifecycle service did not answer'
+        return future.result()
+
+    def change(self, transition: str, timeout=60.0) -> bool:
+        """Request a transition by label (``configure``, ``activate``, ...); its success."""
+        request = ChangeState.Request(transition=Transition(label=transition))
+        return self._result(self._change.call_async(request), timeout).success
+
+    def state(self) -> str:
+        """The node's current state label (``unconfigured``, ``inactive``, ...)."""
+        return self._result(self._get.call_async(GetState.Request()), TIMEOUT).current_state.label
 
 
 @contextlib.contextmanager
