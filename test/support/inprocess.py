@@ -216,7 +216,7 @@ class LifecycleClient:
         return self._result(self._change.call_async(request), timeout).success
 
     def state(self) -> str:
-        """The node's current state label (``unconfigured``, ``inactive``, ...)."""
+        """Return the node's current state label (``unconfigured``, ``inactive``, ...)."""
         return self._result(self._get.call_async(GetState.Request()), TIMEOUT).current_state.label
 
 
