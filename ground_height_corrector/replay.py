@@ -36,7 +36,9 @@ from ground_height_corrector.bags.recorder import PARAMETERS_METADATA
 from ground_height_corrector.model import params
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import parameters as rosparams
-from ground_height_corrector.solver import Solver, WALKING_FIELDS, walking_key
+from ground_height_corrector.runtime.log import Log
+from ground_height_corrector.runtime.policy import AnswerPolicy
+from ground_height_corrector.solver import Solver, walking_key
 
 ESTIMATE_TYPE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 WALKING_TYPE = 'std_msgs/msg/Float64MultiArray'
@@ -156,18 +158,17 @@ class NodeReplica:
     """
 
     def __init__(self, config: params.Config, timing: bool = True):
-        from ground_height_corrector.runtime.policy import GAIT_ERRORS
         # Without recorded answers there is no evidence of timing: each solve is taken
         # to finish before the next input arrives.
         self.timing = timing
-        self._gait_errors = GAIT_ERRORS
         self.config = config
         self.solver = Solver(config)
-        self.last_stamp_ns: int | None = None
-        self.backwards_run = 0
-        self.walking_received = False
+        self.policy = AnswerPolicy(self.solver)
         self.counts = collections.Counter()
-        self._falling: dict[tuple, str] = {}
+        # The node's own input checks, counting into ``counts`` (warnings dropped).
+        self.inputs = inputs.Inputs(self, Log(), self._submit, self._set_walking)
+        self._row: Row | None = None          # of the estimate being handled
+        self._recorded: tuple[float, int] | None = None
         self._active: _Request | None = None
         self._queued: _Request | None = None
         self._pending: list[_Request] = []    # answerable, oldest first
@@ -182,26 +183,25 @@ class NodeReplica:
             self._remember(self.solver.solve(0.0, sigma, self.config.walking).curve)
         return time.perf_counter() - start
 
+    def add(self, name: str, n: int = 1) -> None:
+        """Count ``n`` events ``name`` (what the node's stats count, for ``inputs``)."""
+        self.counts[name] += n
+
     # -- inputs ---------------------------------------------------------------------------
     def on_walking(self, msg, log_time: int) -> None:
         """Apply a walking_parameters message like the node (or count why not)."""
         self.advance(log_time)
-        self.counts['walking_messages'] += 1
-        current = {f: getattr(self.config.walking, f) for f in WALKING_FIELDS}
-        parsed = inputs.parse_walking(msg, current)
-        if isinstance(parsed, inputs.Rejection):
-            self.counts[f'rejected.{parsed.reason}'] += 1
-            return
-        changed = [(f'walking.{name}', value) for name, value in parsed.items()
-                   if not value == current[name]]
-        if changed:
-            try:
-                self.config = rosparams.validate_update(self.config, changed)
-            except params.ConfigError:
-                self.counts['rejected.walking_out_of_range'] += 1
-                return
-            self.counts['walking_updates'] += 1
-        self.walking_received = True
+        self.inputs.walking(msg, self.config)
+
+    def _set_walking(self, updates) -> tuple[bool, str]:
+        """Apply walking updates as the node's parameter path does (``Inputs`` calls it)."""
+        try:
+            self.config = rosparams.validate_update(self.config, updates)
+        except params.ConfigError as exc:
+            return False, str(exc)
+        self.counts['walking_updates'] += 1
+        self.inputs.walking_received = True
+        return True, ''
 
     def on_estimate(self, msg, log_time: int, recorded: tuple[float, int] | None
                     ) -> Row | None:
@@ -210,47 +210,35 @@ class NodeReplica:
         ``recorded`` is the node's recorded answer (height, log time) for it, if any.
         """
         self.advance(log_time)
-        self.counts['estimates'] += 1
-        node = self.config.node
-        checked = inputs.check_estimate(
-            msg, max_variance=node.max_variance, unknown_covariance=node.unknown_covariance,
-            last_stamp_ns=self.last_stamp_ns, backwards_before=self.backwards_run,
-            stamp_reset_after=node.stamp_reset_after)
-        if isinstance(checked, inputs.Rejection):
-            if checked.reason == 'stamp_backwards':
-                self.backwards_run += 1
-            self.counts[f'rejected.{checked.reason}'] += 1
-            return None
-        if checked.clock_reset:
-            self.counts['stamp_resets'] += 1
-        self.backwards_run = 0
-        self.last_stamp_ns = checked.stamp_ns
-        if not self.walking_received:
-            self.counts['default_walking'] += 1
+        self._row, self._recorded = None, recorded
+        self.inputs.estimate(msg, log_time, self.config)
+        return self._row
+
+    def _submit(self, msg, mu, sigma, walking, arrival, deadline, passthrough) -> None:
+        """Take an estimate the input checks accepted (the node's ``Dispatcher.submit``)."""
+        recorded = self._recorded
         self._settle_queue()
-        mu = checked.mu
-        row = Row(checked.stamp_ns, msg.header.frame_id, mu, checked.sigma, math.nan,
-                  math.nan, 'superseded', math.nan)
+        row = Row(inputs.stamp_ns(msg.header.stamp), msg.header.frame_id, mu, sigma,
+                  math.nan, math.nan, 'superseded', math.nan)
+        self._row = row
         if recorded is not None:
             row.recorded = recorded[0]
-        request = _Request(row, self.config.walking,
-                           None if recorded is None else recorded[1])
+        request = _Request(row, walking, None if recorded is None else recorded[1])
         self._pending.append(request)
-        if checked.passthrough is not None:
+        if passthrough:
             self._answer(request, mu, 0.0, 'passthrough')
-        elif walking_key(request.walking) in self._falling:
+        elif self.policy.known_falls(request.walking) is not None:
             self._answer(request, mu, 0.0, 'gait_falls')
         else:
             self._settle_active(request)
             self._settle_late(request)
-            cached = self.solver.solve_cached(mu, checked.sigma, request.walking)
+            cached = self.solver.solve_cached(mu, sigma, request.walking)
             if not _reproduces(cached, row.recorded):
                 cached = self._resynchronise(request) or cached
             if cached is not None:
                 self._answer_solution(request, cached)
             else:
                 self._enqueue(request)
-        return row
 
     def _resynchronise(self, request: _Request):
         """Adopt an earlier K curve that explains a recorded answer the cache does not.
@@ -335,7 +323,7 @@ class NodeReplica:
     def _enqueue(self, request: _Request) -> None:
         row = request.row
         fallback = self.solver.fallback(row.mu, row.sigma, request.walking)
-        row.fallback = row.mu if self._all_falls(fallback) else fallback.z_exp
+        row.fallback = row.mu if self.policy.all_falls(fallback) else fallback.z_exp
         if self._queued is not None and self._queued.state == 'pending':
             self._supersede(self._queued)
         self._queued = request
@@ -350,10 +338,7 @@ class NodeReplica:
             return
         self._active = request
         row = request.row
-        try:
-            self.solver.scenario(request.walking)
-        except self._gait_errors as exc:
-            self._falling[walking_key(request.walking)] = f'{type(exc).__name__}: {exc}'
+        if self.policy.gait_falls(request.walking) is not None:
             request.solution = None
             return
         request.solution = self.solver.solve(row.mu, row.sigma, request.walking,
@@ -394,7 +379,7 @@ class NodeReplica:
 
     # -- answers --------------------------------------------------------------------------
     def _answer_solution(self, request: _Request, solution) -> None:
-        if self._all_falls(solution):
+        if self.policy.all_falls(solution):
             self._answer(request, request.row.mu, 0.0, 'all_falls')
         else:
             self._answer(request, solution.z_exp, solution.offset, solution.source)
@@ -414,11 +399,6 @@ class NodeReplica:
     def _supersede(self, request: _Request) -> None:
         request.state = 'superseded'
         self.counts['superseded'] += 1
-
-    def _all_falls(self, solution) -> bool:
-        curve = getattr(solution, 'curve', None)
-        return curve is not None and bool(
-            np.all(curve.k >= self.config.indicator.fall_penalty))
 
 
 @dataclasses.dataclass
