@@ -10,7 +10,7 @@ from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model.params import load_config, uncalibrated
 from ground_height_corrector.model.scenario import Scenario
 
-from helpers import static_table
+from support.model import static_table
 
 GOLDEN = os.path.join(os.path.dirname(__file__), 'data', 'default_k_curve.json')
 
