@@ -88,6 +88,7 @@ ground_height_corrector:
       cache_size: 16             # [-] K curves kept (one per walking/model parameter set)
       warm_up_sigma: 0.01        # [m] σ of the K curve cached at start for `walking` (0: none)
       touchdown_topic: "touchdown"  # geometry_msgs/PointStamped: measured foothold height, stamp of its estimate
+      autostart: true            # configure and activate at start (false: wait for a lifecycle manager)
     sensor_model:
       # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).
       mode: "bias_scale"         # "off", "bias_scale" (plan with μ + b, c σ) or "empirical"

@@ -179,6 +179,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'warm_up_sigma': Spec(float, 0.0, 1.0, 'm',
                               'σ whose K curve for the configured walking is cached at start'),
         'touchdown_topic': Spec(str, doc='touchdown (measured foothold height) input topic'),
+        'autostart': Spec(bool, doc='configure and activate at start (false: unconfigured '
+                                    'until a lifecycle manager configures it)'),
     },
     # The sensor-error model learned from touchdowns (sensor_model.py). Run-time settable:
     # what only changes how the stored touchdowns are weighted or used (they are refitted);
