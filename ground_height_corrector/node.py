@@ -10,8 +10,12 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
   parameters, so the topic and the parameter services share one validation.
 - ``corrected_surface`` (out, PoseWithCovarianceStamped, reliable, keep last 10):
   the estimate with ``position.z`` = z_exp,opt.
+- ``touchdown`` (in, geometry_msgs/PointStamped, same QoS as the inputs):
+  ``point.z`` = measured height of the foothold, header = the header of the
+  estimate it was planned from; teaches the sensor model (``runtime/feedback.py``).
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
   ``node.diagnostics_period``).
+- ``~/reset_sensor_model`` (service, std_srvs/Trigger): forget what was learned.
 
 Threading. The executor only validates, answers from the K-curve cache (one
 convolution + argmin, well under a millisecond) and publishes. A cache miss is
@@ -28,7 +32,7 @@ every simulated run falls) are answered with μ and a warning, not as a fault.
 Parts. Input checks: ``ros/inputs.py``; which answer: ``runtime/policy.py``;
 mailbox, deadlines and worker: ``runtime/dispatch.py``; counters and latencies:
 ``runtime/stats.py``; publishing: ``ros/outputs.py``; the status:
-``ros/diagnostics.py``. The node itself declares the parameters, creates the
+``ros/diagnostics.py``; the learned sensor model: ``runtime/feedback.py``. The node itself declares the parameters, creates the
 entities and hands every callback to one of them.
 """
 
@@ -39,7 +43,7 @@ import sys
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
@@ -50,6 +54,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 from ground_height_corrector import jit_cache
 from ground_height_corrector.model import params
@@ -59,6 +64,7 @@ from ground_height_corrector.ros import parameters as rosparams
 from ground_height_corrector.ros.events import no_event_handlers
 from ground_height_corrector.ros.outputs import Outputs
 from ground_height_corrector.runtime.dispatch import Dispatcher, JOIN_TIMEOUT
+from ground_height_corrector.runtime import feedback as sensor_feedback
 from ground_height_corrector.runtime.faults import FaultInjection
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.stats import Stats
@@ -97,7 +103,8 @@ class GroundHeightCorrector(Node):
         self._deadline_timer = None
         self._jit_failures_start = len(jit_cache.FAILURES)
         self.dispatcher: Dispatcher | None = None
-        self.stats = Stats(inputs.COUNTERS)
+        self.feedback: sensor_feedback.SensorFeedback | None = None
+        self.stats = Stats(inputs.COUNTERS + sensor_feedback.COUNTERS)
         # One logger object per warner: rclpy fixes the severity of a call site (here the
         # warner's one log call) per logger object and raises ValueError if it changes.
         name = self.get_logger().name
@@ -129,7 +136,7 @@ class GroundHeightCorrector(Node):
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
         try:
             self.outputs = Outputs(self, node.output_topic, self.log.error)
-            for topic in (node.surface_topic, node.walking_topic):
+            for topic in (node.surface_topic, node.walking_topic, node.touchdown_topic):
                 self.resolve_topic_name(topic)
         except Exception as exc:  # noqa: BLE001 - NameValidationException or RCLError
             raise StartupError(f'invalid topic name: {str(exc).split(", at ")[0]}') from None
@@ -138,8 +145,10 @@ class GroundHeightCorrector(Node):
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
                                      before_solve=faults if faults.active else None)
+        self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)
+        self.get_logger().info(self.feedback.start())
         self.inputs = inputs.Inputs(self.stats, self.log, self.dispatcher.submit,
-                                    self._set_walking)
+                                    self._set_walking, self.feedback)
         jit_start = self._guard_jit_cache()
         self.dispatcher.start(self._warm_up)
         while not self.dispatcher.wait_ready(0.05):
@@ -182,6 +191,12 @@ class GroundHeightCorrector(Node):
                                  _qos_in(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
+        self.create_subscription(PointStamped, node.touchdown_topic, self._on_touchdown,
+                                 _qos_in(node.input_qos_depth),
+                                 callback_group=MutuallyExclusiveCallbackGroup(),
+                                 event_callbacks=no_event_handlers())
+        self.create_service(Trigger, '~/reset_sensor_model', self._on_reset_sensor_model,
+                            callback_group=MutuallyExclusiveCallbackGroup())
 
     def _guard_jit_cache(self) -> int:
         """Say where numba caches the kernels if not where asked; survive a broken cache.
@@ -250,6 +265,8 @@ class GroundHeightCorrector(Node):
         if any(name.startswith('walking.') for name, _ in updates):
             self.inputs.walking_received = True
             self.stats.add('walking_updates')
+        if any(name.startswith('sensor_model.') for name, _ in updates):
+            self.feedback.configure(self._config.sensor_model)
         text = 'parameters set: ' + ', '.join(f'{name} = {value}' for name, value in updates)
         if self._applying_topic:         # two call sites: rclpy fixes the severity of each
             self.get_logger().debug(text)
@@ -292,6 +309,18 @@ class GroundHeightCorrector(Node):
     def _on_walking(self, msg: Float64MultiArray) -> None:
         self._guarded('walking_parameters', self.inputs.walking, msg, self._config)
 
+    def _on_touchdown(self, msg: PointStamped) -> None:
+        self._guarded('touchdown', self.inputs.touchdown, msg)
+
+    def _on_reset_sensor_model(self, request, response):
+        try:
+            response.message = self.feedback.reset()
+            response.success = True
+        except Exception as exc:  # noqa: BLE001 - answer the caller, keep running
+            self.log.unexpected('reset_sensor_model', exc)
+            response.success, response.message = False, f'{type(exc).__name__}: {exc}'
+        return response
+
     def _on_deadline(self) -> None:
         self._guarded('deadline', self.dispatcher.answer_overdue)
 
@@ -324,7 +353,8 @@ class GroundHeightCorrector(Node):
         dispatcher = self.dispatcher
         return diag.key_values(self.stats, dispatcher.solver if dispatcher else None,
                                dispatcher, self._config,
-                               len(jit_cache.FAILURES) - self._jit_failures_start)
+                               len(jit_cache.FAILURES) - self._jit_failures_start,
+                               self.feedback)
 
     def _send_diagnostics(self) -> None:
         level, message = diag.level_since(self.stats.since_report(),
@@ -335,7 +365,12 @@ class GroundHeightCorrector(Node):
 
     # -- shutdown -------------------------------------------------------------------------
     def close(self, timeout: float = JOIN_TIMEOUT) -> bool:
-        """Stop and join the worker within ``timeout``; True if it ended (``Dispatcher.close``)."""
+        """Stop and join the worker within ``timeout``; True if it ended (``Dispatcher.close``).
+
+        The sensor model's state file is written one last time first.
+        """
+        if self.feedback is not None:
+            self.feedback.close()
         return self.dispatcher is None or self.dispatcher.close(timeout)
 
     def destroy_node(self):

@@ -426,34 +426,8 @@ class SensorModel:
                            for frame, model in self._models.items()}}
 
     def save(self, path: str) -> None:
-        """Write the state atomically: temp file in the same directory, fsync, rename.
-
-        Raises OSError (the previous file is then untouched).
-        """
-        directory = os.path.dirname(os.path.abspath(path))
-        text = json.dumps(self.state(), allow_nan=False)
-        handle, temp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.',
-                                        suffix='.tmp', dir=directory)
-        try:
-            with os.fdopen(handle, 'w', encoding='utf-8') as stream:
-                stream.write(text)
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.replace(temp, path)
-        except BaseException:
-            try:
-                os.unlink(temp)
-            except OSError:
-                pass
-            raise
-        try:                       # make the rename itself durable (not possible everywhere)
-            fd = os.open(directory, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-        except OSError:
-            pass
+        """Write the state atomically (see :func:`write_state`); raises OSError."""
+        write_state(path, self.state())
 
     def load(self, path: str) -> LoadProblem | None:
         """Replace the learned state by the file's; None, or why it starts fresh instead.
@@ -509,6 +483,38 @@ class SensorModel:
                     raise ValueError(f'frame {frame!r}: invalid sample {sample!r}')
             frames[frame] = [(float(e), float(s)) for e, s in samples[-self._history:]]
         return frames
+
+
+def write_state(path: str, state: dict) -> None:
+    """Write a ``SensorModel.state()`` atomically: temp file in the same directory, fsync, rename.
+
+    Safe from any thread (the state is a plain dict). Raises OSError (the previous file
+    is then untouched).
+    """
+    directory = os.path.dirname(os.path.abspath(path))
+    text = json.dumps(state, allow_nan=False)
+    handle, temp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.',
+                                    suffix='.tmp', dir=directory)
+    try:
+        with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temp, path)
+    except BaseException:
+        try:
+            os.unlink(temp)
+        except OSError:
+            pass
+        raise
+    try:                       # make the rename itself durable (not possible everywhere)
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
 
 
 class _Incompatible(Exception):

@@ -17,8 +17,10 @@ from ground_height_corrector.model.params import ConfigError, load_config
 from ground_height_corrector.runtime.dispatch import Dispatcher
 from ground_height_corrector.runtime.faults import FaultInjection, InjectedFault
 from ground_height_corrector.runtime.log import Log
-from ground_height_corrector.runtime.policy import Answer, AnswerPolicy
+from ground_height_corrector.runtime.policy import Answer, AnswerPolicy, risk_of
+from ground_height_corrector.sensor_model import Correction
 from ground_height_corrector.runtime.stats import Stats
+from ground_height_corrector.optimize import Optimum
 from ground_height_corrector.solver import KCurve, Solution, walking_key
 
 CONFIG = load_config()
@@ -56,6 +58,7 @@ class FakeSolver:
         self.release = threading.Semaphore(0)
         self.started = threading.Semaphore(0)
         self.solves = []
+        self.distributions = []
         self.scenarios = []
 
     def _solution(self, mu, sigma, source, k=0.1):
@@ -70,22 +73,24 @@ class FakeSolver:
         if walking_key(walking) in self.falls:
             raise RuntimeError('no periodic gait')
 
-    def solve(self, mu, sigma, walking):
+    def solve(self, mu, sigma, walking, distribution=None):
         self.solves.append(mu)
+        self.distributions.append(distribution)
         self.started.release()
         assert self.release.acquire(timeout=WAIT), 'the test never released the solve'
         self.cached.add(walking_key(walking))
         return self._solution(mu, sigma, 'simulated')
 
-    def solve_cached(self, mu, sigma, walking):
+    def solve_cached(self, mu, sigma, walking, distribution=None):
         if walking_key(walking) in self.cached:
+            self.distributions.append(distribution)
             return self._solution(mu, sigma, 'cache', self.cached_k)
         return None
 
-    def fallback(self, mu, sigma, walking):
+    def fallback(self, mu, sigma, walking, distribution=None):
         if self.fallback_raises:
             raise ValueError('broken fallback')
-        return (self.solve_cached(mu, sigma, walking)
+        return (self.solve_cached(mu, sigma, walking, distribution)
                 or Solution(mu, sigma, mu, 0.0, 'mu', 0, 0.01))
 
 
@@ -224,6 +229,34 @@ def test_an_answer_supersedes_older_estimates_still_waiting(harness):
     h.solver.release.release()                                # the older result comes late
     time.sleep(0.05)
     assert h.emitted == [(0.2, 0.2 + OFFSET, 'cache')] and h.counts()['superseded'] == 1
+
+
+def test_a_correction_is_planned_with_and_the_offset_is_reported_from_the_perceived_mu(
+        harness):
+    """The sensor model's (μ + b, c σ, p) reach the solver; the offset is z_exp − μ."""
+    h = harness(solver=FakeSolver(cached=[WALK]))
+    shape = object()                      # stands for a learned Empirical p
+    arrival = h.clock()
+    h.dispatcher.submit(None, 0.1, 0.01, WALK, arrival, arrival + 0.4,
+                        correction=Correction(0.103, 0.02, shape, 'empirical'))
+    assert h.emitted == [(0.103, 0.103 + OFFSET, 'cache')]
+    assert h.solver.distributions == [shape]
+    z_exp, offset, _ = h.stats.last_answer
+    assert math.isclose(offset, z_exp - 0.1) and math.isclose(offset, 0.003 + OFFSET)
+    # A model still waiting for touchdowns changes nothing.
+    h.dispatcher.submit(None, 0.2, 0.01, WALK, arrival, arrival + 0.4,
+                        correction=Correction(0.2, 0.01, None, 'waiting'))
+    assert h.emitted[-1] == (0.2, 0.2 + OFFSET, 'cache')
+    assert math.isclose(h.stats.last_answer[1], OFFSET)
+
+
+def test_the_answer_carries_its_predicted_risk_or_none():
+    curve_k = curve(0.1)
+    optimum = Optimum(0.1012, 0.0012, 0.4, 0.5, np.zeros(1), np.zeros(1), 0.01, 0.03)
+    solution = Solution(0.1, 0.01, 0.1012, 0.0012, 'cache', 0, 0.3, curve_k, optimum)
+    answer = AnswerPolicy(FakeSolver()).from_solution(0.1, WALK, solution)
+    assert answer.risk == (0.4, 0.5, 0.01, 0.03)
+    assert risk_of(Solution(0.1, 0.01, 0.1, 0.0, 'mu', 0, 0.0)) is None
 
 
 # -- dispatcher: deadlines --------------------------------------------------------------------
@@ -366,5 +399,7 @@ def test_fake_solver_speaks_the_solver_interface():
     for name in ('prepare', 'scenario', 'solve', 'solve_cached', 'fallback'):
         real = list(inspect.signature(getattr(Solver, name)).parameters)
         fake = list(inspect.signature(getattr(FakeSolver, name)).parameters)
-        assert real[:len(fake)] == fake, (name, real, fake)
+        keyword = [p for p in fake if p == 'distribution']     # always passed by name
+        fake = [p for p in fake if p not in keyword]
+        assert real[:len(fake)] == fake and set(keyword) <= set(real), (name, real, fake)
     assert {'cache_size', 'config'} <= set(vars(FakeSolver()))

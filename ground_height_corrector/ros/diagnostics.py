@@ -11,14 +11,25 @@ from typing import Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ground_height_corrector.ros.inputs import deadline_s
+from ground_height_corrector.runtime.feedback import EVENTS as TOUCHDOWN_EVENTS
+from ground_height_corrector.solver import RISK_FIELDS
 
 STATUS_NAME = 'ground_height_corrector: solver'
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR}
 
 
-def key_values(stats, solver, dispatcher, config, jit_failures: int = 0) -> dict:
-    """Collect the key-values of the status from the node's parts (the keys are a contract)."""
+# The last answer's predicted risk: diagnostics key per solver.RISK_FIELDS entry.
+RISK_KEYS = tuple(f'last_{name}' for name in RISK_FIELDS)
+
+
+def key_values(stats, solver, dispatcher, config, jit_failures: int = 0,
+               feedback=None) -> dict:
+    """Collect the key-values of the status from the node's parts (the keys are a contract).
+
+    A value that is not defined (no answer with a K curve yet, no touchdown yet) is None,
+    shown as ``none``.
+    """
     counts = stats.snapshot()
     z_exp, offset, source = stats.last_answer
     walking = config.walking
@@ -69,6 +80,11 @@ def key_values(stats, solver, dispatcher, config, jit_failures: int = 0) -> dict
         'gait_falls': counts['gait_falls'],
         'numba_cache_failures': jit_failures,
     })
+    risk = stats.last_risk
+    out.update(zip(RISK_KEYS, risk if risk is not None else (None,) * len(RISK_KEYS)))
+    if feedback is not None:
+        out.update({key: counts.get(key, 0) for key in TOUCHDOWN_EVENTS})
+        out.update(feedback.values())
     return out
 
 
@@ -83,6 +99,8 @@ def level_since(delta: Mapping[str, int], worker_ok: bool) -> tuple[str, str]:
 
 def fmt(value) -> str:
     """Format a diagnostics value: integers plain, floats with 6 significant digits."""
+    if value is None:
+        return 'none'
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, int):

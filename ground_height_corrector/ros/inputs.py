@@ -108,6 +108,31 @@ def check_estimate(msg, *, max_variance: float, unknown_covariance: str,
     return Estimate(mu, math.sqrt(variance), stamp, None, clock_reset)
 
 
+@dataclasses.dataclass(frozen=True)
+class Touchdown:
+    """A touchdown message that can be paired: the estimate's frame and stamp, measured z."""
+
+    frame: str
+    stamp_ns: int
+    z: float            # may be non-finite: the sensor model counts that as its reason
+
+
+def check_touchdown(msg) -> Touchdown | Rejection:
+    """Check a PointStamped touchdown: ``point.z`` measured, header = its estimate's.
+
+    Only the header is checked here (reasons ``empty_frame_id``, ``invalid_stamp``);
+    the height is judged by the sensor model against its estimate (non-finite,
+    absurd, unpaired, duplicate, late).
+    """
+    frame = msg.header.frame_id
+    if not frame:
+        return Rejection('empty_frame_id', 'touchdown with an empty header.frame_id')
+    if msg.header.stamp.nanosec >= 1_000_000_000:
+        return Rejection('invalid_stamp', f'touchdown header.stamp.nanosec = '
+                         f'{msg.header.stamp.nanosec} is not below 10^9')
+    return Touchdown(frame, stamp_ns(msg.header.stamp), float(msg.point.z))
+
+
 def parse_walking(msg, current: dict) -> dict | Rejection:
     """Read walking parameters from a labelled Float64MultiArray, merged over ``current``.
 
@@ -168,15 +193,18 @@ class Inputs:
     accepted estimate (the dispatcher's ``submit``); ``set_walking(updates)`` applies
     ``[('walking.<name>', value), ...]`` through the parameter validation and returns
     ``(successful, reason)``. ``stats.add`` and the ``log`` warner get what is
-    counted and warned.
+    counted and warned. ``feedback`` (a ``runtime.feedback.SensorFeedback``) records
+    every accepted estimate with a σ, gives the p it is planned with, and pairs the
+    touchdowns.
     """
 
     def __init__(self, stats, log, submit: Callable[..., object],
-                 set_walking: Callable[[list], tuple[bool, str]]):
+                 set_walking: Callable[[list], tuple[bool, str]], feedback=None):
         self.stats = stats
         self.log = log
         self._submit = submit
         self._set_walking = set_walking
+        self.feedback = feedback
         self.last_stamp_ns: int | None = None
         self.backwards_run = 0            # stamp_backwards rejections in a row
         self.walking_received = False     # False: estimates use the configured walking
@@ -219,8 +247,21 @@ class Inputs:
             self.stats.add(f'passthrough.{checked.passthrough}')
             self.log.warn(f'passthrough.{checked.passthrough}',
                           PASSTHROUGH_WARNINGS[checked.passthrough])
+        correction = None
+        if checked.passthrough is None and self.feedback is not None:
+            correction = self.feedback.correct(msg.header.frame_id, checked.stamp_ns,
+                                               checked.mu, checked.sigma)
         self._submit(msg, checked.mu, checked.sigma, walking, arrival,
-                     arrival + deadline_s(config), checked.passthrough is not None)
+                     arrival + deadline_s(config), checked.passthrough is not None,
+                     correction)
+
+    def touchdown(self, msg) -> None:
+        """Check a touchdown and hand it to the sensor model (which counts and warns)."""
+        checked = check_touchdown(msg)
+        if isinstance(checked, Rejection):
+            self.feedback.rejected(checked.reason, checked.message)
+            return
+        self.feedback.touchdown(checked.frame, checked.stamp_ns, checked.z)
 
     def walking(self, msg, config) -> None:
         """Apply a walking_parameters message through the parameter validation."""

@@ -27,7 +27,10 @@ RUNTIME_NODE_PARAMETERS = ('node.deadline_fraction', 'node.max_variance',
 
 def is_runtime(name: str) -> bool:
     """Tell whether the parameter ``name`` may be set while the node runs."""
-    return name.split('.', 1)[0] in RUNTIME_GROUPS or name in RUNTIME_NODE_PARAMETERS
+    group, _, field = name.partition('.')
+    spec = params.SCHEMA.get(group, {}).get(field)
+    return (group in RUNTIME_GROUPS or name in RUNTIME_NODE_PARAMETERS
+            or (spec is not None and spec.runtime))
 
 
 def describe(name: str, spec: params.Spec) -> ParameterDescriptor:

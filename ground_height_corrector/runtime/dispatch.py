@@ -32,7 +32,12 @@ DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer gra
 
 @dataclasses.dataclass(eq=False)
 class Request:
-    """One accepted estimate on its way to an answer."""
+    """One accepted estimate on its way to an answer.
+
+    ``mu``, ``sigma`` and ``distribution`` are what the solver plans with: the perceived
+    (μ, σ), or the sensor model's correction of them (then ``perceived`` is the μ the
+    offset is reported against and a non-finite answer falls back to).
+    """
 
     seq: int
     payload: object                 # what ``emit`` needs to build the output (the message)
@@ -42,6 +47,13 @@ class Request:
     arrival: float                  # clock() at the subscription callback
     deadline: float                 # clock() by which an answer must be out
     state: str = 'pending'          # 'pending', 'answered', 'fallback', 'superseded'
+    distribution: object = None     # a learned p of the error (None: the configured family)
+    perceived: float | None = None  # μ as perceived, if ``mu`` is corrected
+
+    @property
+    def mu_perceived(self) -> float:
+        """μ as perceived (the height a passthrough or a non-finite answer publishes)."""
+        return self.mu if self.perceived is None else self.perceived
 
 
 class Dispatcher:
@@ -129,10 +141,12 @@ class Dispatcher:
 
     # -- the executor's side --------------------------------------------------------------
     def submit(self, payload, mu: float, sigma: float, walking, arrival: float,
-               deadline: float, passthrough: bool = False) -> Request:
+               deadline: float, passthrough: bool = False, correction=None) -> Request:
         """Answer an accepted estimate now, or queue it for the worker; return its request.
 
         ``passthrough``: answer μ unchanged (the input check found no usable σ).
+        ``correction``: the sensor model's p for it (``sensor_model.Correction``: μ, σ,
+        distribution, mode), planned with instead of (μ, σ) while its mode is in use.
         """
         with self._lock:
             # A starved executor may run this before the deadline timer: an estimate whose
@@ -143,8 +157,13 @@ class Dispatcher:
             if passthrough:
                 self._answer_locked(request, self.policy.passthrough(mu))
                 return request
+            if correction is not None and correction.mode in ('bias_scale', 'empirical'):
+                request.perceived = mu
+                request.mu, request.sigma = correction.mu, correction.sigma
+                request.distribution = correction.distribution
         try:
-            answer = self.policy.immediate(mu, sigma, walking)
+            answer = self.policy.immediate(request.mu, request.sigma, walking,
+                                           request.distribution)
         except Exception as exc:  # noqa: BLE001 - let the worker (and its fault path) answer
             self.log.unexpected('cached answer', exc)
             answer = None
@@ -187,7 +206,9 @@ class Dispatcher:
         if answer.fallback is not None:
             self.stats.add('fallbacks')
             self.stats.add(f'fallback.{answer.fallback}')
-        answer, problem = self.policy.guard(request.mu, answer)
+        if request.perceived is not None:       # the offset the planner sees: from μ
+            answer = dataclasses.replace(answer, offset=answer.z_exp - request.perceived)
+        answer, problem = self.policy.guard(request.mu_perceived, answer)
         if problem is not None:
             self.stats.add('non_finite_results')
             self.log.error('non_finite_result', problem)
@@ -199,13 +220,14 @@ class Dispatcher:
                 self.stats.add('superseded')
         if self._emit(request, answer):
             self.stats.answered(answer.z_exp, answer.offset, answer.source, answer.compute_ms,
-                                1e3 * (self.clock() - request.arrival))
+                                1e3 * (self.clock() - request.arrival), answer.risk)
         if answer.warning is not None:
             self.log.warn(*answer.warning)
 
     def _answer_fallback_locked(self, request: Request, why: str) -> None:
         try:
-            answer = self.policy.fallback(request.mu, request.sigma, request.walking, why)
+            answer = self.policy.fallback(request.mu, request.sigma, request.walking, why,
+                                          request.distribution)
         except Exception as exc:  # noqa: BLE001 - the last resort is μ itself
             self.log.unexpected('fallback', exc)
             answer = self.policy.last_resort(request.mu, request.sigma, why)
@@ -253,7 +275,8 @@ class Dispatcher:
         if self.policy.gait_falls(request.walking) is not None:
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
-        return self.solver.solve(request.mu, request.sigma, request.walking)
+        return self.solver.solve(request.mu, request.sigma, request.walking,
+                                 distribution=request.distribution)
 
     def _deliver(self, request: Request, solution: Solution) -> None:
         if solution.simulated:

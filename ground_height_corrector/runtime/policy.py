@@ -18,7 +18,7 @@ import threading
 import numpy as np
 
 from ground_height_corrector.model.params import WALKING_FIELDS
-from ground_height_corrector.solver import walking_key
+from ground_height_corrector.solver import RISK_FIELDS, walking_key
 
 # What building a Scenario (the pattern and the flat-ground periodic gait) raises when the
 # model cannot walk the walking parameters at all; see AnswerPolicy.gait_falls.
@@ -31,7 +31,9 @@ class Answer:
 
     ``source`` is the ``answers.<source>`` key of the diagnostics; ``fallback`` the
     ``fallback.<source>`` key if this is a fallback; ``gait_falls`` marks μ answered
-    because the model falls; ``warning`` is (key, message) of a rate-limited warning.
+    because the model falls; ``warning`` is (key, message) of a rate-limited warning;
+    ``risk`` the model's prediction for it (``solver.RISK_FIELDS`` in that order), None
+    when no K curve gave the height.
     """
 
     z_exp: float
@@ -41,6 +43,13 @@ class Answer:
     fallback: str | None = None
     gait_falls: bool = False
     warning: tuple[str, str] | None = None
+    risk: tuple[float, float, float, float] | None = None
+
+
+def risk_of(solution) -> tuple[float, float, float, float] | None:
+    """The solution's predicted risk (RISK_FIELDS), None if it had no K curve."""
+    risk = tuple(float(getattr(solution, name)) for name in RISK_FIELDS)
+    return risk if all(math.isfinite(v) for v in risk) else None
 
 
 def walking_text(walking) -> str:
@@ -108,12 +117,12 @@ class AnswerPolicy:
             'gait_falls', f'the model falls on flat ground with the walking parameters '
             f'({walking_text(walking)}): {reason}; publishing μ unchanged'))
 
-    def immediate(self, mu: float, sigma: float, walking) -> Answer | None:
+    def immediate(self, mu: float, sigma: float, walking, distribution=None) -> Answer | None:
         """Return the answer that needs no simulation, or None: the worker must solve."""
         falls = self.known_falls(walking)
         if falls is not None:
             return self.falls_answer(mu, walking, falls, 0.0)
-        cached = self.solver.solve_cached(mu, sigma, walking)
+        cached = self.solver.solve_cached(mu, sigma, walking, distribution=distribution)
         return None if cached is None else self.from_solution(mu, walking, cached)
 
     def from_solution(self, mu: float, walking, solution) -> Answer:
@@ -126,15 +135,18 @@ class AnswerPolicy:
                 'all_falls', 'every simulated run falls with the walking parameters '
                 f'({walking_text(walking)}; K is the fall penalty on the whole grid): '
                 'publishing μ unchanged'))
-        return Answer(solution.z_exp, solution.offset, solution.source, solution.compute_ms)
+        return Answer(solution.z_exp, solution.offset, solution.source, solution.compute_ms,
+                      risk=risk_of(solution))
 
-    def fallback(self, mu: float, sigma: float, walking, why: str) -> Answer:
+    def fallback(self, mu: float, sigma: float, walking, why: str,
+                 distribution=None) -> Answer:
         """Return the best answer without simulating (at a deadline or after a fault)."""
-        solution = self.solver.fallback(mu, sigma, walking)
+        solution = self.solver.fallback(mu, sigma, walking, distribution=distribution)
         if self.all_falls(solution):
             return self.last_resort(mu, sigma, why, solution.compute_ms)
-        return self._fallback(solution.z_exp, solution.offset, solution.source,
-                              solution.compute_ms, mu, sigma, why)
+        return dataclasses.replace(
+            self._fallback(solution.z_exp, solution.offset, solution.source,
+                           solution.compute_ms, mu, sigma, why), risk=risk_of(solution))
 
     def last_resort(self, mu: float, sigma: float, why: str,
                     compute_ms: float | None = None) -> Answer:

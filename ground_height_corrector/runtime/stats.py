@@ -78,6 +78,7 @@ class Stats:
         self._lock = threading.Lock()
         self.simulation_total_ms = 0.0
         self.last_answer = (math.nan, math.nan, 'none')     # z_exp, offset, source
+        self.last_risk = None         # the last answer's predicted risk (RISK_FIELDS) or None
         self.last_fault = ''
         self._reported = self.counters.snapshot()
 
@@ -105,14 +106,15 @@ class Stats:
             self.simulation_total_ms += compute_ms
 
     def answered(self, z_exp: float, offset: float, source: str, compute_ms: float | None,
-                 latency_ms: float) -> None:
-        """Record one answer that went out."""
+                 latency_ms: float, risk: tuple | None = None) -> None:
+        """Record one answer that went out (``risk``: its predicted risk, or None)."""
         self.counters.add('published')
         self.counters.add(f'answers.{source}')
         if compute_ms is not None:
             self.solve_ms.add(compute_ms)
         self.latency_ms.add(latency_ms)
         self.last_answer = (float(z_exp), float(offset), source)
+        self.last_risk = risk
 
     def fault(self, text: str) -> None:
         """Record a fault of the worker (the text is the last fault reported)."""

@@ -4,6 +4,9 @@ Three nodes in one process and one multi-threaded executor, talking only over
 topics. The same terrain and sensor noise are walked twice: ``baseline`` plans
 every foothold at the perceived μ, ``corrected`` at the corrector's z_exp,opt.
 The robot (plant) differs from the corrector's internal model by ``--mismatch``.
+In the corrected run the robot reports every touchdown (``touchdown`` topic), so the
+corrector learns the sensor's real error as it walks (``--no-feedback``: it does not);
+the sensor model is reset before each corrected run, so that runs stay independent.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ def add_arguments(parser) -> None:
                         help='record every topic of the demo into this bag (rosbag2 MCAP '
                              'layout); replay it with ground-height-corrector replay')
     parser.add_argument('--no-plot', action='store_true')
+    parser.add_argument('--no-feedback', action='store_true',
+                        help='the robot reports no touchdowns: the corrector plans with the '
+                             'claimed (μ, σ)')
 
 
 @dataclasses.dataclass
@@ -44,6 +50,7 @@ class RunSummary:
     heights: dict           # foothold -> planned height
     retries: int
     seconds: float
+    learned: dict | None = None     # the corrector's sensor model after the run
 
     @property
     def abs_phi(self) -> np.ndarray:
@@ -69,6 +76,7 @@ def recorded_topics(config):
         RecordedTopic(node.walking_topic, Float64MultiArray),
         RecordedTopic(node.output_topic, PoseWithCovarianceStamped),
         RecordedTopic('footstep_request', PointStamped),
+        RecordedTopic(node.touchdown_topic, PointStamped),
         RecordedTopic('/diagnostics', DiagnosticArray),
     )
 
@@ -100,6 +108,8 @@ class DemoGraph:
                                                parameter_overrides=overrides)
         self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
         self.executor.add_node(self.corrector)
+        self._control = rclpy.create_node('demo_control', context=self.context)
+        self.executor.add_node(self._control)
         self.recorder = None
         if getattr(args, 'record', None):
             from ground_height_corrector.bags.recorder import (
@@ -121,13 +131,38 @@ class DemoGraph:
         except ExternalShutdownException:
             pass
 
-    def walk(self, mode, plant, mu, sigma, steps, seed, progress, timeout):
-        """Walk ``steps`` footsteps in ``mode``; returns a RunSummary."""
+    def reset_sensor_model(self, timeout=5.0):
+        """Call the corrector's ~/reset_sensor_model service (a fresh model per run)."""
+        from std_srvs.srv import Trigger
+        client = self._control.create_client(
+            Trigger, self.corrector.get_fully_qualified_name() + '/reset_sensor_model')
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise RuntimeError('the corrector offers no reset_sensor_model service')
+            future = client.call_async(Trigger.Request())
+            end = time.monotonic() + timeout
+            while not future.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not (future.done() and future.result().success):
+                raise RuntimeError('reset_sensor_model did not succeed')
+        finally:
+            self._control.destroy_client(client)
+
+    def walk(self, mode, plant, mu, sigma, steps, seed, progress, timeout, feedback=False):
+        """Walk ``steps`` footsteps in ``mode``; returns a RunSummary.
+
+        ``feedback``: the robot reports its touchdowns (noise drawn from the seed), after
+        a reset of the corrector's sensor model.
+        """
         from ground_height_corrector.sim.nodes import TerrainPerceptionSim, WalkingRobotSim
+        if feedback:
+            self.reset_sensor_model()
         perception = TerrainPerceptionSim(mu, sigma, plant.gait.step_length,
                                           context=self.context)
         robot = WalkingRobotSim(plant, steps, mode, context=self.context,
-                                on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'))
+                                on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'),
+                                touchdown_rng=np.random.default_rng([seed, 2]) if feedback
+                                else None)
         start = time.perf_counter()
         self.executor.add_node(perception)
         self.executor.add_node(robot)
@@ -140,8 +175,12 @@ class DemoGraph:
             time.sleep(0.2)                 # let callbacks already dispatched finish
             robot.destroy_node()
             perception.destroy_node()
+        learned = None
+        if feedback:
+            time.sleep(0.1)                 # the last touchdown reaches the corrector
+            learned = self.corrector.feedback.values()
         return RunSummary(mode, seed, plant.records, dict(robot.heights), robot.retries,
-                          time.perf_counter() - start)
+                          time.perf_counter() - start, learned)
 
     def close(self):
         """Stop the executor, finish the recording, stop the corrector and the context.
@@ -154,13 +193,14 @@ class DemoGraph:
         if self.recorder is not None:
             counts = self.recorder.close()
             self.recorder.destroy_node()
+        self._control.destroy_node()
         self.corrector.destroy_node()
         rclpy.shutdown(context=self.context)
         self._spinner.join(timeout=2.0)
         return counts
 
 
-def run_pair(graph, setting, plant_cfg, seed, steps, progress):
+def run_pair(graph, setting, plant_cfg, seed, steps, progress, feedback=True):
     """Baseline and corrected walks of one seed; returns (summaries, mu, sigma, terrain)."""
     terrain, mu, sigma = seed_world(setting, seed, steps)
     summaries = []
@@ -168,8 +208,22 @@ def run_pair(graph, setting, plant_cfg, seed, steps, progress):
         plant = make_plant(setting.plant, plant_cfg, terrain.heights)
         summaries.append(graph.walk(mode, plant, mu, sigma, steps, seed, progress,
                                     timeout=60.0 + (2.0 if setting.plant == 'mujoco' else 0.5)
-                                    * steps))
+                                    * steps, feedback=feedback and mode == 'corrected'))
     return summaries, mu, sigma, terrain
+
+
+def learned_line(run) -> str:
+    """What the corrector's sensor model learned in a run (b, c with their sd)."""
+    v = run.learned
+
+    def number(key, scale, digits):
+        value = v[key]
+        return 'none' if value is None else f'{scale * value:+.{digits}f}'
+    return (f'seed {run.seed} {run.mode}: sensor model {v["sensor_model_in_use"]}, '
+            f'{v["sensor_model_samples"]} touchdowns, b = {number("sensor_model_bias_m", 1e3, 2)}'
+            f' ± {number("sensor_model_bias_sd_m", 1e3, 2).lstrip("+")} mm, c = '
+            f'{number("sensor_model_scale", 1, 3).lstrip("+")} ± '
+            f'{number("sensor_model_scale_sd", 1, 3).lstrip("+")}')
 
 
 def _overrides(config):
@@ -241,7 +295,8 @@ def main(args) -> int:
     seeds = parse_seeds(args.seed)
     settings = settings_from_args(args)
     print(f'ground_height_corrector demo: {len(settings)} setting(s) × {len(seeds)} seed(s) × '
-          f'{args.steps} footsteps, baseline (plan at μ) vs corrected (plan at z_exp,opt), '
+          f'{args.steps} footsteps, baseline (plan at μ) vs corrected (plan at z_exp,opt'
+          f'{"" if args.no_feedback else " with touchdown feedback"}), '
           f's = {config.walking.step_length} m; ROS discovery: '
           f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}', flush=True)
@@ -253,19 +308,22 @@ def main(args) -> int:
     try:
         for setting in settings:
             plant_cfg = plant_config(setting, config)
-            rows, results = [], []
+            rows, results, pairs = [], [], []
             for seed in seeds:
                 pair, mu, _, terrain = run_pair(graph, setting, plant_cfg, seed, args.steps,
-                                                progress)
+                                                progress, feedback=not args.no_feedback)
                 for run in pair:
                     results.append(run.result(setting.name, mu))
                     rows.append({**stats.run_summary(results[-1]), 'retries': run.retries})
+                pairs.append(pair)
                 if first is None:
                     first = (pair, mu, terrain, seed, setting)
             summary = stats.summarize_setting(setting.name, results, 'baseline',
                                               setting.describe(), setting.parameters())
             summaries.append(summary)
             print(format_table(rows))
+            for run in (r for pair_runs in pairs for r in pair_runs if r.learned):
+                print(learned_line(run))
             print(stats.format_setting(summary), flush=True)
     finally:
         recorded = graph.close()     # also on Ctrl-C: the bag is finished and readable

@@ -87,6 +87,7 @@ PRESETS = {
     'bias+5': Setting('bias+5', bias=0.005),
     'bias-5': Setting('bias-5', bias=-0.005),
     'noise2': Setting('noise2', noise_scale=2.0),
+    'noise0.5': Setting('noise0.5', noise_scale=0.5),
     'mismatch': Setting('mismatch', mismatch='mass=1.25,stiffness=0.6'),
     'mujoco': Setting('mujoco', plant='mujoco'),
 }
@@ -235,7 +236,7 @@ def run_job(job: RunJob) -> stats.RunResult:
     config = from_dict(job.config)
     terrain, mu, sigma = seed_world(job.setting, job.seed, job.steps)
     plant = make_plant(job.setting.plant, plant_config(job.setting, config), terrain.heights)
-    policy = job.policy.build(config, num_threads=job.solver_threads)
+    policy = job.policy.build(config, num_threads=job.solver_threads, seed=job.seed)
     predicted = walk(plant, policy, mu, sigma, job.steps, config.walking)
     return stats.RunResult.from_records(job.setting.name, job.policy.label, job.seed,
                                         plant.records, mu, predicted,
@@ -318,7 +319,8 @@ def add_arguments(parser) -> None:
     """Options of ``ground-height-corrector evaluate``."""
     add_setting_arguments(parser, default_seeds='2000:2030')
     parser.add_argument('--policies', default='baseline,corrected,fixed',
-                        help='comma separated: baseline, corrected, fixed, fixed=M [m], '
+                        help='comma separated: baseline, corrected, corrected_feedback (with '
+                             'the sensor model learned from touchdowns), fixed, fixed=M [m], '
                              'corrected=FILE (a corrector whose params file FILE is merged '
                              'over the configuration; label corrected:<stem>)')
     parser.add_argument('--fixed-offset', type=float, default=0.008,

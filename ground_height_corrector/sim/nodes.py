@@ -6,6 +6,7 @@ They talk to each other and to the corrector only over topics:
     terrain_perception_sim --surface_estimate--> ground_height_corrector (and the robot, baseline)
     ground_height_corrector --corrected_surface--> walking_robot_sim (corrected run)
     walking_robot_sim --walking_parameters--> ground_height_corrector
+    walking_robot_sim --touchdown (PointStamped, z = measured foothold height)--> corrector
 """
 
 from __future__ import annotations
@@ -14,18 +15,19 @@ import math
 import threading
 import time
 
+import numpy as np
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ground_height_corrector.ros.events import no_event_handlers
+from ground_height_corrector.sim.policies import FRAME, TOUCHDOWN_NOISE
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=10)
 BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                          history=HistoryPolicy.KEEP_LAST, depth=10)
-FRAME = 'map'
 FOOT_Y = 0.1      # [m] lateral offset of each foot's lane (planar model, for the message only)
 
 
@@ -78,10 +80,14 @@ class WalkingRobotSim(Node):
     """The plant: requests the next foothold, plans it at the height it receives, walks.
 
     ``mode`` 'baseline' plans with the perceived μ (``surface_estimate``),
-    'corrected' with the corrector's ``corrected_surface``.
+    'corrected' with the corrector's ``corrected_surface``. With ``touchdown_rng``
+    (a numpy Generator) every step that did not fall ends with a ``touchdown``: the
+    plant's real height of the foothold + N(0, ``TOUCHDOWN_NOISE``), with the header
+    (frame, stamp) of the estimate it was planned from.
     """
 
-    def __init__(self, plant, steps, mode, on_step=None, retry_after=1.0, **kwargs):
+    def __init__(self, plant, steps, mode, on_step=None, retry_after=1.0,
+                 touchdown_rng: np.random.Generator | None = None, **kwargs):
         super().__init__('walking_robot_sim', **kwargs)
         if mode not in ('baseline', 'corrected'):
             raise ValueError(mode)
@@ -97,6 +103,9 @@ class WalkingRobotSim(Node):
         self._request_pub = self.create_publisher(PointStamped, 'footstep_request', RELIABLE)
         self._walking_pub = self.create_publisher(Float64MultiArray, 'walking_parameters',
                                                   RELIABLE)
+        self._touchdown_rng = touchdown_rng
+        self._touchdown_pub = self.create_publisher(PointStamped, 'touchdown', RELIABLE)
+        self.touchdowns = 0
         topic = 'surface_estimate' if mode == 'baseline' else 'corrected_surface'
         # No QoS event handlers: they stall a multi-threaded executor (ros/events.py).
         self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE,
@@ -146,9 +155,20 @@ class WalkingRobotSim(Node):
                 z = 0.0
             self.heights[foothold] = z
             record = self.plant.walk(z)
+            if self._touchdown_rng is not None and not record.fell:
+                self._touchdown(msg.header, record)
             if self.on_step is not None:
                 self.on_step(record)
             if self.plant.step >= self.steps:
                 self.done.set()
                 return
             self._request()
+
+    def _touchdown(self, header, record) -> None:
+        touchdown = PointStamped()
+        touchdown.header = header
+        touchdown.point.x = self.plant.foothold_x(record.foothold)
+        touchdown.point.z = float(record.real
+                                  + TOUCHDOWN_NOISE * self._touchdown_rng.standard_normal())
+        self._touchdown_pub.publish(touchdown)
+        self.touchdowns += 1

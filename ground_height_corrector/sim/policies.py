@@ -7,9 +7,11 @@ footholds it stands on). It answers the height to plan with. After the step it
 is shown the plant's ``StepRecord`` (``observe``), so that a policy that learns
 from touchdowns (the real height of the foothold, the residual to μ) can.
 
-Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant) and
-``corrected`` (the Solver's z_exp,opt for a corrector configuration). A
-``PolicySpec`` describes one picklably, so evaluation workers build their own.
+Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant),
+``corrected`` (the Solver's z_exp,opt for a corrector configuration) and
+``corrected_feedback`` (the same, planned with the p of a ``SensorModel`` fed from
+every touchdown, as the node does). A ``PolicySpec`` describes one picklably, so
+evaluation workers build their own.
 """
 
 from __future__ import annotations
@@ -124,7 +126,43 @@ class Corrected(Policy):
         return math.nan if self.last is None else self.last.fall_probability
 
 
-KINDS = ('baseline', 'corrected', 'fixed')
+TOUCHDOWN_NOISE = 0.001     # [m] sd of the measured touchdown height (the demo robot's too)
+FRAME = 'map'
+
+
+class CorrectedFeedback(Corrected):
+    """The corrector with touchdown feedback: plans with the learned sensor model's p.
+
+    Every estimate is recorded (keyed by its foothold, the stamp of the node's contract);
+    after each step that did not fall the real foothold height + N(0, ``TOUCHDOWN_NOISE``)
+    is the touchdown (a fallen robot reports none).
+    """
+
+    name = 'corrected_feedback'
+
+    def __init__(self, solver, model, rng: np.random.Generator):
+        super().__init__(solver)
+        self.model = model
+        self.rng = rng
+
+    def plan(self, request):
+        """z_exp,opt for the model's (μ + b, c σ [, learned shape])."""
+        if not request.sigma > 0.0:
+            return super().plan(request)
+        self.model.record_estimate(FRAME, request.foothold, request.mu, request.sigma)
+        p = self.model.corrected(request.mu, request.sigma, FRAME)
+        self.last = self.solver.solve(p.mu, p.sigma, request.walking,
+                                      distribution=p.distribution)
+        return self.last.z_exp
+
+    def observe(self, record):
+        """Pair the touchdown on the foothold just walked with its estimate."""
+        if not record.fell:
+            self.model.touchdown(FRAME, record.foothold,
+                                 record.real + TOUCHDOWN_NOISE * self.rng.standard_normal())
+
+
+KINDS = ('baseline', 'corrected', 'corrected_feedback', 'fixed')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,14 +180,23 @@ class PolicySpec:
         groups = {group: dict(values) for group, values in self.overrides}
         return config.replace(**groups) if groups else config
 
-    def build(self, config, num_threads: int | None = None) -> Policy:
-        """Make the policy (a fresh Solver for ``corrected``: runs stay independent)."""
+    def build(self, config, num_threads: int | None = None, seed: int = 0) -> Policy:
+        """Make the policy (a fresh Solver and model per run: runs stay independent).
+
+        ``seed`` draws the touchdown noise of ``corrected_feedback``.
+        """
         if self.kind == 'baseline':
             return Baseline()
         if self.kind == 'fixed':
             return FixedOffset(self.offset)
         from ground_height_corrector.solver import Solver
-        return Corrected(Solver(self.corrector_config(config), num_threads=num_threads))
+        corrector = self.corrector_config(config)
+        solver = Solver(corrector, num_threads=num_threads)
+        if self.kind == 'corrected':
+            return Corrected(solver)
+        from ground_height_corrector.sensor_model import SensorModel
+        return CorrectedFeedback(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
+                                 np.random.default_rng([seed, 2]))
 
 
 def _frozen_groups(groups: dict) -> tuple:
@@ -190,6 +237,11 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
                 raise ConfigError(f'--policies: fixed offset {offset} must be within ±0.1 m')
             specs.append(PolicySpec('fixed', 'fixed' if not sep else f'fixed{offset * 1e3:+g}mm',
                                     offset))
+        elif kind == 'corrected_feedback':
+            if sep:
+                raise ConfigError('--policies: corrected_feedback takes no value (its '
+                                  'sensor_model.* come from --config)')
+            specs.append(PolicySpec('corrected_feedback', 'corrected_feedback'))
         elif not sep:
             specs.append(PolicySpec('corrected', 'corrected'))
         else:
