@@ -10,7 +10,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -55,6 +55,7 @@ class Probe:
         self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
                                                     'surface_estimate', 10)
         self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
+        self.touchdowns = self.node.create_publisher(PointStamped, 'touchdown', 10)
         self.outputs = []          # (receive time, msg)
         self.statuses = []
         self.output_sub = self.node.create_subscription(
@@ -122,6 +123,7 @@ class Graph:
         while time.monotonic() < end:
             if (self.probe.estimates.get_subscription_count() >= 1
                     and self.probe.walking.get_subscription_count() >= 1
+                    and self.probe.touchdowns.get_subscription_count() >= 1
                     and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
                 return
             time.sleep(0.02)

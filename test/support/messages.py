@@ -8,7 +8,7 @@ correction can be traced back to the one estimate it answers.
 import math
 import random
 
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 MU, SIGMA = 0.10, 0.01
@@ -29,6 +29,16 @@ def estimate(mu=MU, variance=SIGMA ** 2, *, stamp=(1, 0), frame='odom', x=1.25, 
         covariance = [0.001 * (i + 1) for i in range(36)]
         covariance[14] = variance
     msg.pose.covariance = [float(v) for v in covariance]
+    return msg
+
+
+def touchdown(z, *, stamp=(1, 0), frame='odom', x=1.25):
+    """Build a touchdown: measured height ``z`` of the foothold planned from estimate ``stamp``."""
+    msg = PointStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+    msg.point.x = x
+    msg.point.z = z
     return msg
 
 
