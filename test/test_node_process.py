@@ -186,3 +186,64 @@ def test_installed_executable_like_ros2_run(colcon_install, client, monkeypatch)
         node.wait_line('ready', READY_TIMEOUT)
         check_contract(client, node)
         assert_clean_exit(node, signal.SIGTERM)
+
+
+# -- the learned sensor model survives a restart ---------------------------------------------
+def _latest(client, predicate, timeout=TIMEOUT):
+    """Values of the newest status that satisfies ``predicate(values)``."""
+    def find():
+        for status in reversed(client.statuses):
+            values = {kv.key: kv.value for kv in status.values}
+            if predicate(values):
+                return values
+    return client.wait_for(find, timeout)
+
+
+def _stop_for_state(node):
+    # What matters here is the state written at the SIGINT; the shutdown time has its
+    # own tests (a loaded machine can take longer here than their limit).
+    code, _ = node.stop(signal.SIGINT, limit=20.0)
+    assert code == 0 and 'Traceback' not in node.text, node.text
+
+
+def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tmp_path):
+    import numpy as np
+    from support.messages import touchdown
+    state = tmp_path / 'sensor_model.json'
+    args = ('-p', f'sensor_model.state_file:={state}', '-p', 'sensor_model.min_samples:=5',
+            '-p', 'node.diagnostics_period:=0.1')
+    n = 12
+    noise = 0.5 * SIGMA * np.random.default_rng(3).standard_normal(n)
+    with running(module_cmd(*args), source_env()) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        client.wait_matched()
+        client.wait_for(lambda: client.touchdowns.get_subscription_count() >= 1)
+        client.send_walking()
+        for i in range(n):
+            client.roundtrip((10 + i, 0))
+        # Best effort may drop a touchdown: repeat them all until every one was paired
+        # (a repeat of a paired one is counted as a duplicate and changes nothing).
+        for _ in range(10):
+            for i in range(n):
+                client.touchdowns.publish(touchdown(MU + 0.004 + noise[i], stamp=(10 + i, 0),
+                                                    frame='map'))
+            try:
+                learned = _latest(client, lambda v: v.get('touchdowns_paired') == str(n), 1.0)
+                break
+            except AssertionError:
+                continue
+        assert learned['sensor_model_in_use'] == 'bias_scale'
+        assert abs(float(learned['sensor_model_bias_m']) - 0.004) < 0.003
+        _stop_for_state(node)
+    assert state.exists()
+    with running(module_cmd(*args), source_env()) as node:
+        ready = node.wait_line('ready', READY_TIMEOUT)
+        assert 'resumed from' in node.text, node.text
+        client.statuses.clear()
+        resumed = _latest(client, lambda v: 'sensor_model_samples' in v)
+        for key in ('sensor_model_samples', 'sensor_model_bias_m', 'sensor_model_scale',
+                    'sensor_model_bias_sd_m', 'sensor_model_scale_sd', 'sensor_model_in_use',
+                    'sensor_model_frame'):
+            assert resumed[key] == learned[key], (key, resumed[key], learned[key], ready)
+        assert resumed['touchdowns'] == '0'          # the counters are this process's own
+        _stop_for_state(node)
