@@ -32,7 +32,8 @@ every simulated run falls) are answered with μ and a warning, not as a fault.
 Parts. Input checks: ``ros/inputs.py``; which answer: ``runtime/policy.py``;
 mailbox, deadlines and worker: ``runtime/dispatch.py``; counters and latencies:
 ``runtime/stats.py``; publishing: ``ros/outputs.py``; the status:
-``ros/diagnostics.py``; the learned sensor model: ``runtime/feedback.py``. The node itself declares the parameters, creates the
+``ros/diagnostics.py``; the learned sensor model: ``runtime/feedback.py``.
+The node itself declares the parameters, creates the
 entities and hands every callback to one of them.
 """
 

@@ -1,19 +1,22 @@
-"""Hostile input, property-based: every field of both input messages, against one node.
+"""Hostile input, property-based: every field of the three input messages, against one node.
 
 Hypothesis draws short sequences of surface estimates (PoseWithCovarianceStamped:
 stamp, frame id, position, orientation, all 36 covariance entries) and walking
 parameters (Float64MultiArray: dims with labels, sizes and strides, data_offset,
 data) with NaN, ±inf, huge, negative and subnormal values, empty, very long and
-unicode frame ids, random or going-back stamps, wrong sizes and labels. They go
+unicode frame ids, random or going-back stamps, wrong sizes and labels; and
+touchdowns (PointStamped) for the last estimate or for nothing, with NaN/inf,
+absurd or plausible heights, repeated (duplicates) and in bursts. They go
 over DDS to one shared in-process node (the harness of ``support.inprocess``),
 one message at a time. Invariants after every message:
 
 - the outcome is the one an independent reading of the input contract predicts
-  (``expected_estimate`` / ``expected_walking``): the ``rejected.<reason>`` or
-  ``passthrough.<reason>`` counter of that reason goes up by one and no other;
-  an accepted estimate is answered once;
+  (``expected_estimate`` / ``expected_walking`` / ``expected_touchdown``): the
+  ``rejected.<reason>`` or ``passthrough.<reason>`` counter of that reason goes up
+  by one and no other; an accepted estimate is answered once;
 - nothing non-finite is ever published, and a correction stays within the
-  support of the distribution (|z − μ| ≤ n σ);
+  support of the distribution the sensor model gives (|z − (μ + b)| ≤ n c σ; b = 0,
+  c = 1 until it has learned), and the model's b, c and their sd stay finite;
 - every estimate is accounted for (answered, superseded or rejected), the sum of
   the ``rejected.*`` counters is ``rejected_total``, no callback error, no
   non-finite result, the worker alive; at the end the node still answers a
@@ -29,7 +32,7 @@ import os
 import random
 import time
 
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from hypothesis import HealthCheck, given, note, seed, settings, strategies as st
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -38,6 +41,8 @@ from ground_height_corrector.model import params
 from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import parameters as rosparams
+from ground_height_corrector import sensor_model
+from ground_height_corrector.runtime import feedback
 from support.figures import FIGURES, register_figures
 from support.inprocess import graph
 from support.messages import MU, assert_finite, estimate, walking
@@ -255,6 +260,46 @@ REASON_KEYS = ([f'rejected.{r}' for r in inputs.REJECT_REASONS + inputs.WALKING_
 ESTIMATE_REJECTS = [f'rejected.{r}' for r in inputs.REJECT_REASONS]
 
 
+# Touchdowns: the residual to the estimate's μ (plausible, absurd, or hostile).
+PAIRING_MAX_AGE = _CONFIG.sensor_model.pairing_max_age
+residual = st.one_of(st.floats(-0.03, 0.03), st.floats(-0.03, 0.03), st.floats(-1.0, 1.0),
+                     hostile_float)
+
+
+@st.composite
+def touchdowns(draw):
+    """(kind, message fields): for the session's last estimate, or matching nothing."""
+    kind = draw(st.sampled_from(['last', 'last', 'last', 'other']))
+    if kind == 'last':
+        return 'last', draw(residual), None, None
+    return 'other', draw(hostile_float), draw(frame_id), draw(absolute_stamp)
+
+
+def expected_touchdown(frame, stamp, z, pairable, max_residual):
+    """Predict the touchdown counter that moves: ``rejected.<reason>`` or a touchdowns_* key.
+
+    ``pairable``: the μ of the estimate (frame, stamp) if the node recorded it and no
+    touchdown used it yet, 'used' if one did, None if it recorded none.
+    """
+    if frame.split('\x00', 1)[0] == '':
+        return 'rejected.touchdown_empty_frame_id'
+    if stamp[1] >= 10 ** 9:
+        return 'rejected.touchdown_invalid_stamp'
+    if not math.isfinite(z):
+        return 'rejected.touchdown_non_finite'
+    if pairable is None:
+        return 'touchdowns_unpaired'
+    if pairable == 'used':
+        return 'rejected.touchdown_duplicate'
+    if not abs(z - pairable) <= max_residual:
+        return 'rejected.touchdown_absurd'
+    return 'touchdowns_paired'
+
+
+TOUCHDOWN_KEYS = ['touchdowns_paired', 'touchdowns_unpaired'] + [
+    f'rejected.{r}' for r in feedback.REJECTED]
+
+
 class Session:
     """One node for every example; tracks what the node must have seen so far."""
 
@@ -271,6 +316,12 @@ class Session:
         self.profile = ''
         self.t0 = None
         self.failed = False
+        self.last_estimate = None       # (frame as the node sees it, stamp) recorded last
+        # A replica of what the sensor model keeps to pair with (sensor_model.py: the
+        # last ESTIMATES_PER_FRAME per frame, MAX_FRAMES frames, least recently used
+        # dropped): frame -> {stamp: [μ, used by a touchdown, time recorded]}.
+        self.book = collections.OrderedDict()
+        self.bursts = 0
         self.start = self.counts()
 
     def counts(self):
@@ -323,6 +374,7 @@ class Session:
         g = self.g
         config = g.node.config
         before = self.counts()
+        frame = msg.header.frame_id.split('\x00', 1)[0]      # as the node receives it
         outcome, reason, sigma = expected_estimate(
             msg, last_stamp_ns=self.last_stamp_ns, max_variance=config.node.max_variance,
             min_sigma=config.solver.min_sigma, unknown=config.node.unknown_covariance,
@@ -359,7 +411,9 @@ class Session:
                 assert z == mu, (z, mu)
             else:
                 n_sigma = config.solver.n_sigma
-                assert abs(z - mu) <= n_sigma * sigma + 1e-9, (z, mu, sigma)
+                b, c = g.node.feedback.model.bias_scale(frame)
+                assert abs(z - (mu + b)) <= n_sigma * c * sigma + 1e-9, (z, mu, b, c, sigma)
+                self.record(frame, (stamp.sec, stamp.nanosec), mu)
             key = f'passthrough.{reason}' if outcome == 'passthrough' else None
         delta = self.delta(before, after)
         expected = {key: 1} if key else {}
@@ -389,9 +443,89 @@ class Session:
             self.tally[f'walking_{outcome}'] += 1
         self.check_invariants()
 
+    def send_touchdown(self, drawn, burst=1):
+        """One touchdown (``burst`` copies at once: the first counts, the rest duplicates)."""
+        kind, value, frame, stamp = drawn
+        if kind == 'last' and self.last_estimate is None:
+            kind, frame, stamp = 'other', 'map', (1, 0)
+        if kind == 'last':
+            frame, stamp = self.last_estimate
+            z = self.book[frame][stamp][0] + value
+        else:
+            z = value
+        key = (frame.split('\x00', 1)[0], stamp)
+        entry = self.book.get(key[0], {}).get(stamp)
+        pairable = None if entry is None else 'used' if entry[1] else entry[0]
+        if entry is not None and time.monotonic() - entry[2] > 0.8 * PAIRING_MAX_AGE:
+            pairable = 'unknown'          # late by now, or about to be
+        msg = PointStamped()
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        msg.point.z = z
+        g = self.g
+        before = self.counts()
+        expected = None if pairable == 'unknown' else expected_touchdown(
+            frame, stamp, z, pairable, g.node.config.sensor_model.max_residual)
+        if pairable == 'unknown':
+            after = self.publish_handled(lambda: g.probe.touchdowns.publish(msg), 'touchdowns',
+                                         before)
+            delta = self.delta(before, after, TOUCHDOWN_KEYS)
+            assert sum(delta.values()) == 1, (delta, msg)
+            entry[1] = True
+            self.check_invariants()
+            return
+        if burst == 1:
+            after = self.publish_handled(lambda: g.probe.touchdowns.publish(msg), 'touchdowns',
+                                         before)
+            delta = self.delta(before, after, TOUCHDOWN_KEYS)
+            assert delta == {expected: 1}, (expected, delta, msg)
+        else:
+            self.bursts += 1
+            for _ in range(burst):           # at about 1 kHz
+                g.probe.touchdowns.publish(msg)
+                time.sleep(0.001)
+            # Best effort may drop some of a burst; every one handled is counted once.
+            time.sleep(0.05)
+            after = self.wait_counts(lambda c: c['touchdowns'] - before['touchdowns'] >= burst,
+                                     WAIT) or self.counts()
+            handled = after['touchdowns'] - before['touchdowns']
+            delta = self.delta(before, after, TOUCHDOWN_KEYS)
+            assert 1 <= handled <= burst and sum(delta.values()) == handled, (delta, msg)
+            if expected == 'touchdowns_paired' or expected == 'rejected.touchdown_absurd':
+                assert delta.get(expected) == 1 and delta.get(
+                    'rejected.touchdown_duplicate', 0) == handled - 1, (expected, delta, msg)
+            else:
+                assert delta == {expected: handled}, (expected, delta, msg)
+        if expected in ('touchdowns_paired', 'rejected.touchdown_absurd'):
+            entry[1] = True
+        self.messages += 1
+        self.tally[expected] += 1
+        values = g.node.feedback.values()
+        assert all(values[k] is None or math.isfinite(values[k]) for k in (
+            'sensor_model_bias_m', 'sensor_model_scale', 'sensor_model_bias_sd_m',
+            'sensor_model_scale_sd')), values
+        self.check_invariants()
+
+    def record(self, frame, stamp, mu):
+        """Mirror SensorModel.record_estimate of a solvable estimate (see ``book``)."""
+        pending = self.book.pop(frame, None)
+        if pending is None:
+            pending = collections.OrderedDict()
+            if len(self.book) >= sensor_model.MAX_FRAMES:
+                self.book.popitem(last=False)
+        self.book[frame] = pending
+        old = pending.get(stamp)
+        if old is not None and old[1]:
+            return                        # refused: a touchdown used that stamp already
+        pending[stamp] = [mu, False, time.monotonic()]
+        pending.move_to_end(stamp)
+        while len(pending) > sensor_model.ESTIMATES_PER_FRAME:
+            pending.popitem(last=False)
+        self.last_estimate = (frame, stamp)
+
     @staticmethod
-    def delta(before, after):
-        return {k: after.get(k, 0) - before.get(k, 0) for k in REASON_KEYS
+    def delta(before, after, keys=None):
+        return {k: after.get(k, 0) - before.get(k, 0) for k in (keys or REASON_KEYS)
                 if after.get(k, 0) != before.get(k, 0)}
 
     def check_invariants(self):
@@ -432,6 +566,8 @@ def session(request):
                 f'{k} {v}' for k, v in sorted(rejected.items())),
             walking='; '.join(f'{k} {v}' for k, v in sorted(s.tally.items())
                               if k.startswith('walking_')),
+            touchdowns='; '.join(f'{k} {v}' for k, v in sorted(s.tally.items())
+                                 if 'touchdown' in k) + f'; bursts of 8: {s.bursts}',
             non_finite_published=0, longest_frame_id=s.max_frame, resent=s.resends,
             seconds=round(time.monotonic() - s.t0, 1))
 
@@ -443,8 +579,12 @@ def _run(session, data, profile, reproduce=None):
         session.t0 = time.monotonic()
     try:
         for _ in range(data.draw(st.integers(1, 4), label='messages')):
-            if data.draw(st.integers(0, 3), label='kind') == 0:
+            kind = data.draw(st.integers(0, 5), label='kind')
+            if kind == 0:
                 session.send_walking(data.draw(walking_messages(), label='walking'))
+            elif kind == 1:
+                burst = data.draw(st.sampled_from([1, 1, 1, 1, 8]), label='burst')
+                session.send_touchdown(data.draw(touchdowns(), label='touchdown'), burst)
             else:
                 session.send_estimate(data.draw(estimates(session.last_stamp),
                                                 label='estimate'))

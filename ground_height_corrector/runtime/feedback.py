@@ -146,27 +146,31 @@ class SensorFeedback:
             return self.model.corrected(mu, sigma, frame)
 
     def touchdown(self, frame: str, stamp_ns: int, z: float) -> str:
-        """Pair a checked touchdown with its estimate; count and warn; return the reason."""
-        self.stats.add('touchdowns')
+        """Pair a checked touchdown with its estimate; count and warn; return the reason.
+
+        ``touchdowns`` is counted last: once it moved, the reason's counter has too.
+        """
         with self._lock:
             reason = self.model.touchdown(frame, stamp_ns, z)
             self._since_save += reason == 'accepted'
             due = self._since_save >= SAVE_EVERY
         if reason == 'accepted':
             self.stats.add('touchdowns_paired')
+            self.stats.add('touchdowns')
             if due:
                 self._save()
             return reason
         self.stats.add('touchdowns_unpaired' if reason == 'unpaired'
                        else f'rejected.touchdown_{reason}')
+        self.stats.add('touchdowns')
         self.log.warn(f'touchdown.{reason}', f'{WARNINGS[reason]} (frame {frame!r}, stamp '
                       f'{stamp_ns * 1e-9:.9f} s, z = {z!r} m)')
         return reason
 
     def rejected(self, reason: str, message: str) -> None:
         """Count and warn a touchdown message the check refused (a MESSAGE_REASONS key)."""
-        self.stats.add('touchdowns')
         self.stats.add(f'rejected.touchdown_{reason}')
+        self.stats.add('touchdowns')
         self.log.warn(f'touchdown.{reason}', f'{message}; ignored')
 
     def reset(self) -> str:
@@ -203,7 +207,7 @@ class SensorFeedback:
 
     # -- diagnostics --------------------------------------------------------------------------
     def values(self) -> dict:
-        """The model's diagnostics keys (MODEL_KEYS); undefined values are None."""
+        """Return the model's diagnostics keys (MODEL_KEYS); undefined values are None."""
         with self._lock:
             model = self.model.stats()
         out = {}

@@ -47,7 +47,7 @@ class Answer:
 
 
 def risk_of(solution) -> tuple[float, float, float, float] | None:
-    """The solution's predicted risk (RISK_FIELDS), None if it had no K curve."""
+    """Return the solution's predicted risk (RISK_FIELDS), None if it had no K curve."""
     risk = tuple(float(getattr(solution, name)) for name in RISK_FIELDS)
     return risk if all(math.isfinite(v) for v in risk) else None
 

@@ -213,7 +213,7 @@ def run_pair(graph, setting, plant_cfg, seed, steps, progress, feedback=True):
 
 
 def learned_line(run) -> str:
-    """What the corrector's sensor model learned in a run (b, c with their sd)."""
+    """Describe what the corrector's sensor model learned in a run (b, c with their sd)."""
     v = run.learned
 
     def number(key, scale, digits):
