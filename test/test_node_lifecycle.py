@@ -139,6 +139,14 @@ def test_autostart_raises_the_configure_failure_in_the_constructor():
         rclpy.try_shutdown(context=context)
 
 
+def _wait_busy(g, timeout=2.0):
+    # The estimate is counted on arrival; the worker takes it from the mailbox just after.
+    end = time.monotonic() + timeout
+    while not g.node.dispatcher.busy:
+        assert time.monotonic() < end, 'the worker did not start the solve'
+        time.sleep(0.005)
+
+
 def test_transitions_during_a_long_solve_are_bounded():
     """Deactivate and cleanup while the worker is inside a multi-second solve (test hook)."""
     with graph(faults=FaultInjection(solve_delay=1.5)) as g:
@@ -146,7 +154,7 @@ def test_transitions_during_a_long_solve_are_bounded():
         g.set_walking(step_length=0.3)                 # not cached: the worker solves it
         stamp = g.send(estimate(stamp=(1, 0)))
         g.wait_counter('estimates', 1)
-        assert g.node.dispatcher.busy
+        _wait_busy(g)
         t0 = time.monotonic()
         assert life.change('deactivate')
         assert time.monotonic() - t0 < 0.5             # does not wait for the solve
@@ -164,7 +172,7 @@ def test_transitions_during_a_long_solve_are_bounded():
         g.set_walking(step_length=0.31)
         g.send(estimate(stamp=(3, 0)))
         g.wait_counter('estimates', 3)
-        assert g.node.dispatcher.busy
+        _wait_busy(g)
         t0 = time.monotonic()
         assert life.change('deactivate') and life.change('cleanup')
         assert time.monotonic() - t0 < 1.5
