@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ground_height_corrector.model import dynamics as dyn
+from ground_height_corrector.model.indicators import PAPER_COST
 from ground_height_corrector.model.params import load_config, uncalibrated
 from ground_height_corrector.model.scenario import Scenario
 
@@ -26,7 +27,9 @@ def test_default_k_curve_is_bit_identical_to_the_kernel_before_calibration_terms
     with open(GOLDEN, encoding='utf-8') as stream:
         golden = json.load(stream)
     z = _unhex(golden['z_real'])
-    config = load_config()
+    # The golden K is the paper's cost (the packaged default then); the shipped default now
+    # prices falls higher, which changes K only where a run falls.
+    config = load_config().replace(indicator=PAPER_COST)
     for s, curves in golden['curves'].items():
         k, raw = Scenario(config.replace(walking={'step_length': float(s)})).cost(z, False)
         got = {'K': k, 'phi_max': raw['phi_max'], 'phi_min': raw['phi_min'],
