@@ -141,11 +141,15 @@ class Solver:
     """Eq. 5 for a stream of estimates, with a K-curve cache per walking-parameter set."""
 
     def __init__(self, config, num_threads: int | None = None, warm_start: bool = True,
-                 table=None, table_cliffs: bool = False):
+                 table=None, table_cliffs: bool | None = None):
         self.config = config
         # A KTable (table.py) built for this model, answering gaits inside it at once
         # (with table_cliffs, its fall cliffs interpolated as positions: KTable.curve).
+        # Default: cliffs for the risk-aware objective, whose optimum the cliff positions
+        # set (measured: doc/table/interpolation.md), plain values for eq. 5.
         self.table = table
+        if table_cliffs is None:
+            table_cliffs = config.indicator.objective == 'fall_probability'
         self.table_cliffs = table_cliffs
         # Periodic states of the gaits seen (small, kept longer than the Scenarios): a
         # new gait's Newton starts from the nearest one's (see PeriodicOrbit).
@@ -308,8 +312,10 @@ class Solver:
             return cached, 0, 'cache'
         with self._lock:
             self.cache_misses += 1
-        self.prepare()              # the helpers wake while the Scenario is built
         scenario = self.scenario(walking) if use_cache else self._new_scenario(key)
+        # Wake the helpers only now: spinning while the Scenario is built in Python would
+        # take the second core from the node's executor and DDS threads.
+        self.prepare()
         if cached is not None and self._extension_size(cached, half_width) < self.grid_points:
             curve, simulated = self._extend(scenario, cached, half_width)
             source = 'extended'
@@ -411,7 +417,8 @@ class Solver:
         part = table.subgrid(self.half_width(sigma), table.spacing)
         if part is None:
             return None
-        curve = KCurve(key, table.z[part], table.curve(values, self.table_cliffs)[part], {}, {})
+        k, fell = table.answer_curve(values, self.config.indicator.objective, self.table_cliffs)
+        curve = KCurve(key, table.z[part], k[part], {}, {}, fell[part])
         return self._optimise(mu, sigma, curve, 0, 'table', start)
 
     def fallback(self, mu: float, sigma: float, walking=None) -> Solution:

@@ -2,10 +2,19 @@
 
 The paper (Sec. V-B) proposes computing K offline and interpolating it online.
 A table holds, for every node of a (step length s, step duration T, swing
-height h) grid at one double-support ratio, the configured cost K(z̃) on one z̃
-grid, and the gait's periodic state (a warm start for exact solves). A gait
-inside the grid is answered from the multilinear interpolation of the eight
-surrounding curves, node value by node value (no simulation).
+height h) grid at one double-support ratio, the configured cost K(z̃) and the
+fall indicator (1: the run falls) on one z̃ grid, and the gait's periodic state
+(a warm start for exact solves). A gait inside the grid is answered from the
+multilinear interpolation of the eight surrounding curves, node value by node
+value (no simulation): interpolated, the fall indicator is the fraction f ∈ [0, 1]
+of the surrounding gaits (by weight) that fall at z̃; z̃ counts as a fall where
+f ≥ 1/2 (the cliff moves linearly between the nodes' cliffs). For the risk-aware
+objective (``indicator.objective`` fall_probability, which needs K only where
+the run walks), K at a walking z̃ is the weighted mean over the corners that walk
+there — the plain mean would mix the fall penalty into E[K | no fall]. That
+objective's optimum is set by where the cliffs are, so the solver answers it by
+default with the cliff positions interpolated instead (``KTable.curve`` with
+``cliffs``; measured in doc/table/interpolation.md).
 
 z̃ grid: the solver simulates ±l(σ) with ``grid_points`` samples. The table's
 grid spans ±l(σ_max), the widest σ it serves, at the spacing the solver uses
@@ -14,9 +23,9 @@ for σ_min, the narrowest: every σ in [σ_min, σ_max] is answered on a sub-gri
 
 A table is only valid for the model that built it: the file stores a
 fingerprint (SHA-256) of every parameter K depends on — robot, contact,
-stabiliser, simulation, falls, indicator (K is the configured cost) and the
-double-support ratio — and ``load`` refuses a table whose fingerprint differs,
-naming the parameters that differ.
+stabiliser, simulation, falls, indicator (K is the configured cost, and the
+objective says how it is read) and the double-support ratio — and ``load``
+refuses a table whose fingerprint differs, naming the parameters that differ.
 """
 
 from __future__ import annotations
@@ -35,7 +44,7 @@ import numpy as np
 from ground_height_corrector.model.params import ConfigError
 
 FORMAT = 'ground_height_corrector K table'
-VERSION = 1
+VERSION = 2                        # 2: the fall indicator beside K
 AXES = ('step_length', 'step_duration', 'swing_height')
 # Parameter groups K depends on (walking is a table axis, except the ratio).
 MODEL_GROUPS = ('robot', 'contact', 'stabilizer', 'simulation', 'falls', 'indicator')
@@ -102,6 +111,7 @@ class KTable:
     axes: tuple            # three ascending 1-D arrays: s [m], T [s], h [m]
     z: np.ndarray          # uniform z̃ grid [m], symmetric, z̃ = 0 at the centre
     k: np.ndarray          # (len s, len T, len h, len z) K values
+    falls: np.ndarray      # (len s, len T, len h, len z) fall indicator, 1.0 = falls
     periodic: np.ndarray   # (len s, len T, len h, 4) periodic states
     double_support_ratio: float
     sigma_range: tuple     # (σ_min, σ_max) [m] served
@@ -166,12 +176,16 @@ class KTable:
         own cliff for the walking part, and K beyond the interpolated cliffs is the
         fall penalty: one sharp cliff moving with the gait, as the exact curves
         have. Node curves with a walking run beyond a cliff use the plain form.
-        Measured: it halves the mean K error but not the largest z_exp error, so
-        the plain form is the default.
+        Which is better depends on the objective (doc/table/interpolation.md);
+        the solver picks it (``Solver(table_cliffs=...)``).
         """
+        out = self._cliff_curve(walking) if cliffs else None
+        return sum(w * self.k[index] for index, w in self._corners(walking)) \
+            if out is None else out
+
+    def _cliff_curve(self, walking: dict) -> np.ndarray | None:
+        """K with the cliff positions interpolated (see ``curve``), or None if not applicable."""
         corners = list(self._corners(walking))
-        if not cliffs:
-            return sum(w * self.k[index] for index, w in corners)
         penalty = float(self.model['indicator']['fall_penalty'])
         n, centre = self.z.size, self.z.size // 2
         nodes = np.arange(n)
@@ -179,11 +193,11 @@ class KTable:
         left = right = 0.0
         for index, w in corners:
             k = self.k[index]
-            fell = k >= penalty
+            fell = self.falls[index] > 0.5
             lo = int(np.max(np.nonzero(fell[:centre])[0], initial=-1))
             hi = centre + int(np.min(np.nonzero(fell[centre:])[0], initial=n - centre))
             if not (np.all(fell[:lo + 1]) and np.all(fell[hi:])) or hi - lo < 2:
-                return sum(w * self.k[i] for i, w in corners)
+                return None
             inner += w * k[np.clip(nodes, lo + 1, hi - 1)]
             left += w * lo
             right += w * hi
@@ -191,6 +205,33 @@ class KTable:
         out[nodes <= math.floor(left + 0.5)] = penalty
         out[nodes >= math.floor(right + 0.5)] = penalty
         return out
+
+    def fall_fraction(self, walking: dict) -> np.ndarray:
+        """Interpolated fall indicator on ``z``: the weighted share of corner gaits falling."""
+        return self._interpolate(self.falls, walking)
+
+    def answer_curve(self, walking: dict, objective: str, cliffs: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """(K, fall mask) on ``z`` for a gait inside the table, as ``objective`` reads them.
+
+        A z̃ falls where the interpolated fall indicator is ≥ 1/2 (with ``cliffs``:
+        beyond the interpolated cliffs, where the corner curves have one cliff on
+        each side). ``expected_cost`` (eq. 5) averages K with the
+        fall penalty in it, so K is the plain interpolation; ``fall_probability`` uses
+        K only where the run walks, so K there is the mean over the corners that walk
+        (see the module docstring).
+        """
+        k = self._cliff_curve(walking) if cliffs else None
+        if k is not None:
+            return k, k >= float(self.model['indicator']['fall_penalty'])
+        k = self.curve(walking)
+        walks = 1.0 - self.fall_fraction(walking)
+        fell = walks <= 0.5
+        if objective == 'fall_probability':
+            walking_k = sum(w * self.k[index] * (1.0 - self.falls[index])
+                            for index, w in self._corners(walking))
+            k = np.where(fell, k, walking_k / np.where(fell, 1.0, walks))
+        return k, fell
 
     def periodic_state(self, walking: dict) -> np.ndarray:
         """Interpolated periodic state (a Newton warm start, not an answer)."""
@@ -213,7 +254,7 @@ class KTable:
     @property
     def nbytes(self) -> int:
         """Memory of the arrays [bytes]."""
-        return int(self.k.nbytes + self.periodic.nbytes + self.z.nbytes
+        return int(self.k.nbytes + self.falls.nbytes + self.periodic.nbytes + self.z.nbytes
                    + sum(a.nbytes for a in self.axes))
 
     # -- files ------------------------------------------------------------------------
@@ -228,7 +269,8 @@ class KTable:
         try:
             with open(tmp, 'wb') as stream:
                 np.savez_compressed(stream, meta=np.array(json.dumps(meta)), z=self.z, k=self.k,
-                                    periodic=self.periodic, step_length=self.axes[0],
+                                    falls=self.falls.astype(np.uint8), periodic=self.periodic,
+                                    step_length=self.axes[0],
                                     step_duration=self.axes[1], swing_height=self.axes[2])
                 stream.flush()
                 os.fsync(stream.fileno())
@@ -244,7 +286,8 @@ def load(path: str, config=None) -> KTable:
         raise TableError(f'K table {path}: no such file')
     try:
         with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in ('meta', 'z', 'k', 'periodic', *AXES)}
+            names = ('meta', 'z', 'k', 'falls', 'periodic', *AXES)
+            arrays = {name: data[name] for name in names}
         meta = json.loads(str(arrays['meta']))
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
             json.JSONDecodeError) as exc:
@@ -266,7 +309,8 @@ def load(path: str, config=None) -> KTable:
 def _checked(path, meta, arrays) -> KTable:
     """Build the KTable of a file's contents, checking shapes and values."""
     axes = tuple(np.asarray(arrays[name], dtype=float) for name in AXES)
-    z, k, periodic = (np.asarray(arrays[n], dtype=float) for n in ('z', 'k', 'periodic'))
+    z, k, falls, periodic = (np.asarray(arrays[n], dtype=float)
+                             for n in ('z', 'k', 'falls', 'periodic'))
     shape = tuple(a.size for a in axes)
     problems = []
     if any(a.ndim != 1 or a.size < 1 or np.any(np.diff(a) <= 0) for a in axes):
@@ -274,10 +318,13 @@ def _checked(path, meta, arrays) -> KTable:
     if z.ndim != 1 or z.size < 3 or z.size % 2 == 0 or not np.allclose(
             np.diff(z), z[1] - z[0], rtol=1e-9, atol=0.0) or abs(z[z.size // 2]) > 1e-12:
         problems.append('z grid not uniform, odd and centred on 0')
-    if k.shape != shape + (z.size,) or periodic.shape != shape + (4,):
+    if (k.shape != shape + (z.size,) or falls.shape != k.shape
+            or periodic.shape != shape + (4,)):
         problems.append(f'curve array shape {k.shape} does not match the axes {shape}')
     elif not (np.all(np.isfinite(k)) and np.all(np.isfinite(periodic))):
         problems.append('non-finite values')
+    elif not np.all((falls == 0.0) | (falls == 1.0)):
+        problems.append('fall indicator not 0 or 1')
     try:
         sigma_range = tuple(float(v) for v in meta['sigma_range'])
         ratio = float(meta['double_support_ratio'])
@@ -286,7 +333,7 @@ def _checked(path, meta, arrays) -> KTable:
         problems.append('incomplete header')
     if problems:
         raise TableError(f'K table {path} is corrupt: {"; ".join(problems)}')
-    return KTable(axes, z, k, periodic, ratio, sigma_range, digest, model,
+    return KTable(axes, z, k, falls, periodic, ratio, sigma_range, digest, model,
                   float(meta.get('build_seconds', math.nan)))
 
 
@@ -343,8 +390,8 @@ def _build_one(gait: tuple) -> tuple:
         scenario = Scenario(config)
     except RuntimeError as exc:
         return gait, None, None, str(exc)
-    k, _ = scenario.cost(_BUILD['z'], parallel=False)
-    return gait, k, scenario.initial_state, None
+    k, fell, _ = scenario.cost_and_falls(_BUILD['z'], parallel=False)
+    return gait, (k, fell), scenario.initial_state, None
 
 
 def build(config, axes: dict | None = None, sigma_range=DEFAULT_SIGMAS, processes: int = 0,
@@ -352,7 +399,8 @@ def build(config, axes: dict | None = None, sigma_range=DEFAULT_SIGMAS, processe
     """Simulate K for every gait of the grid, in ``processes`` processes (0: one per core).
 
     Every node is an exact, cold-started solve (bit for bit what a Solver without
-    warm start computes on the same z̃). A gait whose flat walk falls is an error.
+    warm start computes on the same z̃: K and the fall mask). A gait whose flat walk
+    falls is an error.
     """
     axes = {**{n: np.linspace(*DEFAULT_AXES[n]) for n in AXES}, **(axes or {})}
     axis_values = tuple(np.asarray(axes[n], dtype=float) for n in AXES)
@@ -367,6 +415,7 @@ def build(config, axes: dict | None = None, sigma_range=DEFAULT_SIGMAS, processe
     gaits = [tuple(float(a[i]) for a, i in zip(axis_values, index))
              for index in np.ndindex(*shape)]
     k = np.empty(shape + (z.size,))
+    falls = np.empty(shape + (z.size,))
     periodic = np.empty(shape + (4,))
     processes = processes or os.cpu_count() or 1
     start = time.perf_counter()
@@ -389,7 +438,8 @@ def build(config, axes: dict | None = None, sigma_range=DEFAULT_SIGMAS, processe
         if error is not None:
             raise ConfigError(f'the model falls on flat ground at '
                               f'{dict(zip(AXES, gait))}: {error}; shrink the table range')
-        k[index], periodic[index] = curve, state
-    return KTable(axis_values, z, k, periodic, float(config.walking.double_support_ratio),
+        (k[index], falls[index]), periodic[index] = curve, state
+    return KTable(axis_values, z, k, falls, periodic,
+                  float(config.walking.double_support_ratio),
                   (sigma_min, sigma_max), fingerprint(config), model_parameters(config),
                   time.perf_counter() - start)

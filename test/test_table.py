@@ -42,16 +42,49 @@ def test_nodes_are_the_exact_cold_solves_bit_for_bit(config, small):
     for i, s in enumerate(AXES['step_length']):
         for m, h in enumerate(AXES['swing_height']):
             scenario = Scenario(config.with_walking(gait(s, h=h)))
-            k, _ = scenario.cost(small.z)
+            k, fell, _ = scenario.cost_and_falls(small.z)
             assert np.array_equal(small.curve(gait(s, h=h)), k)
             assert np.array_equal(small.k[i, 0, m], k)
+            assert np.array_equal(small.falls[i, 0, m], fell.astype(float))
+            assert np.array_equal(small.fall_fraction(gait(s, h=h)), fell.astype(float))
             assert np.array_equal(small.periodic[i, 0, m], scenario.initial_state)
 
 
 def test_interpolation_is_multilinear_between_nodes(small):
     mid = small.curve(gait(0.34, h=0.03))
     corners = small.k[0:2, 0, 0:2]
-    np.testing.assert_allclose(mid, corners.mean(axis=(0, 1)), rtol=0, atol=1e-15)
+    # K reaches the fall penalty (30): round-off of a four-term mean, relative.
+    np.testing.assert_allclose(mid, corners.mean(axis=(0, 1)), rtol=1e-14, atol=1e-15)
+    fraction = small.fall_fraction(gait(0.34, h=0.03))
+    np.testing.assert_allclose(fraction, small.falls[0:2, 0, 0:2].mean(axis=(0, 1)),
+                               rtol=1e-14, atol=1e-15)
+    assert np.all((fraction >= 0.0) & (fraction <= 1.0))
+    assert np.any((fraction > 0.0) & (fraction < 1.0))     # a cliff between the nodes
+
+
+def synthetic_table(k_nodes, falls_nodes, penalty=30.0):
+    """Two gait nodes in s (0.3, 0.4 m), one in T and h, on a 5-point z̃ grid."""
+    k = np.array(k_nodes, dtype=float).reshape(2, 1, 1, 5)
+    falls = np.array(falls_nodes, dtype=float).reshape(2, 1, 1, 5)
+    return ktable.KTable((np.array([0.3, 0.4]), np.array([0.8]), np.array([0.03])),
+                         np.linspace(-0.002, 0.002, 5), k, falls, np.zeros((2, 1, 1, 4)),
+                         0.2, (0.001, 0.001), 'x', {'indicator': {'fall_penalty': penalty}})
+
+
+def test_answer_curve_reads_the_falls_as_the_objective_needs():
+    """Falls where ≥ half the corners fall; risk-aware K is the mean of the walking corners."""
+    table = synthetic_table([[30, 0.2, 0.1, 0.2, 30], [30, 30, 0.3, 0.4, 0.5]],
+                            [[1, 0, 0, 0, 1], [1, 1, 0, 0, 0]])
+    quarter = gait(0.325)                   # weight 3/4 on the first node, 1/4 on the second
+    np.testing.assert_allclose(table.fall_fraction(quarter), [1, 0.25, 0, 0, 0.75])
+    k, fell = table.answer_curve(quarter, 'fall_probability')
+    assert fell.tolist() == [True, False, False, False, True]
+    # z̃ index 1: only the first node walks there, so K is its value, not 0.75·0.2 + 0.25·30.
+    np.testing.assert_allclose(k[1:4], [0.2, 0.15, 0.25], rtol=1e-12)
+    k_plain, fell_plain = table.answer_curve(quarter, 'expected_cost')
+    assert fell_plain.tolist() == fell.tolist()
+    np.testing.assert_allclose(k_plain, table.curve(quarter), rtol=0, atol=0)
+    np.testing.assert_allclose(k_plain[1], 0.75 * 0.2 + 0.25 * 30, rtol=1e-12)
 
 
 def test_table_answer_is_within_the_error_bound_on_a_small_grid(config, small):
@@ -63,6 +96,15 @@ def test_table_answer_is_within_the_error_bound_on_a_small_grid(config, small):
         assert answer.source == 'table' and answer.simulated == 0
         reference = exact.solve(0.1, 0.01, walking, use_cache=False)
         assert abs(answer.z_exp - reference.z_exp) <= 2e-4
+
+
+def test_a_gait_outside_the_table_is_the_exact_solve_bit_for_bit(config, small):
+    with_table, without = Solver(config, table=small), Solver(config)
+    for walking in (gait(0.40), gait(0.35, T=0.85)):
+        a = with_table.solve(0.1, 0.01, walking)
+        b = without.solve(0.1, 0.01, walking)
+        assert a.source == b.source == 'simulated'
+        assert np.array_equal(a.curve.k, b.curve.k) and a.z_exp == b.z_exp
 
 
 def test_table_answers_only_inside_its_gaits_and_sigmas(config, small):
@@ -90,6 +132,9 @@ def test_table_for_another_model_is_refused_naming_the_difference(config, saved)
     cost = config.replace(indicator={'fall_penalty': 2.0})
     with pytest.raises(ktable.TableError, match='indicator.fall_penalty'):
         ktable.load(saved, cost)
+    objective = config.replace(indicator={'objective': 'expected_cost'})
+    with pytest.raises(ktable.TableError, match='indicator.objective'):
+        ktable.load(saved, objective)
     ratio = config.replace(walking={'double_support_ratio': 0.25})
     with pytest.raises(ktable.TableError, match='double_support_ratio'):
         ktable.load(saved, ratio)
@@ -98,7 +143,7 @@ def test_table_for_another_model_is_refused_naming_the_difference(config, saved)
 
 
 @pytest.mark.parametrize('damage', ['missing', 'empty', 'truncated', 'garbage', 'not_a_table',
-                                    'version', 'shape', 'nan'])
+                                    'version', 'shape', 'nan', 'falls', 'old_format'])
 def test_bad_table_files_are_clear_errors(config, saved, tmp_path, damage):
     path = str(tmp_path / 'bad.npz')
     data = open(saved, 'rb').read()
@@ -112,11 +157,16 @@ def test_bad_table_files_are_clear_errors(config, saved, tmp_path, damage):
         np.savez(path, meta=np.array('{"format": "something else"}'), z=np.zeros(3),
                  k=np.zeros(3), periodic=np.zeros(3), step_length=np.zeros(1),
                  step_duration=np.zeros(1), swing_height=np.zeros(1))
-    elif damage in ('version', 'shape', 'nan'):
+    elif damage in ('version', 'shape', 'nan', 'falls', 'old_format'):
         with np.load(saved) as stored:
             arrays = {name: stored[name] for name in stored.files}
         if damage == 'version':
-            arrays['meta'] = np.array(str(arrays['meta']).replace('"version": 1', '"version": 99'))
+            arrays['meta'] = np.array(str(arrays['meta']).replace(
+                f'"version": {ktable.VERSION}', '"version": 99'))
+        elif damage == 'old_format':        # a table of the first format: no fall indicator
+            del arrays['falls']
+        elif damage == 'falls':
+            arrays['falls'] = arrays['falls'].astype(float) * 0.5
         elif damage == 'shape':
             arrays['k'] = arrays['k'][:, :, :1]
         else:

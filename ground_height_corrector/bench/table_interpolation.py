@@ -34,7 +34,7 @@ def subsample(table: ktable.KTable, strides: tuple) -> ktable.KTable:
     """Return the table with every k-th node of each axis (the ends kept: strides must divide)."""
     sel = tuple(slice(None, None, s) for s in strides)
     axes = tuple(a[s] for a, s in zip(table.axes, sel))
-    return ktable.KTable(axes, table.z, table.k[sel], table.periodic[sel],
+    return ktable.KTable(axes, table.z, table.k[sel], table.falls[sel], table.periodic[sel],
                          table.double_support_ratio, table.sigma_range, table.fingerprint,
                          table.model, table.build_seconds * np.prod([a.size for a in axes])
                          / table.gaits)
@@ -80,9 +80,13 @@ def exact_answers(config, gaits, spacing=None) -> list[dict]:
     return answers
 
 
-def errors(config, table, gaits, answers, cliffs=False) -> dict:
-    """z_exp errors per σ and K-curve errors of ``table`` against the exact answers."""
+def errors(config, table, gaits, answers, cliffs=None) -> dict:
+    """z_exp errors per σ and K-curve errors of ``table`` against the exact answers.
+
+    ``cliffs``: interpolate the fall cliffs as positions (None: the solver's default).
+    """
     solver = Solver(config, table=table, table_cliffs=cliffs)
+    cliffs = solver.table_cliffs
     z_err = {sigma: [] for sigma in SIGMAS}
     k_max, k_mean, k_far = [], [], []
     for walking, row in zip(gaits, answers):
@@ -122,6 +126,7 @@ def main(argv=None) -> int:
                                                   'swing_heights'))}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     start = time.perf_counter()
+    default_cliffs = Solver(config).table_cliffs
     fine = ktable.build(config, axes, (0.005, 0.02))
     print(f'fine table: {fine.gaits} gaits in {fine.build_seconds:.1f} s', file=sys.stderr)
     gaits = random_gaits(fine, args.gaits, args.seed)
@@ -137,9 +142,10 @@ def main(argv=None) -> int:
         disk = os.path.getsize(tmp)
         os.unlink(tmp)
         rows.append((table, disk, errors(config, table, gaits, answers),
-                     errors(config, table, gaits, fine_answers)))
+                     errors(config, table, gaits, fine_answers),
+                     errors(config, table, gaits, fine_answers, cliffs=not default_cliffs)))
     rows.sort(key=lambda r: r[0].gaits)
-    text = render(rows, fine, gaits, argv, time.perf_counter() - start, own)
+    text = render(rows, fine, gaits, argv, time.perf_counter() - start, own, default_cliffs)
     with open(args.out, 'w', encoding='utf-8') as stream:
         stream.write(text)
     print(text)
@@ -150,10 +156,14 @@ def _nodes(table) -> str:
     return ' × '.join(str(a.size) for a in table.axes)
 
 
-def render(rows, fine, gaits, argv, seconds, own) -> str:
+def render(rows, fine, gaits, argv, seconds, own, cliffs) -> str:
     """Markdown of the study."""
     def spacing(a):
         return f'{a[1] - a[0]:.4g}' if a.size > 1 else '-'
+
+    def mode(on):
+        return ('fall cliffs interpolated as positions' if on
+                else 'K and the fall indicator interpolated node value by node value')
 
     def worst(e):
         return max(v[0] for v in e['z'].values())
@@ -169,7 +179,9 @@ def render(rows, fine, gaits, argv, seconds, own) -> str:
              f'Range: s {fine.axes[0][0]}–{fine.axes[0][-1]} m, T {fine.axes[1][0]}–'
              f'{fine.axes[1][-1]} s, h {fine.axes[2][0]}–{fine.axes[2][-1]} m, '
              f'double-support ratio {fine.double_support_ratio}; default model and K '
-             f'({", ".join(fine.model["indicator"]["names"])}). z̃ grid: {fine.z.size} points, '
+             f'({", ".join(fine.model["indicator"]["names"])}, objective '
+             f'{fine.model["indicator"]["objective"]}, fall penalty '
+             f'{fine.model["indicator"]["fall_penalty"]:g}). z̃ grid: {fine.z.size} points, '
              f'{1e3 * fine.spacing:.3f} mm apart, ±{1e3 * fine.z[-1]:.0f} mm (σ served '
              f'{1e3 * fine.sigma_range[0]:g}–{1e3 * fine.sigma_range[1]:g} mm). '
              f'{len(gaits)} random gaits uniform in the range. Every table is the fine one '
@@ -186,25 +198,30 @@ def render(rows, fine, gaits, argv, seconds, own) -> str:
              'converges to.', '',
              'z_exp error = |z_exp(table) − z_exp(exact)| [mm], max (p95) over the gaits. '
              'K error against the fine reference for σ = 10 mm: max, mean, and the share of '
-             'grid points off by more than 0.01 (a fall cliff between the gait nodes).', '',
+             'grid points off by more than 0.01 (a fall cliff between the gait nodes). '
+             f'The solver\'s default for this objective: {mode(cliffs)}; the "other" columns '
+             f'are {mode(not cliffs)}, against the fine reference.', '',
              '| nodes s × T × h | Δs [m] | ΔT [s] | Δh [m] | gaits | vs fine σ=5 | σ=10 | '
-             'σ=20 | vs 161 σ=5 | σ=10 | σ=20 | K err max | K err mean | K pts > 0.01 | '
-             'file [kB] | memory [kB] | build (est.) [s] | ≤ 0.2 mm vs fine |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
-    for table, disk, e161, efine in rows:
+             'σ=20 | vs 161 σ=5 | σ=10 | σ=20 | other σ=5 | σ=10 | σ=20 | K err max | '
+             'K err mean | K pts > 0.01 | file [kB] | memory [kB] | build (est.) [s] | '
+             '≤ 0.2 mm vs fine |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|'
+             '---|']
+    for table, disk, e161, efine, eother in rows:
         def zs(e):
             return ' | '.join(f'{1e3 * e["z"][s][0]:.3f} ({1e3 * e["z"][s][1]:.3f})'
                               for s in SIGMAS)
         mark = ' **←**' if best is not None and table is best[0] else ''
         lines.append(f'| {_nodes(table)} | {spacing(table.axes[0])} | {spacing(table.axes[1])}'
                      f' | {spacing(table.axes[2])} | {table.gaits} | {zs(efine)} | {zs(e161)} | '
+                     f'{zs(eother)} | '
                      f'{efine["k_max"]:.3f} | {efine["k_mean"]:.4f} | '
                      f'{100 * efine["k_far"]:.1f} % | {disk / 1e3:.0f} | '
                      f'{table.nbytes / 1e3:.0f} | {table.build_seconds:.1f} | '
                      f'{"yes" if worst(efine) <= LIMIT_M else "no"}{mark} |')
     lines.append('')
     if best is not None:
-        table, disk, e161, efine = best
+        table, disk, e161, efine, _ = best
         lines += [f'Smallest table with every z_exp error ≤ {1e3 * LIMIT_M:g} mm against the '
                   f'fine exact solve: {_nodes(table)} nodes ({table.gaits} gaits), '
                   f'{disk / 1e3:.0f} kB on disk, {table.nbytes / 1e3:.0f} kB in memory, about '
