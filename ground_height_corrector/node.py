@@ -52,6 +52,7 @@ from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import Float64MultiArray
 
 from ground_height_corrector import jit_cache
+from ground_height_corrector import table as ktable
 from ground_height_corrector.model import params
 from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
@@ -134,7 +135,11 @@ class GroundHeightCorrector(Node):
         except Exception as exc:  # noqa: BLE001 - NameValidationException or RCLError
             raise StartupError(f'invalid topic name: {str(exc).split(", at ")[0]}') from None
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        solver = Solver(self._config)
+        try:
+            table = ktable.use_configured(self._config, self.get_logger().warning)
+        except ktable.TableError as exc:
+            raise StartupError(str(exc)) from None
+        solver = Solver(self._config, table=table)
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
                                      before_solve=faults if faults.active else None)

@@ -285,3 +285,54 @@ def test_estimate_before_any_walking_parameters_uses_the_defaults():
         g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
         g.probe.output_for(g.send(estimate(stamp=(4, 0))))
         assert g.diag()['default_walking'] == 1
+
+
+# -- K table ----------------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def table_file(tmp_path_factory):
+    """Build a two-gait K table (s 0.33 and 0.37 m) for the default model, σ 10 mm."""
+    import numpy as np
+
+    from ground_height_corrector import table as ktable
+    from ground_height_corrector.model.params import load_config
+    path = str(tmp_path_factory.mktemp('table') / 'k.npz')
+    ktable.build(load_config(), {'step_length': np.array([0.33, 0.37]),
+                                 'step_duration': np.array([0.8]),
+                                 'swing_height': np.array([0.03])}, (0.01, 0.01),
+                 processes=1).save(path)
+    return path
+
+
+def test_a_new_gait_inside_the_table_is_answered_from_it_then_from_the_cache(table_file):
+    with graph(overrides={'solver.table_file': table_file}) as g:
+        g.set_walking(step_length=0.345, step_duration=0.8, swing_height=0.03)
+        first = g.probe.output_for(g.send(estimate(stamp=(30, 0))))
+        d = g.diag()
+        assert d['last_source'] == 'table' and d['answers.table'] == 1
+        assert d['solve_ms_last'] < 50.0, d['solve_ms_last']   # no simulation before it
+        assert d['deadline_misses'] == 0
+        assert MU < first.pose.pose.position.z < MU + 3 * SIGMA
+        g.wait_counter('table_refines', 1)            # the worker solved it exactly meanwhile
+        second = g.probe.output_for(g.send(estimate(stamp=(31, 0))))
+        d = g.diag()
+        assert d['last_source'] == 'cache' and d['answers.table'] == 1
+        assert g.probe.stamps().count((30, 0)) == 1   # the refinement was not published
+        assert second.pose.pose.position.z == pytest.approx(first.pose.pose.position.z,
+                                                            abs=5e-4)
+        # Outside the table: the worker's exact solve, as without a table.
+        g.set_walking(step_length=0.40)
+        g.probe.output_for(g.send(estimate(stamp=(32, 0))))
+        assert g.diag()['last_source'] == 'simulated'
+
+
+def test_an_unusable_table_stops_the_start_or_only_warns(tmp_path):
+    from ground_height_corrector.node import StartupError
+    missing = str(tmp_path / 'none.npz')
+    with pytest.raises(StartupError, match='no such file'):
+        with graph(overrides={'solver.table_file': missing}):
+            pass
+    with graph(overrides={'solver.table_file': missing, 'solver.table_required': False}) as g:
+        assert g.node.dispatcher.solver.table is None
+        g.set_walking(step_length=0.345)
+        g.probe.output_for(g.send(estimate(stamp=(40, 0))))
+        assert g.diag()['last_source'] == 'simulated'

@@ -46,10 +46,11 @@ def curve(k):
 class FakeSolver:
     """The Solver calls the dispatcher and policy use; full solves wait for ``release``."""
 
-    def __init__(self, cached=(), falls=(), fallback_raises=False, cached_k=0.1):
+    def __init__(self, cached=(), falls=(), fallback_raises=False, cached_k=0.1, table=()):
         self.config = CONFIG
         self.cache_size = 2
         self.cached = {walking_key(w) for w in cached}
+        self.table = {walking_key(w) for w in table}        # gaits inside the fake K table
         self.falls = {walking_key(w) for w in falls}
         self.fallback_raises = fallback_raises
         self.cached_k = cached_k
@@ -80,6 +81,11 @@ class FakeSolver:
     def solve_cached(self, mu, sigma, walking):
         if walking_key(walking) in self.cached:
             return self._solution(mu, sigma, 'cache', self.cached_k)
+        return None
+
+    def solve_table(self, mu, sigma, walking):
+        if walking_key(walking) in self.table:
+            return Solution(mu, sigma, mu + 2 * OFFSET, 2 * OFFSET, 'table', 0, 0.05, curve(0.1))
         return None
 
     def fallback(self, mu, sigma, walking):
@@ -226,6 +232,67 @@ def test_an_answer_supersedes_older_estimates_still_waiting(harness):
     assert h.emitted == [(0.2, 0.2 + OFFSET, 'cache')] and h.counts()['superseded'] == 1
 
 
+# -- dispatcher: the K table ------------------------------------------------------------------
+def test_table_answers_at_once_and_the_free_worker_refines_for_the_cache(harness):
+    h = harness(solver=FakeSolver(table=[OTHER]))
+    h.submit(0.1, OTHER)
+    assert h.emitted == [(0.1, 0.1 + 2 * OFFSET, 'table')]     # at once, from the table
+    assert h.solver.started.acquire(timeout=WAIT)              # the worker refines it
+    assert h.dispatcher.next_deadline() is None                # answered: no deadline open
+    h.submit(0.2, OTHER)                                       # busy: table again, no refine
+    h.solver.release.release()
+    end = time.monotonic() + WAIT
+    while h.counts()['table_refines'] == 0 and time.monotonic() < end:
+        time.sleep(0.005)
+    h.submit(0.3, OTHER)                                       # refined: from the cache
+    assert [e[2] for e in h.emitted] == ['table', 'table', 'cache']
+    assert h.solver.solves == [0.1]                            # the refinement, never published
+    counts = h.counts()
+    assert counts['answers.table'] == 2 and counts['answers.cache'] == 1
+    assert counts['table_refines'] == 1 and counts['published'] == 3
+    assert counts['superseded'] == 0 and counts['deadline_misses'] == 0
+
+
+def test_refinement_does_not_delay_an_estimate_answered_from_the_table(harness):
+    """The worker refines one gait; the next table gait is answered at once meanwhile."""
+    inside = CONFIG.replace(walking={'step_length': 0.36}).walking
+    outside = CONFIG.replace(walking={'step_length': 0.4}).walking
+    h = harness(solver=FakeSolver(table=[OTHER, inside]))
+    h.submit(0.1, OTHER)
+    assert h.solver.started.acquire(timeout=WAIT)              # refining OTHER
+    h.submit(0.2, outside)                                     # queued for the worker
+    h.submit(0.3, inside)                                      # table, at once; worker busy
+    assert h.emitted == [(0.1, 0.1 + 2 * OFFSET, 'table'), (0.3, 0.3 + 2 * OFFSET, 'table')]
+    assert h.counts()['superseded'] == 1                       # 0.2: a newer answer went out
+    h.solver.release.release()
+    assert h.solver.started.acquire(timeout=WAIT)              # then the queued one (cached)
+    h.solver.release.release()
+    end = time.monotonic() + WAIT
+    while len(h.solver.solves) < 2 and time.monotonic() < end:
+        time.sleep(0.005)
+    assert h.solver.solves == [0.1, 0.2] and len(h.emitted) == 2
+
+
+def test_mailbox_a_refinement_gives_way_to_newer_estimates():
+    """Without a worker taking them: what the one-slot mailbox holds after each submit."""
+    gaits = [CONFIG.replace(walking={'step_length': s}).walking for s in (0.31, 0.32, 0.33)]
+    outside = CONFIG.replace(walking={'step_length': 0.4}).walking
+    emitted = []
+    dispatcher = Dispatcher(FakeSolver(table=gaits), lambda r, a: emitted.append(a.source)
+                            or True, clock=FakeClock())            # never started
+    first = dispatcher.submit(None, 0.1, 0.01, gaits[0], 100.0, 100.4)
+    assert dispatcher._queued is first and first.refine and first.state == 'answered'
+    second = dispatcher.submit(None, 0.2, 0.01, gaits[1], 100.0, 100.4)
+    assert dispatcher._queued is second                        # the newer gait is refined
+    real = dispatcher.submit(None, 0.3, 0.01, outside, 100.0, 100.4)
+    assert dispatcher._queued is real and not real.refine     # a real estimate takes the slot
+    dispatcher.submit(None, 0.4, 0.01, gaits[2], 100.0, 100.4)
+    assert dispatcher._queued is real                          # ... and is not replaced by one
+    assert emitted == ['table', 'table', 'table']
+    assert dispatcher.stats.snapshot()['superseded'] == 1      # 'real', by the last answer
+    assert dispatcher.next_deadline() is None
+
+
 # -- dispatcher: deadlines --------------------------------------------------------------------
 def test_deadline_fallback_then_the_late_result_is_dropped(harness):
     h = harness()
@@ -363,7 +430,7 @@ def test_fake_solver_speaks_the_solver_interface():
     """The stand-in takes the arguments the real Solver's methods take, in that order."""
     import inspect
     from ground_height_corrector.solver import Solver
-    for name in ('prepare', 'scenario', 'solve', 'solve_cached', 'fallback'):
+    for name in ('prepare', 'scenario', 'solve', 'solve_cached', 'solve_table', 'fallback'):
         real = list(inspect.signature(getattr(Solver, name)).parameters)
         fake = list(inspect.signature(getattr(FakeSolver, name)).parameters)
         assert real[:len(fake)] == fake, (name, real, fake)

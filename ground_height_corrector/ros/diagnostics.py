@@ -55,6 +55,8 @@ def key_values(stats, solver, dispatcher, config, jit_failures: int = 0) -> dict
         'cache_hits': solver.cache_hits if solver else 0,
         'cache_misses': solver.cache_misses if solver else 0,
         'cache_extensions': solver.extensions if solver else 0,
+        'table_gaits': solver.table.gaits if solver and solver.table else 0,
+        'table_refines': counts['table_refines'],
         'last_z_exp_m': z_exp,
         'last_offset_m': offset,
         'last_source': source,

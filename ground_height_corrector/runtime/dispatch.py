@@ -11,6 +11,16 @@ stays cached. An answer supersedes every older estimate still waiting, so answer
 go out in estimate order. A worker that raises is replaced by a new one after its
 estimate got the fallback.
 
+K table: an estimate the policy answers from the table (source ``table``, a gait
+inside the solver's table and not cached) is, if the worker is free (not solving,
+nothing queued but another refinement), also queued as a refinement: the worker
+runs the exact solve, whose curve goes to the cache for the next estimate of that
+gait; it is never published for this estimate (counted as ``table_refines``). A
+newer estimate replaces a queued refinement without counting it as superseded.
+
+``compute_ms`` of a worker answer is the whole worker solve: the gait check (which
+builds the Scenario) included.
+
 No ROS: answers leave through the ``emit`` callback, time comes from ``clock``.
 """
 
@@ -42,6 +52,7 @@ class Request:
     arrival: float                  # clock() at the subscription callback
     deadline: float                 # clock() by which an answer must be out
     state: str = 'pending'          # 'pending', 'answered', 'fallback', 'superseded'
+    refine: bool = False            # answered from the K table; the worker solves it exactly
 
 
 class Dispatcher:
@@ -151,6 +162,8 @@ class Dispatcher:
         with self._lock:
             if answer is not None:
                 self._answer_locked(request, answer)
+                if answer.source == 'table':
+                    self._refine_locked(request)
                 return request
             if self._queued is not None and self._queued.state == 'pending':
                 self._queued.state = 'superseded'
@@ -159,6 +172,14 @@ class Dispatcher:
             self._wake.notify()
             self._rearm_locked()
         return request
+
+    def _refine_locked(self, request: Request) -> None:
+        """Queue an estimate answered from the table for the exact solve, if the worker is free."""
+        queued = self._queued
+        if self._active is None and (queued is None or queued.refine):
+            request.refine = True
+            self._queued = request
+            self._wake.notify()
 
     def answer_overdue(self, now: float | None = None) -> None:
         """Publish the fallback of every waiting estimate whose deadline has passed."""
@@ -249,11 +270,11 @@ class Dispatcher:
                                                                      self._stop):
             return None
         start = time.perf_counter()
-        self.solver.prepare()      # the batch's helpers wake while the Scenario is built
-        if self.policy.gait_falls(request.walking) is not None:
+        if self.policy.gait_falls(request.walking) is not None:    # builds the Scenario
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
-        return self.solver.solve(request.mu, request.sigma, request.walking)
+        solution = self.solver.solve(request.mu, request.sigma, request.walking)
+        return dataclasses.replace(solution, compute_ms=1e3 * (time.perf_counter() - start))
 
     def _deliver(self, request: Request, solution: Solution) -> None:
         if solution.simulated:
@@ -269,6 +290,8 @@ class Dispatcher:
                 else:            # the deadline timer is late: answer now, as a miss
                     self.stats.add('deadline_misses')
                     self._answer_fallback_locked(request, 'deadline missed')
+            elif request.refine:
+                self.stats.add('table_refines')  # answered from the table; the curve is cached
             elif request.state == 'fallback':
                 self.stats.add('late_results')   # never published; the curve is cached
 

@@ -1,6 +1,9 @@
 """The answer policy: which height an estimate gets, and what that is counted and warned as.
 
-In order: a K curve cached for the walking parameters (one eq.-5 optimisation); μ if
+In order: a K curve cached for the walking parameters (one eq.-5 optimisation); the
+K table's interpolated curve if the gait lies inside the solver's table (source
+``table``; the dispatcher then refines it with the exact solve when the worker is
+free, for the cache, see runtime/dispatch.py); μ if
 the model is known to fall on flat ground with them, or if every simulated run of
 their curve falls (K is the fall penalty everywhere, so its argmin means nothing);
 at a deadline or a fault the solver's fallback chain (cached curve, μ + the last
@@ -51,7 +54,8 @@ def walking_text(walking) -> str:
 class AnswerPolicy:
     """Answers from a :class:`~ground_height_corrector.solver.Solver` (or a stand-in).
 
-    Uses ``solver.solve_cached``, ``solver.fallback``, ``solver.scenario``,
+    Uses ``solver.solve_cached``, ``solver.solve_table``, ``solver.fallback``,
+    ``solver.scenario``,
     ``solver.cache_size`` and ``solver.config.indicator.fall_penalty``.
     Walking parameters the model falls with are remembered (as many as the K-curve
     cache holds) and answered with μ at once from then on.
@@ -93,7 +97,8 @@ class AnswerPolicy:
         """Tell whether every simulated run of the answer's K curve fell."""
         curve = getattr(solution, 'curve', None)
         return curve is not None and bool(
-            np.all(curve.k >= self.solver.config.indicator.fall_penalty))
+            np.all(curve.k >= self.solver.config.indicator.fall_penalty)
+            or np.all(curve.falls))
 
     # -- answers ------------------------------------------------------------------------
     @staticmethod
@@ -109,12 +114,14 @@ class AnswerPolicy:
             f'({walking_text(walking)}): {reason}; publishing μ unchanged'))
 
     def immediate(self, mu: float, sigma: float, walking) -> Answer | None:
-        """Return the answer that needs no simulation, or None: the worker must solve."""
+        """Return the answer needing no simulation (cache, table), or None: the worker solves."""
         falls = self.known_falls(walking)
         if falls is not None:
             return self.falls_answer(mu, walking, falls, 0.0)
-        cached = self.solver.solve_cached(mu, sigma, walking)
-        return None if cached is None else self.from_solution(mu, walking, cached)
+        solution = self.solver.solve_cached(mu, sigma, walking)
+        if solution is None:
+            solution = self.solver.solve_table(mu, sigma, walking)
+        return None if solution is None else self.from_solution(mu, walking, solution)
 
     def from_solution(self, mu: float, walking, solution) -> Answer:
         """Turn a solver result (cached or solved by the worker) into the answer."""

@@ -13,7 +13,7 @@ import numpy as np
 EVENTS = ('estimates', 'published', 'deadline_misses', 'fallbacks', 'superseded',
           'late_results', 'worker_faults', 'worker_restarts', 'default_walking',
           'walking_messages', 'walking_updates', 'callback_errors', 'non_finite_results',
-          'simulations', 'gait_falls', 'stamp_resets')
+          'simulations', 'gait_falls', 'stamp_resets', 'table_refines')
 
 
 class Counters:
