@@ -1,6 +1,6 @@
 """Benchmarks: throughput, solve latency, scaling and start-up, side by side.
 
-    python -m ground_height_corrector.bench [--quick] [--out bench] [--items 1,2,3,4,5]
+    python -m ground_height_corrector.bench [--quick] [--out bench] [--items 1,2,3,4,5,6,7]
 
 (also ``make bench`` and ``ground-height-corrector bench ...``). Everything runs
 in one process and one run, and compared variants are interleaved repetition by
@@ -19,16 +19,23 @@ repetition, so that their ratios mean something on a noisy machine:
 4. the ROS node end to end over real topics (loopback, own Context): estimate
    published -> ``corrected_surface`` received, with unchanged walking parameters
    (cache) and with walking parameters changed before every estimate;
-5. cold start: import + JIT with an empty numba cache and with a warm one.
+5. cold start: import + JIT with an empty numba cache and with a warm one;
+6. a new-gait 161-point solve part by part (pattern, periodic-state Newton, shared
+   prefix, batch, eq. 5, the rest) with the CPU time per solve and the
+   straightforward numba reference (``new_gait``);
+7. the robot's common case through the node: walking parameters a small random step
+   away from the previous ones before every estimate, inside a K table, the node
+   without and with ``solver.table_file`` in alternating blocks (latency p50/p99,
+   CPU per estimate).
 
 Every comparison also checks that the variants compute the same thing (to the
 tolerance stated next to it), and targets are reported as met or missed. Results
 go to ``<out>/results.md`` (with the command that produced them), ``results.json``
 and PNG plots.
 
-One module per item (``single_run``, ``solve``, ``batch``, ``node_e2e``,
-``cold_start``), ``common`` for what they share, ``report`` for results.md and the
-plots, ``run`` for the command line.
+One module per item (``single_run``, ``solve``, ``batch``, ``node_e2e`` (4 and 7),
+``cold_start``, ``new_gait`` (6)), ``common`` for what they share, ``report`` for
+results.md and the plots, ``run`` for the command line.
 """
 
 import os

@@ -17,8 +17,9 @@ the batch benchmark together.
 parameters a small random step away from the previous ones; it times the exact
 solve and the table answer side by side and reports their z_exp difference.
 
-Self-contained on purpose (no import from the main benchmark module), so it can
-move into a benchmark package as it is.
+``bench_breakdown`` is item 6 of ``python -m ground_height_corrector.bench``: the
+breakdown of this tree in one worker process (the part timers replace module
+functions, which must not touch the other items).
 """
 
 from __future__ import annotations
@@ -161,8 +162,11 @@ def _worker_main(threads: int) -> int:
     return 0
 
 
-def _start_worker(pythonpath: str | None, threads: int, cache_dir: str) -> subprocess.Popen:
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+def _start_worker(pythonpath: str | None, threads: int, cache_dir: str | None
+                  ) -> subprocess.Popen:
+    env = dict(os.environ)
+    if cache_dir is not None:          # None: the caller's numba cache (warm)
+        env['NUMBA_CACHE_DIR'] = cache_dir
     if pythonpath:
         env['PYTHONPATH'] = pythonpath + os.pathsep + env.get('PYTHONPATH', '')
     proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), '--worker',
@@ -192,6 +196,37 @@ def _summary(values) -> dict:
     return {'median': float(np.median(ms)), 'p99': float(np.percentile(ms, 99))}
 
 
+def bench_breakdown(config, opts) -> dict:
+    """Item 6: a new-gait solve part by part, in a worker process with the warm cache."""
+    reps = 15 if opts.quick else 60
+    proc = _start_worker(None, 2, None)
+    try:
+        json.loads(proc.stdout.readline())
+        runs = [_ask(proc, str(rep)) for rep in range(reps)]
+    finally:
+        proc.stdin.close()
+        proc.wait(timeout=30)
+    return {'report': summarise({'this tree': runs})['this tree'], 'reps': reps, 'threads': 2,
+            'sigma': SIGMA}
+
+
+def summarise(results: dict) -> dict:
+    """Medians and p99 of every part, the whole solve, CPU and the reference, per variant."""
+    report = {}
+    for name, runs in results.items():
+        parts = sorted({p for r in runs for p in r['parts']})
+        report[name] = {
+            'solve': _summary([r['wall'] for r in runs]),
+            'cpu': _summary([r['cpu'] for r in runs]),
+            'reference': _summary([r['reference'] for r in runs]),
+            'ratio': float(np.median([r['wall'] / r['reference'] for r in runs])),
+            'parts': {p: _summary([r['parts'].get(p, 0.0) for r in runs]) for p in parts},
+            'z_exp_vs_reference_max': float(max(abs(r['z_exp'] - r['z_ref']) for r in runs)),
+            'newton_maps': float(np.median([r.get('newton_maps', 0) for r in runs])),
+        }
+    return report
+
+
 def breakdown(args) -> int:
     """Run the part-by-part timing of this tree (and of ``--base``), interleaved."""
     with tempfile.TemporaryDirectory(prefix='ghc-gait-bench-', dir=args.work_dir) as tmp:
@@ -210,30 +245,19 @@ def breakdown(args) -> int:
         for proc in variants.values():
             proc.stdin.close()
             proc.wait(timeout=30)
-    report = {}
-    for name, runs in results.items():
-        parts = sorted({p for r in runs for p in r['parts']})
-        report[name] = {
-            'solve': _summary([r['wall'] for r in runs]),
-            'cpu': _summary([r['cpu'] for r in runs]),
-            'reference': _summary([r['reference'] for r in runs]),
-            'ratio': float(np.median([r['wall'] / r['reference'] for r in runs])),
-            'parts': {p: _summary([r['parts'].get(p, 0.0) for r in runs]) for p in parts},
-            'z_exp_vs_reference_max': float(max(abs(r['z_exp'] - r['z_ref']) for r in runs)),
-            'newton_maps': float(np.median([r.get('newton_maps', 0) for r in runs])),
-        }
-    print(render(report, args), end='')
+    report = summarise(results)
+    print(render(report, args.threads, args.reps), end='')
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as stream:
             json.dump({'report': report, 'runs': results}, stream, indent=1)
     return 0
 
 
-def render(report: dict, args) -> str:
+def render(report: dict, threads: int, reps: int) -> str:
     """Markdown of a breakdown report."""
     names = list(report)
-    lines = [f'New-gait `Solver.solve`, 161 points, σ = {SIGMA} m, {args.threads} threads, '
-             f'{args.reps} repetitions per variant, interleaved (medians, p99 in brackets) [ms]',
+    lines = [f'New-gait `Solver.solve`, 161 points, σ = {SIGMA} m, {threads} threads, '
+             f'{reps} repetitions per variant, interleaved (medians, p99 in brackets) [ms]',
              '', '| part | ' + ' | '.join(names) + ' |', '|---|' + '---|' * len(names)]
     parts = sorted({p for r in report.values() for p in r['parts']})
     for part in parts:

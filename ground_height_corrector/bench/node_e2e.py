@@ -1,84 +1,213 @@
-"""Item 4: the ROS node end to end over loopback DDS, both executors."""
+"""Items 4 and 7: the ROS node end to end over loopback DDS.
+
+Item 4: both executors, unchanged walking parameters (cache) and walking parameters
+changed before every estimate (a never-repeating step-length sequence). Item 7: the
+robot's common case, walking parameters a small random step away from the previous
+ones before every estimate, inside a K table, the node with and without
+``solver.table_file``, in alternating blocks of estimates (each block a fresh node,
+the same gaits for both), so that both see the same machine load.
+"""
 
 import math
 import os
+import tempfile
 import threading
 import time
 
+import numpy as np
 
 from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.bench.common import SIGMA, log, summary, walking_set
 
+# Item 7, --quick: a small table around the default gait (12 gaits, a few seconds to build).
+QUICK_TABLE_AXES = {'step_length': (0.30, 0.40, 3), 'step_duration': (0.75, 0.85, 2),
+                    'swing_height': (0.028, 0.032, 2)}
+VARYING_BLOCKS = 4           # alternating blocks per variant (quick: 2)
+
 
 def bench_node(config, opts) -> dict:
     """Item 4: estimate published -> corrected_surface received, over loopback DDS."""
-    import rclpy
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
-    from rclpy.qos import QoSProfile
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    combos = []
+    with NodeBench(config, opts) as bench:
+        walk_base = 100000
+        for kind in opts.executors:
+            for mode in ('cached', 'changing'):
+                log(f'  node: {kind}-threaded executor, {mode} walking parameters')
+                gaits = None if mode == 'cached' else [
+                    walking_set(walk_base + i, config.walking)
+                    for i in range(opts.estimates + opts.node_warmup)]
+                combos.append(bench.run(kind, mode, gaits))
+                walk_base += 10000
+    return {'combos': combos, 'period_ms': 1e3 * config.walking.step_duration,
+            'estimates': opts.estimates, 'gap_ms': 1e3 * opts.node_gap}
 
-    from ground_height_corrector import node as node_module
-    node_class = getattr(node_module, 'GroundHeightCorrector', None) or getattr(
-        node_module, 'GroundHeightCorrectorNode')
-    topics = config.node
-    # A namespace of its own: other runs of this project on the same machine and domain
-    # (tests, demos) use the same relative topic names and must not answer our estimates.
-    namespace = f'ghc_bench_{os.getpid()}'
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    probe = rclpy.create_node('ghc_bench_probe', context=context, namespace=namespace)
-    cond = threading.Condition()
-    received = {}
 
-    def on_output(msg):
+def varying_table(config, opts, directory):
+    """Load ``--table FILE`` or build the K table of item 7 (default grid; quick: small)."""
+    from ground_height_corrector import table as ktable
+    if getattr(opts, 'table', None):
+        return ktable.load(opts.table, config), opts.table
+    axes = None
+    if opts.quick:
+        axes = {name: np.linspace(*QUICK_TABLE_AXES[name]) for name in ktable.AXES}
+    table = ktable.build(config, axes)
+    path = os.path.join(directory, 'k_table.npz')
+    table.save(path)
+    return table, path
+
+
+def bench_varying(config, opts) -> dict:
+    """Item 7: walking parameters varying a little every estimate, with and without a table."""
+    from ground_height_corrector.bench.new_gait import random_walk
+    blocks = 2 if opts.quick else VARYING_BLOCKS
+    per_block = max(1, opts.estimates // blocks)
+    with tempfile.TemporaryDirectory(prefix='ghc-bench-table-') as directory:
+        log('  building the K table' if not getattr(opts, 'table', None) else
+            '  loading the K table')
+        start = time.perf_counter()
+        table, path = varying_table(config, opts, directory)
+        build_s = time.perf_counter() - start
+        gaits = random_walk(table, blocks * (per_block + opts.node_warmup), seed=11)
+        variants = {'exact': {}, 'table': {'solver.table_file': path}}
+        runs = {name: [] for name in variants}
+        with NodeBench(config, opts) as bench:
+            for block in range(blocks):
+                chunk = gaits[block * (per_block + opts.node_warmup):
+                              (block + 1) * (per_block + opts.node_warmup)]
+                names = list(variants)[::1 if block % 2 == 0 else -1]
+                for name in names:
+                    log(f'  node: block {block + 1}/{blocks}, {name}')
+                    opts_block = _Blocked(opts, per_block)
+                    runs[name].append(bench.run('single', 'varying', chunk,
+                                                variants[name], opts_block))
+    out = {'table': {'gaits': table.gaits, 'nodes': [int(a.size) for a in table.axes],
+                     'range': [[float(a[0]), float(a[-1])] for a in table.axes],
+                     'build_s': build_s if not getattr(opts, 'table', None) else None},
+           'blocks': blocks, 'estimates': blocks * per_block, 'gap_ms': 1e3 * opts.node_gap,
+           'period_ms': 1e3 * config.walking.step_duration, 'variants': {}}
+    for name, parts in runs.items():
+        latencies = [v for part in parts for v in part['latencies_ms']]
+        counters = {}
+        for part in parts:
+            for key, value in part['counters'].items():
+                counters[key] = counters.get(key, 0) + value
+        measured = sum(part['latency']['n'] for part in parts)
+        out['variants'][name] = {
+            'latency': summary(1e-3 * np.asarray(latencies)),
+            'cpu_per_estimate_ms': 1e3 * sum(p['cpu_s'] for p in parts) / max(1, measured),
+            'lost': sum(p['lost'] for p in parts), 'counters': counters,
+            'node_solve_p50': float(np.median([p['node_solve_p50'] for p in parts])),
+            'latencies_ms': latencies}
+    return out
+
+
+class _Blocked:
+    """``opts`` with another number of measured estimates (one block of item 7)."""
+
+    def __init__(self, opts, estimates):
+        self._opts = opts
+        self.estimates = estimates
+
+    def __getattr__(self, name):
+        return getattr(self._opts, name)
+
+
+class NodeBench:
+    """A probe node and, per run, a fresh node under test, on one own rclpy Context."""
+
+    def __init__(self, config, opts):
+        self.config = config
+        self.opts = opts
+
+    def __enter__(self):
+        import rclpy
+        from geometry_msgs.msg import PoseWithCovarianceStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile
+        from std_msgs.msg import Float64MultiArray
+        topics = self.config.node
+        # A namespace of its own: other runs of this project on the same machine and domain
+        # (tests, demos) use the same relative topic names and must not answer our estimates.
+        self.namespace = f'ghc_bench_{os.getpid()}'
+        self.context = context = rclpy.Context()
+        rclpy.init(args=[], context=context)
+        self.probe = rclpy.create_node('ghc_bench_probe', context=context,
+                                       namespace=self.namespace)
+        self.cond = threading.Condition()
+        self.received = {}
+        self.est_pub = self.probe.create_publisher(PoseWithCovarianceStamped,
+                                                   topics.surface_topic, QoSProfile(depth=10))
+        self.walk_pub = self.probe.create_publisher(Float64MultiArray, topics.walking_topic,
+                                                    QoSProfile(depth=10))
+        self.probe.create_subscription(PoseWithCovarianceStamped, topics.output_topic,
+                                       self._on_output, QoSProfile(depth=10))
+        self.probe_executor = SingleThreadedExecutor(context=context)
+        self.probe_executor.add_node(self.probe)
+        self.probe_thread = threading.Thread(target=self.probe_executor.spin, daemon=True)
+        self.probe_thread.start()
+        self.stamp_counter = 0
+        return self
+
+    def __exit__(self, *exc):
+        import rclpy
+        self.probe_executor.shutdown(timeout_sec=2.0)
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.probe_thread.join(2.0)
+        return False
+
+    def _on_output(self, msg):
         now = time.monotonic()
-        with cond:
-            received[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = now
-            cond.notify_all()
-    est_pub = probe.create_publisher(PoseWithCovarianceStamped, topics.surface_topic,
-                                     QoSProfile(depth=10))
-    walk_pub = probe.create_publisher(Float64MultiArray, topics.walking_topic,
-                                      QoSProfile(depth=10))
-    probe.create_subscription(PoseWithCovarianceStamped, topics.output_topic, on_output,
-                              QoSProfile(depth=10))
-    probe_executor = SingleThreadedExecutor(context=context)
-    probe_executor.add_node(probe)
-    probe_thread = threading.Thread(target=probe_executor.spin, daemon=True)
-    probe_thread.start()
-    stamp_counter = [0]
+        with self.cond:
+            self.received[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = now
+            self.cond.notify_all()
 
-    def estimate(mu):
-        stamp_counter[0] += 1
-        msg = PoseWithCovarianceStamped()
-        msg.header.frame_id = 'odom'
-        msg.header.stamp.sec = 1000 + stamp_counter[0]
-        msg.pose.pose.position.z = float(mu)
-        msg.pose.pose.orientation.w = 1.0
-        covariance = [0.0] * 36
-        covariance[14] = SIGMA ** 2
-        msg.pose.covariance = covariance
-        return msg
+    def run(self, kind, mode, gaits=None, overrides=None, opts=None) -> dict:
+        """Measure one node: ``gaits`` (one per estimate, warm-up included) or unchanged."""
+        import rclpy
+        from geometry_msgs.msg import PoseWithCovarianceStamped
+        from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    def walking_msg(values):
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=name, size=1, stride=1)
-                          for name in WALKING_FIELDS]
-        msg.data = [float(values[name]) for name in WALKING_FIELDS]
-        return msg
+        from ground_height_corrector import node as node_module
+        config, opts = self.config, opts or self.opts
+        topics = config.node
+        est_pub, walk_pub, probe, context = self.est_pub, self.walk_pub, self.probe, self.context
+        node_class = getattr(node_module, 'GroundHeightCorrector', None) or getattr(
+            node_module, 'GroundHeightCorrectorNode')
 
-    def wait_received(stamp, timeout):
-        end = time.monotonic() + timeout
-        with cond:
-            while stamp not in received:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return None
-                cond.wait(left)
-            return received[stamp]
+        def estimate(mu):
+            self.stamp_counter += 1
+            msg = PoseWithCovarianceStamped()
+            msg.header.frame_id = 'odom'
+            msg.header.stamp.sec = 1000 + self.stamp_counter
+            msg.pose.pose.position.z = float(mu)
+            msg.pose.pose.orientation.w = 1.0
+            covariance = [0.0] * 36
+            covariance[14] = SIGMA ** 2
+            msg.pose.covariance = covariance
+            return msg
 
-    def run_combo(kind, mode, walk_base):
-        node = node_class(context=context, namespace=namespace)
+        def walking_msg(values):
+            msg = Float64MultiArray()
+            msg.layout.dim = [MultiArrayDimension(label=name, size=1, stride=1)
+                              for name in WALKING_FIELDS]
+            msg.data = [float(values[name]) for name in WALKING_FIELDS]
+            return msg
+
+        def wait_received(stamp, timeout):
+            end = time.monotonic() + timeout
+            with self.cond:
+                while stamp not in self.received:
+                    left = end - time.monotonic()
+                    if left <= 0:
+                        return None
+                    self.cond.wait(left)
+                return self.received[stamp]
+
+        extra = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        node = node_class(context=context, namespace=self.namespace, parameter_overrides=extra)
         # The node logs every walking-parameter update at INFO; that happens before each
         # measured estimate, and at 300+ updates per run would only flood the output.
         node.get_logger().set_level(rclpy.logging.LoggingSeverity.WARN)
@@ -116,10 +245,11 @@ def bench_node(config, opts) -> dict:
             send_walking({name: getattr(config.walking, name) for name in WALKING_FIELDS})
             latencies, lost, to_callback, from_callback = [], 0, [], []
             before = node.diagnostic_values()
+            cpu = time.process_time()
             total = opts.estimates + opts.node_warmup
             for i in range(total):
-                if mode == 'changing':
-                    send_walking(walking_set(walk_base + i, config.walking))
+                if gaits is not None:
+                    send_walking(gaits[i])
                 msg = estimate(0.02 * math.sin(0.7 * i))
                 stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
                 sent = time.monotonic()
@@ -135,7 +265,10 @@ def bench_node(config, opts) -> dict:
                             from_callback.append(got - arrivals[stamp])
                 if i == opts.node_warmup - 1:
                     before = node.diagnostic_values()
+                    cpu = time.process_time()
                 time.sleep(opts.node_gap)
+            # Every thread of this process: the node, its worker and helper, DDS, the probe.
+            cpu = time.process_time() - cpu
             after = node.diagnostic_values()
         finally:
             executor.shutdown(timeout_sec=2.0)
@@ -145,7 +278,7 @@ def bench_node(config, opts) -> dict:
         counters = {k: after[k] - before.get(k, 0) for k in after
                     if k.startswith(('answers.', 'fallback')) or k in (
                         'estimates', 'published', 'deadline_misses', 'superseded',
-                        'worker_faults')}
+                        'worker_faults', 'simulations', 'table_refines')}
         return {'executor': kind, 'mode': mode, 'latency': summary(latencies), 'lost': lost,
                 'to_callback': summary(to_callback), 'from_callback': summary(from_callback),
                 'counters': {k: v for k, v in counters.items() if v},
@@ -153,19 +286,5 @@ def bench_node(config, opts) -> dict:
                 'node_latency_p99': after.get('latency_ms_p99', math.nan),
                 'node_solve_p50': after.get('solve_ms_p50', math.nan),
                 'node_solve_p99': after.get('solve_ms_p99', math.nan),
+                'cpu_s': cpu, 'cpu_per_estimate_ms': 1e3 * cpu / max(1, len(latencies)),
                 'latencies_ms': [1e3 * v for v in latencies]}
-    combos = []
-    try:
-        walk_base = 100000
-        for kind in opts.executors:
-            for mode in ('cached', 'changing'):
-                log(f'  node: {kind}-threaded executor, {mode} walking parameters')
-                combos.append(run_combo(kind, mode, walk_base))
-                walk_base += 10000
-    finally:
-        probe_executor.shutdown(timeout_sec=2.0)
-        probe.destroy_node()
-        rclpy.try_shutdown(context=context)
-        probe_thread.join(2.0)
-    return {'combos': combos, 'period_ms': 1e3 * config.walking.step_duration,
-            'estimates': opts.estimates, 'gap_ms': 1e3 * opts.node_gap}

@@ -133,6 +133,26 @@ def targets(results) -> list:
                              'p99 <= 2 % of T (16 ms)',
                              f"{_f(p99)} ms = {_f(100 * p99 / period)} % of T",
                              p99 <= TARGETS['e2e_p99_fraction'] * period))
+    gait = results.get('6')
+    if isinstance(gait, dict) and 'report' in gait:
+        r = gait['report']
+        rows.append(('New-gait full solve, 161 points, 2 threads: median <= 4 ms, <= 0.25 of '
+                     'the straightforward numba reference',
+                     f"{_f(r['solve']['median'])} ms, {_f(r['ratio'], 3)} of the reference; "
+                     f"CPU {_f(r['cpu']['median'])} ms per solve",
+                     r['solve']['median'] <= TARGETS['new_gait_ms']
+                     and r['ratio'] <= TARGETS['new_gait_vs_reference']))
+    varying = results.get('7')
+    if isinstance(varying, dict) and 'variants' in varying:
+        v = varying['variants']['table']
+        rows.append(('Walking parameters varying every estimate, inside the table, end to end: '
+                     'p99 <= 5 ms, CPU per estimate <= 2 ms',
+                     f"p99 {_f(v['latency']['p99'])} ms, CPU {_f(v['cpu_per_estimate_ms'])} ms "
+                     f"(without the table: p99 "
+                     f"{_f(varying['variants']['exact']['latency']['p99'])} ms, CPU "
+                     f"{_f(varying['variants']['exact']['cpu_per_estimate_ms'])} ms)",
+                     v['latency']['p99'] <= TARGETS['varying_table_p99_ms']
+                     and v['cpu_per_estimate_ms'] <= TARGETS['varying_table_cpu_ms']))
     single = results.get('1')
     if isinstance(single, dict) and 'ratio_solve_ivp' in single:
         rows.append(('One run: >= 100x faster than solve_ivp',
@@ -194,6 +214,8 @@ def render_markdown(results, info, command, elapsed, opts) -> str:
     out += _md_batch(results.get('3'))
     out += _md_node(results.get('4'))
     out += _md_start(results.get('5'))
+    out += _md_new_gait(results.get('6'))
+    out += _md_varying(results.get('7'))
     return '\n'.join(out) + '\n'
 
 
@@ -347,10 +369,14 @@ def _md_node(r):
            'the node\'s estimate callback into "to callback" (DDS delivery + executor '
            'dispatch) and "callback -> received" (validation, solve, publish, DDS back); '
            '"inside" = the node\'s own arrival -> publish (its diagnostics, first unmeasured '
-           'estimates included).', '',
+           'estimates included); "node solve_ms" = the computation of each answer (a '
+           'worker answer: the whole worker solve, Scenario included); CPU per estimate = '
+           'CPU time of the whole process (node, worker, DDS, probe) per measured estimate.',
+           '',
            '| executor | walking | p50 [ms] | p99 [ms] | max [ms] | p99 / T | to callback p50 / '
            'p99 / max [ms] | callback -> received p50 / p99 / max [ms] | inside p50 / p99 [ms] '
-           '| answers |', '|---|---|---|---|---|---|---|---|---|---|']
+           '| node solve_ms p50 [ms] | CPU per estimate [ms] | answers |',
+           '|---|---|---|---|---|---|---|---|---|---|---|---|']
     for c in r['combos']:
         lat = c['latency']
         answers = ', '.join(f'{k} {v}' for k, v in sorted(c['counters'].items())
@@ -360,7 +386,8 @@ def _md_node(r):
                    f"{_f(lat['p99'], 3)} | {_f(lat['max'], 3)} | "
                    f"{_f(100 * lat['p99'] / period)} % | {_split(c.get('to_callback'))} | "
                    f"{_split(c.get('from_callback'))} | {_f(c['node_latency_p50'], 3)} / "
-                   f"{_f(c['node_latency_p99'], 3)} | {answers}{lost} |")
+                   f"{_f(c['node_latency_p99'], 3)} | {_f(c['node_solve_p50'], 3)} | "
+                   f"{_f(c.get('cpu_per_estimate_ms'))} | {answers}{lost} |")
     out += ['', f'Step period T = {period:.0f} ms.', '', '![latency](latency.png)', '']
     return out
 
@@ -388,6 +415,55 @@ def _md_start(r):
                        f"{_f(1e3 * values['first_solve'], 1)} | {_f(values['process'])} |")
     if cold and warm:
         out += ['', f"A warm cache starts {_f(cold['process'] / warm['process'], 0)}× faster."]
+    out.append('')
+    return out
+
+
+def _md_new_gait(r):
+    if not _ok(r):
+        return []
+    from ground_height_corrector.bench.new_gait import render
+    return ['## 6. A new gait part by part', '',
+            '`Solver.solve` for walking parameters not seen before (step length 0.30–0.40 m, '
+            'a new one each repetition), in a worker process of its own whose part timers '
+            'wrap the named functions; "rest (Python)" is the whole solve minus the named '
+            'parts. CPU time is the process\'s (both threads). The straightforward numba '
+            'reference is the same solve with the batch one lane at a time (no cross-lane '
+            'SIMD) and every lane from t = 0 (no shared prefix).', '',
+            render({'this tree': r['report']}, r['threads'], r['reps']).rstrip('\n'), '']
+
+
+def _md_varying(r):
+    if not _ok(r):
+        return []
+    t = r['table']
+    nodes = ' × '.join(str(n) for n in t['nodes'])
+    ranges = ', '.join(f'{name} {lo:g}–{hi:g}' for name, (lo, hi) in
+                       zip(('s', 'T', 'h'), t['range']))
+    built = (f", built in {_f(t['build_s'], 1)} s on all cores" if t.get('build_s') else '')
+    out = ['## 7. Walking parameters varying every estimate, with and without the K table', '',
+           'The robot\'s common case: before every estimate the probe publishes walking '
+           'parameters a small random step away from the previous ones (steps of 3 mm in s, '
+           '5 ms in T, 0.5 mm in h, reflected at the table\'s bounds), σ = 0.01 m, single-'
+           f"threaded executor, {_f(r['gap_ms'], 0)} ms pause between estimates. The node "
+           f"without a table and with `solver.table_file` ({nodes} gaits over {ranges}"
+           f"{built}) run in {r['blocks']} alternating blocks each, a fresh node per block, "
+           'the same gaits for both. Latency = probe publish -> probe callback (DDS both '
+           'ways). CPU per estimate = CPU time of the whole process (node, worker and its '
+           'helper, DDS, probe) over the measured estimates; with the table it includes the '
+           'exact refinements the free worker runs for the cache.', '',
+           '| node | estimates | p50 [ms] | p99 [ms] | max [ms] | CPU per estimate [ms] | '
+           'node solve_ms p50 | answers |', '|---|---|---|---|---|---|---|---|']
+    for name, v in r['variants'].items():
+        lat = v['latency']
+        answers = ', '.join(f'{k} {n}' for k, n in sorted(v['counters'].items())
+                            if k.startswith(('answers.', 'fallback', 'deadline', 'table_',
+                                             'simulations')))
+        lost = f"; **{v['lost']} lost**" if v['lost'] else ''
+        out.append(f"| {'with table' if name == 'table' else 'without table'} | {lat['n']} | "
+                   f"{_f(lat['median'], 3)} | {_f(lat['p99'], 3)} | {_f(lat['max'], 2)} | "
+                   f"{_f(v['cpu_per_estimate_ms'])} | {_f(v['node_solve_p50'], 3)} | "
+                   f"{answers}{lost} |")
     out.append('')
     return out
 

@@ -13,7 +13,8 @@ import numba
 from ground_height_corrector.bench.batch import bench_numpy_batch
 from ground_height_corrector.bench.cold_start import bench_cold_start
 from ground_height_corrector.bench.common import ITEMS, log
-from ground_height_corrector.bench.node_e2e import bench_node
+from ground_height_corrector.bench.new_gait import bench_breakdown
+from ground_height_corrector.bench.node_e2e import bench_node, bench_varying
 from ground_height_corrector.bench.report import (
     _load, code_revision, cpu_snapshot, machine_info, other_load, plot, render_markdown,
     targets)
@@ -33,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='fewer repetitions (a smoke run; numbers are noisier)')
     parser.add_argument('--out', default='bench', help='output directory (default: bench)')
     parser.add_argument('--items', default=','.join(ITEMS),
-                        help='comma-separated subset of 1,2,3,4,5 (default: all)')
+                        help=f'comma-separated subset of {",".join(ITEMS)} (default: all)')
     parser.add_argument('--config', default=None, help='parameter file merged over the defaults')
     parser.add_argument('--reps', type=int, default=None,
                         help='repetitions of every full-solve variant (default 100, quick 30)')
@@ -41,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='measured estimates per node run (default 300, quick 60)')
     parser.add_argument('--executors', default='multi,single',
                         help='node executors to measure: multi, single or both')
+    parser.add_argument('--table', default=None,
+                        help='K table file for item 7 (default: build one; quick: a small one)')
     parser.add_argument('--cold-reps', type=int, default=None,
                         help='cold starts with an empty numba cache (default 2, quick 1)')
     return parser
@@ -82,10 +85,13 @@ def main(argv=None) -> int:
     log(f'warming up the kernels ({numba.config.NUMBA_NUM_THREADS} threads)')
     Solver(config).warm_up()
     functions = {'1': bench_single_run, '2': bench_solve, '3': bench_numpy_batch,
-                 '4': bench_node, '5': bench_cold_start}
+                 '4': bench_node, '5': bench_cold_start, '6': bench_breakdown,
+                 '7': bench_varying}
     titles = {'1': 'one simulation: kernel vs NumPy reference vs solve_ivp',
               '2': 'full solve: grids x threads x horizons', '3': 'NumPy-vectorised batch',
-              '4': 'node end to end', '5': 'cold start'}
+              '4': 'node end to end', '5': 'cold start',
+              '6': 'new-gait solve part by part',
+              '7': 'node end to end, walking parameters varying every step, with/without table'}
     results = {}
     loads = {}
     info['loads'] = loads

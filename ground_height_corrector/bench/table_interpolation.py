@@ -75,7 +75,7 @@ def exact_answers(config, gaits, spacing=None) -> list[dict]:
         row = {}
         for sigma, solver in solvers.items():
             solution = solver.solve(0.0, sigma, walking, use_cache=False)
-            row[sigma] = (solution.z_exp, solution.curve.z, solution.curve.k)
+            row[sigma] = (solution.z_exp, solution.curve.z, solution.curve.k, solution.optimum)
         answers.append(row)
     return answers
 
@@ -88,12 +88,18 @@ def errors(config, table, gaits, answers, cliffs=None) -> dict:
     solver = Solver(config, table=table, table_cliffs=cliffs)
     cliffs = solver.table_cliffs
     z_err = {sigma: [] for sigma in SIGMAS}
+    regret = {sigma: [] for sigma in SIGMAS}
     k_max, k_mean, k_far = [], [], []
     for walking, row in zip(gaits, answers):
         curve = table.curve(walking, cliffs)
         for sigma in SIGMAS:
-            z_exact, z, k = row[sigma]
-            z_err[sigma].append(abs(solver.solve_table(0.0, sigma, walking).z_exp - z_exact))
+            z_exact, z, k, optimum = row[sigma]
+            z_table = solver.solve_table(0.0, sigma, walking).z_exp
+            z_err[sigma].append(abs(z_table - z_exact))
+            # What planning at the table's height costs on the exact curve, over the
+            # optimum (J interpolated on the exact solve's global search grid).
+            regret[sigma].append(max(0.0, float(np.interp(z_table, optimum.deltas,
+                                                          optimum.costs)) - optimum.cost))
             # K on the exact grid: the table's curve at the same z̃ (nodes coincide).
             idx = np.rint((z - table.z[0]) / table.spacing).astype(int)
             diff = np.abs(curve[idx] - k)
@@ -102,6 +108,8 @@ def errors(config, table, gaits, answers, cliffs=None) -> dict:
                 k_mean.append(diff.mean())
                 k_far.append(np.mean(diff > 0.01))
     return {'z': {s: (float(np.max(v)), float(np.percentile(v, 95))) for s, v in z_err.items()},
+            'regret': {s: (float(np.max(v)), float(np.percentile(v, 95)))
+                       for s, v in regret.items()},
             'k_max': float(np.max(k_max)), 'k_mean': float(np.mean(k_mean)),
             'k_far': float(np.mean(k_far))}
 
@@ -199,22 +207,29 @@ def render(rows, fine, gaits, argv, seconds, own, cliffs) -> str:
              'z_exp error = |z_exp(table) − z_exp(exact)| [mm], max (p95) over the gaits. '
              'K error against the fine reference for σ = 10 mm: max, mean, and the share of '
              'grid points off by more than 0.01 (a fall cliff between the gait nodes). '
+             'Regret = J(exact curve) at the table\'s z_exp minus the exact optimum J, '
+             'against the fine reference, max (p95): what a z_exp error costs where the '
+             'optimum is flat. '
              f'The solver\'s default for this objective: {mode(cliffs)}; the "other" columns '
              f'are {mode(not cliffs)}, against the fine reference.', '',
              '| nodes s × T × h | Δs [m] | ΔT [s] | Δh [m] | gaits | vs fine σ=5 | σ=10 | '
-             'σ=20 | vs 161 σ=5 | σ=10 | σ=20 | other σ=5 | σ=10 | σ=20 | K err max | '
-             'K err mean | K pts > 0.01 | file [kB] | memory [kB] | build (est.) [s] | '
-             '≤ 0.2 mm vs fine |',
+             'σ=20 | vs 161 σ=5 | σ=10 | σ=20 | other σ=5 | σ=10 | σ=20 | regret σ=5 | σ=10 '
+             '| σ=20 | K err max | K err mean | K pts > 0.01 | file [kB] | memory [kB] | '
+             'build (est.) [s] | ≤ 0.2 mm vs fine |',
              '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|'
-             '---|']
+             '---|---|---|---|']
     for table, disk, e161, efine, eother in rows:
         def zs(e):
             return ' | '.join(f'{1e3 * e["z"][s][0]:.3f} ({1e3 * e["z"][s][1]:.3f})'
                               for s in SIGMAS)
+
+        def regrets(e):
+            return ' | '.join(f'{e["regret"][s][0]:.4f} ({e["regret"][s][1]:.4f})'
+                              for s in SIGMAS)
         mark = ' **←**' if best is not None and table is best[0] else ''
         lines.append(f'| {_nodes(table)} | {spacing(table.axes[0])} | {spacing(table.axes[1])}'
                      f' | {spacing(table.axes[2])} | {table.gaits} | {zs(efine)} | {zs(e161)} | '
-                     f'{zs(eother)} | '
+                     f'{zs(eother)} | {regrets(efine)} | '
                      f'{efine["k_max"]:.3f} | {efine["k_mean"]:.4f} | '
                      f'{100 * efine["k_far"]:.1f} % | {disk / 1e3:.0f} | '
                      f'{table.nbytes / 1e3:.0f} | {table.build_seconds:.1f} | '
