@@ -312,10 +312,8 @@ class Solver:
             return cached, 0, 'cache'
         with self._lock:
             self.cache_misses += 1
+        self.prepare()              # the helpers wake while the Scenario is built
         scenario = self.scenario(walking) if use_cache else self._new_scenario(key)
-        # Wake the helpers only now: spinning while the Scenario is built in Python would
-        # take the second core from the node's executor and DDS threads.
-        self.prepare()
         if cached is not None and self._extension_size(cached, half_width) < self.grid_points:
             curve, simulated = self._extend(scenario, cached, half_width)
             source = 'extended'

@@ -12,11 +12,9 @@ after each batch) is often woken 3-4 ms late; the caller then finishes its
 share and waits, and the batch takes longer than a serial one (7 ms against
 5.7 ms, 161 lanes). Here the caller goes on taking chunks while a helper is not
 there yet, so a late helper costs at most its share of the speed-up, and
-``prepare`` wakes the helpers ahead of a batch (the solver calls it once the
-Scenario is built, before the shared prefix), so that they wait spinning, for a
-bounded time, instead of asleep; not earlier, where the spin would take the
-second core from the Python threads of the node while the worker builds the
-Scenario.
+``prepare`` wakes the helpers ahead of a batch (the solver calls it before it
+builds the Scenario), so that they wait spinning, for a bounded time, instead
+of asleep.
 """
 
 from __future__ import annotations

@@ -270,6 +270,7 @@ class Dispatcher:
                                                                      self._stop):
             return None
         start = time.perf_counter()
+        self.solver.prepare()      # the batch's helpers wake while the Scenario is built
         if self.policy.gait_falls(request.walking) is not None:    # builds the Scenario
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
