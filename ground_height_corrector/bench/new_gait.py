@@ -38,6 +38,11 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 
 SIGMA = 0.01                 # [m] σ of the timed estimates (K on ±0.06 m)
+# The parts in the order a solve runs them, and how the table names them.
+PART_ORDER = ('config', 'pattern', 'periodic_state', 'serial kernel (prefix)', 'batch',
+              'K from indicators', 'eq. 5', 'rest (Python)')
+PART_TITLES = {'config': 'config (validation)', 'periodic_state': 'periodic state (Newton)',
+               'serial kernel (prefix)': 'shared prefix (serial kernel)'}
 GOLDEN = 0.6180339887498949
 
 
@@ -259,11 +264,12 @@ def render(report: dict, threads: int, reps: int) -> str:
     lines = [f'New-gait `Solver.solve`, 161 points, σ = {SIGMA} m, {threads} threads, '
              f'{reps} repetitions per variant, interleaved (medians, p99 in brackets) [ms]',
              '', '| part | ' + ' | '.join(names) + ' |', '|---|' + '---|' * len(names)]
-    parts = sorted({p for r in report.values() for p in r['parts']})
+    found = {p for r in report.values() for p in r['parts']}
+    parts = [p for p in PART_ORDER if p in found] + sorted(found - set(PART_ORDER))
     for part in parts:
         cells = [f"{r['parts'][part]['median']:.3f}" if part in r['parts'] else '-'
                  for r in report.values()]
-        lines.append(f'| {part} | ' + ' | '.join(cells) + ' |')
+        lines.append(f'| {PART_TITLES.get(part, part)} | ' + ' | '.join(cells) + ' |')
     for key, title in (('solve', 'whole solve'), ('cpu', 'CPU time per solve (process)'),
                        ('reference', 'straightforward numba reference')):
         lines.append(f'| **{title}** | ' + ' | '.join(
