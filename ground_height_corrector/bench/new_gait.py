@@ -139,6 +139,8 @@ class Worker:
         wrap(lanes.LanePool, 'run', 'batch')
         wrap(solver_module, 'optimal_height', 'eq. 5')
         wrap(scenario.ind, 'cost', 'K from indicators')
+        if hasattr(scenario.ind, 'cost_and_falls'):       # what the solver calls now
+            wrap(scenario.ind, 'cost_and_falls', 'K from indicators')
 
     def measure(self, rep: int) -> dict:
         """Time one new-gait solve part by part, then the straightforward reference."""
