@@ -33,9 +33,9 @@ report|all)
     step $CLI evaluate --setting default,hard,bias+5,bias-5,noise2,mismatch --seed 2000:2030 \
         --steps 300 --policies "baseline,corrected,corrected=$V/paper.yaml,$FIXED" --quiet \
         --json $OUT/report.json
-    # 4. the MuJoCo plant (about 0.3 s per step): 10 seeds x 100 steps
+    # 4. the MuJoCo plant (about 0.3 s per step): 10 seeds x 100 steps, no fixed offset
     step $CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 \
-        --policies "baseline,corrected,corrected=$V/paper.yaml,fixed=0.004" --quiet \
+        --policies "baseline,corrected,corrected=$V/paper.yaml" --quiet \
         --json $OUT/report_mujoco.json
     ;;
 esac
