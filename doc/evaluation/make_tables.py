@@ -43,6 +43,29 @@ def table(document):
     return '\n'.join(lines)
 
 
+def by_setting(documents, labels):
+    """Markdown: one row per setting; the baseline's figures, then each policy's paired
+    differences (falls, mean max|φ|) with their intervals. ``labels``: mode -> column name."""
+    head = '| setting | steps | baseline falls/1000, mean max\\|φ\\| | ' + ' | '.join(
+        f'{name}: falls | {name}: mean max\\|φ\\|' for name in labels.values()) + ' |'
+    lines = [head, '|---|---|---|' + '---|---|' * len(labels)]
+    for document in documents:
+        for s in document['settings']:
+            base = s['policies']['baseline']
+            cells = [s['name'], f'{len(s["seeds"])} × {s["steps_per_run"]}',
+                     f'{base["falls_per_1000"]:.1f}, {base["mean_abs_phi"]:.4f}']
+            for mode in labels:
+                c = next((c for c in s['comparisons'] if c['mode'] == mode), None)
+                if c is None:
+                    cells += ['—', '—']
+                    continue
+                p = s['policies'][mode]
+                cells += [f'{p["falls_per_1000"]:.1f} ({_pct(c["falls_rel_pct"], c["falls_rel_pct_ci"])})',
+                          _pct(c['mean_abs_phi_rel_pct'], c['mean_abs_phi_rel_pct_ci'])]
+            lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
 def reasons(document):
     """Markdown: falls by reason per setting and policy."""
     lines = ['| setting | policy | steps | falls | tilt | toe_stub | diverged | offset mm |',
