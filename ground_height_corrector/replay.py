@@ -214,8 +214,13 @@ class NodeReplica:
         self.inputs.estimate(msg, log_time, self.config)
         return self._row
 
-    def _submit(self, msg, mu, sigma, walking, arrival, deadline, passthrough) -> None:
-        """Take an estimate the input checks accepted (the node's ``Dispatcher.submit``)."""
+    def _submit(self, msg, mu, sigma, walking, arrival, deadline, passthrough,
+                correction=None) -> None:
+        """Take an estimate the input checks accepted (the node's ``Dispatcher.submit``).
+
+        The replica has no sensor model (``correction`` is always None here): answers the
+        node planned with a learned μ + b, c σ are reported as differing.
+        """
         recorded = self._recorded
         self._settle_queue()
         row = Row(inputs.stamp_ns(msg.header.stamp), msg.header.frame_id, mu, sigma,

@@ -272,7 +272,7 @@ def test_subscriptions_have_no_qos_event_handlers():
         handlers = [w for w in g.node.waitables if isinstance(w, EventHandler)
                     and isinstance(w.event_type, QoSSubscriptionEventType)]
         assert handlers == []
-        assert len(list(g.node.subscriptions)) == 2
+        assert len(list(g.node.subscriptions)) == 3      # estimates, walking, touchdowns
 
 
 def test_estimate_before_any_walking_parameters_uses_the_defaults():

@@ -217,9 +217,23 @@ class LifecycleClient:
         request = ChangeState.Request(transition=Transition(label=transition))
         return self._result(self._change.call_async(request), timeout).success
 
-    def state(self) -> str:
-        """Return the node's current state label (``unconfigured``, ``inactive``, ...)."""
-        return self._result(self._get.call_async(GetState.Request()), TIMEOUT).current_state.label
+    def state(self, attempt=2.0) -> str:
+        """Return the node's current state label (``unconfigured``, ``inactive``, ...).
+
+        GetState is idempotent, so it is asked again every ``attempt`` s: just after
+        discovery a service's response can be lost before the node's response writer
+        has matched this client (what ``wait_for_service`` does not wait for).
+        """
+        end = time.monotonic() + TIMEOUT
+        while True:
+            future = self._get.call_async(GetState.Request())
+            try:
+                return self._result(future, min(attempt, end - time.monotonic())
+                                    ).current_state.label
+            except AssertionError:
+                self._get.remove_pending_request(future)
+                if time.monotonic() >= end:
+                    raise
 
 
 @contextlib.contextmanager
