@@ -7,6 +7,7 @@ Each checks its arguments like the node checks its inputs.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import statistics
@@ -167,6 +168,19 @@ def cmd_bench(args) -> int:
     return bench_main(args.bench_args)
 
 
+def _add_optional_arguments(parser, module: str) -> None:
+    """Add a subcommand's options from ``module``'s ``add_arguments``.
+
+    A module whose optional dependencies (rclpy, mcap, mujoco) are missing adds none; the
+    subcommand then says what is missing when it runs.
+    """
+    try:
+        add = importlib.import_module(module).add_arguments
+    except ImportError:
+        return
+    add(parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of all subcommands."""
     parser = argparse.ArgumentParser(
@@ -223,22 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
     ana.set_defaults(func=cmd_analyze)
 
     demo = sub.add_parser('demo', help='closed-loop walking demo over ROS topics')
-    try:
-        from ground_height_corrector.sim.demo import add_arguments as add_demo
-    except ImportError:   # the demo's ROS dependencies are missing: say so when run
-        add_demo = None
-    if add_demo is not None:
-        add_demo(demo)
+    _add_optional_arguments(demo, 'ground_height_corrector.sim.demo')
     demo.set_defaults(func=cmd_demo)
 
     rep = sub.add_parser('replay', help='feed a recorded bag (MCAP) through the solver: '
                                         'CSV, plot, recorded vs replayed answers')
-    try:
-        from ground_height_corrector.replay import add_arguments as add_replay
-    except ImportError:   # rclpy or the mcap packages are missing: say so when run
-        add_replay = None
-    if add_replay is not None:
-        add_replay(rep)
+    _add_optional_arguments(rep, 'ground_height_corrector.replay')
     rep.set_defaults(func=cmd_replay)
 
     ev = sub.add_parser('evaluate', help='closed-loop evaluation without ROS: policies, '
@@ -248,12 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=cmd_evaluate)
 
     val = sub.add_parser('validate', help='compare with a MuJoCo multibody biped (Fig. 9)')
-    try:
-        from ground_height_corrector.validation.cli import add_arguments as add_validation
-    except ImportError:
-        add_validation = None
-    if add_validation is not None:
-        add_validation(val)
+    _add_optional_arguments(val, 'ground_height_corrector.validation.cli')
     val.set_defaults(func=cmd_validate)
 
     cal = sub.add_parser('calibrate', help='fit the reduced model to a reference robot '
