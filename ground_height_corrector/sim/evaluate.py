@@ -320,8 +320,9 @@ def add_arguments(parser) -> None:
                         help='comma separated: baseline, corrected, fixed, fixed=M [m], '
                              'corrected=FILE (a corrector whose params file FILE is merged '
                              'over the configuration; label corrected:<stem>)')
-    parser.add_argument('--fixed-offset', type=float, default=0.008,
-                        help='the offset of policy fixed [m] (default %(default)s)')
+    parser.add_argument('--fixed-offset', type=float, default=0.004,
+                        help='the offset of policy fixed [m] (default %(default)s, the best '
+                             'fixed offset of the default setting on the tuning seeds)')
     parser.add_argument('--search-fixed', default=None, metavar='START:STOP:COUNT',
                         help='instead: walk fixed offsets START … STOP (COUNT values, m) and '
                              'report the one with the fewest falls on these seeds')
