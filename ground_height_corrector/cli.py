@@ -168,17 +168,23 @@ def cmd_bench(args) -> int:
     return bench_main(args.bench_args)
 
 
-def _add_optional_arguments(parser, module: str) -> None:
-    """Add a subcommand's options from ``module``'s ``add_arguments``.
+def _add_subcommand(sub, name: str, help_text: str, func, module: str,
+                    optional: bool = False):
+    """Add subcommand ``name`` whose options come from ``module``'s ``add_arguments``.
 
-    A module whose optional dependencies (rclpy, mcap, mujoco) are missing adds none; the
-    subcommand then says what is missing when it runs.
+    ``optional``: the module needs optional dependencies (rclpy, mcap, mujoco); if they
+    are missing it adds no options, and the subcommand says what is missing when it runs.
     """
+    parser = sub.add_parser(name, help=help_text)
     try:
         add = importlib.import_module(module).add_arguments
     except ImportError:
-        return
-    add(parser)
+        if not optional:
+            raise
+    else:
+        add(parser)
+    parser.set_defaults(func=func)
+    return parser
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -236,30 +242,19 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument('--no-figures', action='store_true')
     ana.set_defaults(func=cmd_analyze)
 
-    demo = sub.add_parser('demo', help='closed-loop walking demo over ROS topics')
-    _add_optional_arguments(demo, 'ground_height_corrector.sim.demo')
-    demo.set_defaults(func=cmd_demo)
-
-    rep = sub.add_parser('replay', help='feed a recorded bag (MCAP) through the solver: '
-                                        'CSV, plot, recorded vs replayed answers')
-    _add_optional_arguments(rep, 'ground_height_corrector.replay')
-    rep.set_defaults(func=cmd_replay)
-
-    ev = sub.add_parser('evaluate', help='closed-loop evaluation without ROS: policies, '
-                        'paired statistics with 95 % intervals')
-    from ground_height_corrector.sim.evaluate import add_arguments as add_evaluate
-    add_evaluate(ev)
-    ev.set_defaults(func=cmd_evaluate)
-
-    val = sub.add_parser('validate', help='compare with a MuJoCo multibody biped (Fig. 9)')
-    _add_optional_arguments(val, 'ground_height_corrector.validation.cli')
-    val.set_defaults(func=cmd_validate)
-
-    cal = sub.add_parser('calibrate', help='fit the reduced model to a reference robot '
-                                           '(the multibody biped or a CSV)')
-    from ground_height_corrector.calibrate import add_arguments as add_calibration
-    add_calibration(cal)
-    cal.set_defaults(func=cmd_calibrate)
+    _add_subcommand(sub, 'demo', 'closed-loop walking demo over ROS topics', cmd_demo,
+                    'ground_height_corrector.sim.demo', optional=True)
+    _add_subcommand(sub, 'replay', 'feed a recorded bag (MCAP) through the solver: CSV, plot, '
+                    'recorded vs replayed answers', cmd_replay,
+                    'ground_height_corrector.replay', optional=True)
+    _add_subcommand(sub, 'evaluate', 'closed-loop evaluation without ROS: policies, paired '
+                    'statistics with 95 % intervals', cmd_evaluate,
+                    'ground_height_corrector.sim.evaluate')
+    _add_subcommand(sub, 'validate', 'compare with a MuJoCo multibody biped (Fig. 9)',
+                    cmd_validate, 'ground_height_corrector.validation.cli', optional=True)
+    _add_subcommand(sub, 'calibrate', 'fit the reduced model to a reference robot (the '
+                    'multibody biped or a CSV)', cmd_calibrate,
+                    'ground_height_corrector.calibrate')
 
     bench = sub.add_parser('bench', help='benchmarks, side by side in one process')
     bench.add_argument('bench_args', nargs=argparse.REMAINDER)
