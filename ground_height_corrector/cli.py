@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
                     'recorded vs replayed answers', cmd_replay,
                     'ground_height_corrector.replay', optional=True)
     _add_subcommand(sub, 'evaluate', 'closed-loop evaluation without ROS: policies, paired '
-                    'statistics with 95 % intervals', cmd_evaluate,
+                    'statistics with 95 %% intervals', cmd_evaluate,
                     'ground_height_corrector.sim.evaluate')
     _add_subcommand(sub, 'validate', 'compare with a MuJoCo multibody biped (Fig. 9)',
                     cmd_validate, 'ground_height_corrector.validation.cli', optional=True)

@@ -113,3 +113,15 @@ def test_optimize_objective_and_fall_penalty_options(capsys):
     assert 0.0 < paper['offset'] < shipped['offset']
     assert shipped['fall_probability'] < paper['fall_probability'] < shipped[
         'fall_probability_at_mu'] + 1e-12
+
+
+def test_the_top_level_help_lists_every_subcommand(capsys):
+    # argparse formats help texts with %: a bare '%' in one of them breaks --help.
+    with pytest.raises(SystemExit) as exit_info:
+        main(['--help'])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    for name in ('optimize', 'analyze', 'table', 'demo', 'evaluate', 'replay', 'validate',
+                 'calibrate', 'bench'):
+        assert name in out
+    assert '95 % intervals' in out
