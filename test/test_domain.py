@@ -3,6 +3,7 @@
 Only this run's own domain is used here (no probes of other domains).
 """
 
+import os
 import subprocess
 import sys
 
@@ -36,9 +37,12 @@ def test_a_concurrent_run_on_the_same_domain_stops_with_one_line():
 def test_the_probe_finds_a_node_on_the_domain():
     """What makes a claim refuse a domain: a node there (of another program, say)."""
     current = domain.CURRENT.domain
-    assert domain.foreign_nodes(current) == []
-    with running(module_cmd('-p', 'node.warm_up_sigma:=0.0'), source_env()) as node:
+    # A name of its own: a node an earlier test stopped can stay in the DDS graph a while.
+    name = f'domain_probe_target_{os.getpid()}'
+    assert f'/{name}' not in domain.foreign_nodes(current)
+    cmd = module_cmd('-p', 'node.warm_up_sigma:=0.0', '-r', f'__node:={name}')
+    with running(cmd, source_env()) as node:
         node.wait_line('ready', READY_TIMEOUT)
         seen = [domain.foreign_nodes(current) for _ in range(3)]     # a loaded machine
-        assert any('/ground_height_corrector' in nodes for nodes in seen), seen
+        assert any(f'/{name}' in nodes for nodes in seen), seen
     assert domain.describe().startswith(f'{current} (')

@@ -228,8 +228,10 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
     import numpy as np
     from support.messages import touchdown
     state = tmp_path / 'sensor_model.json'
+    # A loaded machine can take longer than the default pairing age between the first
+    # estimate and its touchdown; such a touchdown would be used up as late.
     args = ('-p', f'sensor_model.state_file:={state}', '-p', 'sensor_model.min_samples:=5',
-            '-p', 'node.diagnostics_period:=0.1')
+            '-p', 'sensor_model.pairing_max_age:=600.0', '-p', 'node.diagnostics_period:=0.1')
     n = 12
     noise = 0.5 * SIGMA * np.random.default_rng(3).standard_normal(n)
     with running(module_cmd(*args), source_env()) as node:
@@ -241,7 +243,8 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
             client.roundtrip((10 + i, 0))
         # Best effort may drop a touchdown: repeat them all until every one was paired
         # (a repeat of a paired one is counted as a duplicate and changes nothing).
-        for _ in range(10):
+        learned = None
+        for _ in range(20):
             for i in range(n):
                 client.touchdowns.publish(touchdown(MU + 0.004 + noise[i], stamp=(10 + i, 0),
                                                     frame='map'))
@@ -250,6 +253,9 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
                 break
             except AssertionError:
                 continue
+        assert learned is not None, [
+            {kv.key: kv.value for kv in s.values if kv.key.startswith(('touchdown', 'rejected'))}
+            for s in client.statuses[-1:]]
         assert learned['sensor_model_in_use'] == 'bias_scale'
         assert abs(float(learned['sensor_model_bias_m']) - 0.004) < 0.003
         _stop_for_state(node)
