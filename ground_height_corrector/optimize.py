@@ -326,6 +326,38 @@ def fall_intervals(k_grid: np.ndarray, fell: np.ndarray) -> tuple[np.ndarray, np
     return np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
 
 
+@njit(**KERNEL)
+def _optimum(objective, lo, step, values, slopes, nodes, weights, deltas, iterations, kind,
+             p0, p1, fall_lo, fall_hi, fall_weight, k_max, with_falls):
+    """Run the whole eq.-5 search in one call: J on ``deltas``, refined argmin, J(0), P_fall.
+
+    Returns (costs, δ*, J(δ*), J(0), P_fall(δ*), P_fall(0)); one kernel call instead of
+    several keeps the per-estimate Python overhead small.
+    Among equal grid minima the δ closest to 0 (trusting μ) brackets the refinement.
+    """
+    costs = _objective_grid(objective, lo, step, values, slopes, nodes, weights, deltas, kind,
+                            p0, p1, fall_lo, fall_hi, fall_weight, k_max)
+    best = costs.min()
+    tie = best + 1e-12 * max(1.0, abs(best))
+    i = -1
+    for j in range(deltas.size):
+        if costs[j] <= tie and (i < 0 or abs(deltas[j]) < abs(deltas[i])):
+            i = j
+    a = deltas[max(i - 1, 0)]
+    b = deltas[min(i + 1, deltas.size - 1)]
+    delta, cost = _golden_section(objective, lo, step, values, slopes, nodes, weights, a, b,
+                                  iterations, kind, p0, p1, fall_lo, fall_hi, fall_weight, k_max)
+    if cost > costs[i]:                         # keep the grid point if refinement lost
+        delta, cost = deltas[i], costs[i]
+    at_mu = _objective_at(objective, lo, step, values, slopes, nodes, weights, 0.0, kind, p0,
+                          p1, fall_lo, fall_hi, fall_weight, k_max)
+    p_opt = p_mu = np.nan
+    if with_falls:
+        p_opt = _fall_mass(kind, p0, p1, nodes, weights, fall_lo, fall_hi, delta)
+        p_mu = _fall_mass(kind, p0, p1, nodes, weights, fall_lo, fall_hi, 0.0)
+    return costs, delta, cost, at_mu, p_opt, p_mu
+
+
 @dataclasses.dataclass(frozen=True)
 class Optimum:
     """Result of eq. 5 (or the risk-aware objective) for one distribution and one K curve."""
@@ -341,19 +373,32 @@ class Optimum:
     objective: str = 'expected_cost'
 
 
-def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
-                   k_values: np.ndarray, refine_iterations: int = 40,
-                   constant_outside: bool = False, fell: np.ndarray | None = None,
-                   objective: str = 'expected_cost', fall_weight: float = 1.0) -> Optimum:
-    """Minimise J over the support of ``distribution``, given K on a uniform grid.
+@dataclasses.dataclass(frozen=True)
+class PreparedCurve:
+    """What eq. 5 needs of one K curve under one objective, independent of μ and p.
 
-    ``k_grid`` must be uniform and cover [−l, l] (l = distribution width), unless
-    ``constant_outside``: then K beyond the grid is its end value (used where the
-    grid stops at a width beyond which every run falls). Among equal minima the
-    offset closest to 0 (trusting μ) wins. ``fell`` (the grid's fall mask) gives
-    the predicted fall probabilities; the ``fall_probability`` objective needs it
-    and weighs P_fall by ``fall_weight``.
+    Built once per curve (``prepare_curve``) and reused by every estimate answered from
+    it: the Hermite slopes, the fall intervals and, for ``fall_probability``, K with 0 on
+    the fall points.
     """
+
+    objective: str
+    code: int
+    grid_lo: float
+    grid_hi: float
+    step: float
+    values: np.ndarray
+    slopes: np.ndarray
+    fall_lo: np.ndarray
+    fall_hi: np.ndarray
+    k_max: float
+    with_falls: bool
+    k_at_zero: float
+
+
+def prepare_curve(k_grid: np.ndarray, k_values: np.ndarray, fell: np.ndarray | None = None,
+                  objective: str = 'expected_cost') -> PreparedCurve:
+    """Prepare a uniform-grid K curve for ``optimal_height`` (see PreparedCurve)."""
     if objective not in OBJECTIVES:
         raise ValueError(f'unknown objective {objective!r}; choose from {OBJECTIVES}')
     k_grid = np.asarray(k_grid, dtype=float)
@@ -362,54 +407,89 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray,
     if risk and fell is None:
         raise ValueError('the fall_probability objective needs the fall mask of the grid')
     step = float(k_grid[1] - k_grid[0])
-    lo, hi = distribution.support()
-    if hi - lo <= 0.0:
-        return Optimum(mu, 0.0, float(k_values[np.argmin(np.abs(k_grid))]), np.nan,
-                       np.zeros(1), np.zeros(1), objective=objective)
-    width = hi - lo
-    if not constant_outside and (k_grid[0] > -width + 1e-12 * max(1.0, width)
-                                 or k_grid[-1] < width - 1e-12 * max(1.0, width)):
-        raise ValueError(f'K grid [{k_grid[0]:.4g}, {k_grid[-1]:.4g}] does not cover ±{width:.4g}')
-    nodes, weights = distribution.quadrature(0.5 * step)
-    kind, p0, p1 = distribution.cdf_parameters()
     if fell is None:
         fall_lo = fall_hi = np.zeros(0)
     else:
         fall_lo, fall_hi = fall_intervals(k_grid, fell)
     values = np.where(np.asarray(fell, dtype=bool), 0.0, k_values) if risk else k_values
     values = np.ascontiguousarray(values)
-    k_max = float(values.max())
+    for array in (values, fall_lo, fall_hi):
+        array.flags.writeable = False            # shared by every estimate of the curve
     slopes = hermite_slopes(values, step)
-    n_delta = max(3, int(math.ceil(width / step)) + 1)
+    slopes.flags.writeable = False
+    return PreparedCurve(objective, OBJECTIVES.index(objective), float(k_grid[0]),
+                         float(k_grid[-1]), step, values, slopes, fall_lo, fall_hi,
+                         float(values.max()), fell is not None,
+                         float(k_values[np.argmin(np.abs(k_grid))]))
+
+
+def _quadrature(distribution: Distribution, spacing: float):
+    """Return the nodes and weights of p, memoised for the few p an estimate stream has.
+
+    Read-only arrays either way, so that the kernels see one array type (numba compiles
+    read-only and writable arrays separately).
+    """
+    key = (distribution, spacing)
+    try:
+        return _QUADRATURE[key]
+    except KeyError:
+        hashable = True
+    except TypeError:                            # an unhashable stand-in distribution
+        hashable = False
+    nodes, weights = distribution.quadrature(spacing)
+    nodes = np.array(nodes, dtype=float)
+    weights = np.array(weights, dtype=float)
+    nodes.flags.writeable = weights.flags.writeable = False
+    if hashable:
+        if len(_QUADRATURE) >= QUADRATURE_MEMO:
+            _QUADRATURE.pop(next(iter(_QUADRATURE)), None)   # oldest first
+        _QUADRATURE[key] = (nodes, weights)
+    return nodes, weights
+
+
+QUADRATURE_MEMO = 64
+_QUADRATURE: dict = {}
+
+
+def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray | None,
+                   k_values: np.ndarray | None, refine_iterations: int = 40,
+                   constant_outside: bool = False, fell: np.ndarray | None = None,
+                   objective: str = 'expected_cost', fall_weight: float = 1.0,
+                   prepared: PreparedCurve | None = None) -> Optimum:
+    """Minimise J over the support of ``distribution``, given K on a uniform grid.
+
+    ``k_grid`` must be uniform and cover [−l, l] (l = distribution width), unless
+    ``constant_outside``: then K beyond the grid is its end value (used where the
+    grid stops at a width beyond which every run falls). Among equal minima the
+    offset closest to 0 (trusting μ) wins. ``fell`` (the grid's fall mask) gives
+    the predicted fall probabilities; the ``fall_probability`` objective needs it
+    and weighs P_fall by ``fall_weight``. ``prepared`` (``prepare_curve`` of the same
+    grid, values, mask and objective) replaces those four and saves their set-up.
+    """
+    if prepared is None:
+        prepared = prepare_curve(k_grid, k_values, fell, objective)
+    c = prepared
+    lo, hi = distribution.support()
+    if hi - lo <= 0.0:
+        return Optimum(mu, 0.0, c.k_at_zero, np.nan, np.zeros(1), np.zeros(1),
+                       objective=c.objective)
+    width = hi - lo
+    if not constant_outside and (c.grid_lo > -width + 1e-12 * max(1.0, width)
+                                 or c.grid_hi < width - 1e-12 * max(1.0, width)):
+        raise ValueError(f'K grid [{c.grid_lo:.4g}, {c.grid_hi:.4g}] does not cover '
+                         f'±{width:.4g}')
+    nodes, weights = _quadrature(distribution, 0.5 * c.step)
+    kind, p0, p1 = distribution.cdf_parameters()
+    n_delta = max(3, int(math.ceil(width / c.step)) + 1)
     deltas = np.linspace(lo, hi, n_delta)
-    if not np.any(deltas == 0.0) and lo < 0.0 < hi:
+    if lo < 0.0 < hi and not np.any(deltas == 0.0):
         deltas = np.sort(np.append(deltas, 0.0))
-    grid_lo = float(k_grid[0])
-    code = OBJECTIVES.index(objective)
-    extra = (kind, p0, p1, fall_lo, fall_hi, float(fall_weight), k_max)
-    if risk:
-        costs = _objective_grid(code, grid_lo, step, values, slopes, nodes, weights, deltas,
-                                *extra)
-    else:
-        costs = expected_cost(grid_lo, step, values, slopes, nodes, weights, deltas)
-    best = costs.min()
-    ties = np.nonzero(costs <= best + 1e-12 * max(1.0, abs(best)))[0]
-    i = int(ties[np.argmin(np.abs(deltas[ties]))])
-    a = deltas[max(i - 1, 0)]
-    b = deltas[min(i + 1, deltas.size - 1)]
-    delta, cost = _golden_section(code, grid_lo, step, values, slopes, nodes, weights, a, b,
-                                  refine_iterations, *extra)
-    if cost > costs[i]:                        # keep the grid point if refinement lost
-        delta, cost = deltas[i], costs[i]
-    cost_at_mu = float(_objective_at(code, grid_lo, step, values, slopes, nodes, weights, 0.0,
-                                     *extra))
-    if fell is None:
-        p_opt = p_mu = math.nan
-    else:
-        p_opt, p_mu = fall_probabilities(kind, p0, p1, nodes, weights, fall_lo, fall_hi,
-                                         np.array([float(delta), 0.0]))
-    return Optimum(mu + delta, float(delta), float(cost), cost_at_mu, deltas, costs,
-                   float(p_opt), float(p_mu), objective)
+    costs, delta, cost, at_mu, p_opt, p_mu = _optimum(
+        c.code, c.grid_lo, c.step, c.values, c.slopes, nodes, weights, deltas,
+        refine_iterations, kind, p0, p1, c.fall_lo, c.fall_hi, float(fall_weight), c.k_max,
+        c.with_falls)
+    return Optimum(mu + delta, float(delta), float(cost), float(at_mu), deltas, costs,
+                   float(p_opt), float(p_mu), c.objective)
 
 
 def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:

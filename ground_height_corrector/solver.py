@@ -39,7 +39,8 @@ from ground_height_corrector.model import state_aware
 from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import Scenario
-from ground_height_corrector.optimize import Optimum, make_distribution, optimal_height
+from ground_height_corrector.optimize import (Optimum, PreparedCurve, make_distribution,
+                                              optimal_height, prepare_curve)
 
 # A known gait warm-starts the periodic-state Newton of a new one if every walking field
 # is within this distance (same order as WALKING_FIELDS): close enough for 1-2 Newton steps.
@@ -74,6 +75,17 @@ class KCurve:
     raw: dict                           # raw indicators per grid point
     reference: dict                     # raw indicators of the ideal-contact run
     fell: np.ndarray | None = None      # fall mask per grid point (None: from raw['fell'])
+    # prepare_curve() per objective, made on first use (every cached answer reuses it).
+    _prepared: dict = dataclasses.field(default_factory=dict, init=False, repr=False,
+                                        compare=False)
+
+    def prepared(self, objective: str) -> PreparedCurve:
+        """Return what eq. 5 needs of this curve under ``objective`` (memoised)."""
+        prepared = self._prepared.get(objective)
+        if prepared is None:
+            prepared = prepare_curve(self.z, self.k, self.falls, objective)
+            self._prepared[objective] = prepared
+        return prepared
 
     @property
     def falls(self) -> np.ndarray:
@@ -469,9 +481,9 @@ class Solver:
         # where every run falls, and K is the fall cost further out too.
         clipped = distribution.width > self.config.solver.max_half_width
         indicator = self.config.indicator
-        optimum = optimal_height(mu, distribution, curve.z, curve.k, constant_outside=clipped,
-                                 fell=curve.falls, objective=indicator.objective,
-                                 fall_weight=indicator.fall_penalty)
+        optimum = optimal_height(mu, distribution, None, None, constant_outside=clipped,
+                                 fall_weight=indicator.fall_penalty,
+                                 prepared=curve.prepared(indicator.objective))
         if remember:
             self._last_offset[curve.walking] = optimum.offset
         return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,

@@ -216,3 +216,26 @@ def test_risk_objective_moves_away_from_the_nearer_cliff():
         optimal_height(0.0, dist, z, k, objective='fall_probability')
     with pytest.raises(ValueError):
         optimal_height(0.0, dist, z, k, objective='nonsense')
+
+
+@pytest.mark.parametrize('objective', ['expected_cost', 'fall_probability'])
+def test_a_prepared_curve_answers_exactly_as_the_curve_itself(objective):
+    """The per-curve set-up reused by cached answers changes no digit of any answer."""
+    from ground_height_corrector.optimize import prepare_curve
+    z, k, fell = _cliff_curve()
+    prepared = prepare_curve(z, k, fell, objective)
+    for mu, sigma in ((0.0, 0.012), (0.3, 0.004), (-0.1, 0.009), (0.0, 0.012)):
+        dist = TruncatedGaussian(sigma, 3.0)
+        direct = optimal_height(mu, dist, z, k, fell=fell, objective=objective,
+                                fall_weight=30.0)
+        reused = optimal_height(mu, dist, None, None, fall_weight=30.0, prepared=prepared)
+        assert (reused.z_exp, reused.cost, reused.cost_at_mu, reused.fall_probability,
+                reused.fall_probability_at_mu) == (direct.z_exp, direct.cost, direct.cost_at_mu,
+                                                   direct.fall_probability,
+                                                   direct.fall_probability_at_mu)
+        np.testing.assert_array_equal(reused.costs, direct.costs)
+    # Shared by every estimate of the curve, so nobody may change it in place.
+    with pytest.raises(ValueError):
+        prepared.values[0] = 1.0
+    with pytest.raises(ValueError):
+        prepared.slopes[0] = 1.0
