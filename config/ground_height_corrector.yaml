@@ -74,6 +74,7 @@ ground_height_corrector:
       num_threads: 0             # [-] numba threads for the batch, 0 = all cores
       table_file: ""             # K table from `ground-height-corrector table build`; "" = none
       table_required: true       # unusable table_file: true = refuse to start, false = warn
+      table_refine: repeated     # exact solve for the cache after a table answer: repeated (the gait was answered from the table before), always, never
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -73,7 +73,7 @@ from ground_height_corrector.ros import lifecycle
 from ground_height_corrector.ros import parameters as rosparams
 from ground_height_corrector.ros.events import no_event_handlers
 from ground_height_corrector.ros.outputs import Outputs
-from ground_height_corrector.runtime.dispatch import Dispatcher, JOIN_TIMEOUT
+from ground_height_corrector.runtime.dispatch import Dispatcher, JOIN_TIMEOUT, Refinement
 from ground_height_corrector.runtime import feedback as sensor_feedback
 from ground_height_corrector.runtime.faults import FaultInjection
 from ground_height_corrector.runtime.log import Log
@@ -212,7 +212,8 @@ class GroundHeightCorrector(LifecycleNode):
         solver = Solver(self._config, table=table)
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
-                                     before_solve=faults if faults.active else None)
+                                     before_solve=faults if faults.active else None,
+                                     refinement=Refinement(self._config.solver.table_refine))
         self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)
         self.get_logger().info(self.feedback.start())
         self.inputs = inputs.Inputs(self.stats, self.log, self.dispatcher.submit,
@@ -292,6 +293,7 @@ class GroundHeightCorrector(LifecycleNode):
         except params.ConfigError as exc:
             raise StartupError(str(exc)) from None
         overrides = getattr(self, '_parameter_overrides', {})
+        rosparams.read_off_as_off(overrides)
         for name, value, descriptor in rosparams.declarations(defaults):
             try:
                 self.declare_parameter(name, value, descriptor)

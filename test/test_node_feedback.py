@@ -66,6 +66,19 @@ def test_touchdowns_teach_b_and_c_and_later_estimates_are_planned_with_them():
         assert g.diag()['last_offset_m'] == pytest.approx(out - MU, abs=1e-12)   # from μ
 
 
+def test_mode_off_learns_but_plans_with_the_claimed_p_and_a_bare_off_is_read_as_off():
+    """``-p sensor_model.mode:=off`` arrives as the YAML boolean false: it means 'off'."""
+    with graph(overrides={'sensor_model.mode': False, 'sensor_model.min_samples': 8}) as g:
+        assert g.node.get_parameter('sensor_model.mode').value == 'off'
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        teach(g, 12)
+        d = g.diag()
+        assert d['touchdowns_paired'] == 12 and d['sensor_model_samples'] == 12
+        assert d['sensor_model_in_use'] == 'off'
+        out = g.probe.output_for(g.send(estimate(stamp=(100, 0)))).pose.pose.position.z
+        assert out == pytest.approx(expected_answer(g, MU, SIGMA), abs=1e-9)
+
+
 def test_the_predicted_risk_of_each_answer_is_in_the_diagnostics():
     with graph(overrides={'node.diagnostics_period': 0.1}) as g:
         d = g.diag()

@@ -310,18 +310,22 @@ def test_a_new_gait_inside_the_table_is_answered_from_it_then_from_the_cache(tab
         d = g.diag()
         assert d['last_source'] == 'table' and d['answers.table'] == 1
         assert d['solve_ms_last'] < 50.0, d['solve_ms_last']   # no simulation before it
-        assert d['deadline_misses'] == 0
+        assert d['deadline_misses'] == 0 and d['table_refines'] == 0
         assert MU < first.pose.pose.position.z < MU + 3 * SIGMA
+        # The gait again: from the table, and now (a gait the robot keeps) refined.
+        again = g.probe.output_for(g.send(estimate(stamp=(31, 0))))
+        assert g.diag()['answers.table'] == 2
         g.wait_counter('table_refines', 1)            # the worker solved it exactly meanwhile
-        second = g.probe.output_for(g.send(estimate(stamp=(31, 0))))
+        second = g.probe.output_for(g.send(estimate(stamp=(32, 0))))
         d = g.diag()
-        assert d['last_source'] == 'cache' and d['answers.table'] == 1
-        assert g.probe.stamps().count((30, 0)) == 1   # the refinement was not published
+        assert d['last_source'] == 'cache' and d['answers.table'] == 2
+        assert g.probe.stamps().count((31, 0)) == 1   # the refinement was not published
+        assert again.pose.pose.position.z == first.pose.pose.position.z
         assert second.pose.pose.position.z == pytest.approx(first.pose.pose.position.z,
                                                             abs=5e-4)
         # Outside the table: the worker's exact solve, as without a table.
         g.set_walking(step_length=0.40)
-        g.probe.output_for(g.send(estimate(stamp=(32, 0))))
+        g.probe.output_for(g.send(estimate(stamp=(33, 0))))
         assert g.diag()['last_source'] == 'simulated'
 
 

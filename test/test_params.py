@@ -90,3 +90,16 @@ def test_walking_fields_follow_the_walking_schema():
                                      'double_support_ratio')
     assert params.WALKING_FIELDS == tuple(f.name for f in
                                           dataclasses.fields(params.WalkingParams))
+
+
+def test_a_bare_off_in_a_parameter_file_means_off(tmp_path):
+    """YAML 1.1 (ROS parameter files, ``-p sensor_model.mode:=off``) reads off as false."""
+    path = _write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n'
+                            '    sensor_model: {mode: off}\n')
+    assert load_config(path).sensor_model.mode == 'off'
+    with pytest.raises(ConfigError, match='expected a string'):   # true is no choice
+        load_config(_write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n'
+                                     '    sensor_model: {mode: on}\n'))
+    with pytest.raises(ConfigError, match='expected a string'):   # no 'off' among the choices
+        load_config(_write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n'
+                                     '    stabilizer: {limit_mode: off}\n'))

@@ -14,7 +14,7 @@ import pytest
 
 from ground_height_corrector import checks
 from ground_height_corrector.model.params import ConfigError, load_config
-from ground_height_corrector.runtime.dispatch import Dispatcher
+from ground_height_corrector.runtime.dispatch import Dispatcher, Refinement
 from ground_height_corrector.runtime.faults import FaultInjection, InjectedFault
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.policy import Answer, AnswerPolicy, risk_of
@@ -267,7 +267,7 @@ def test_the_answer_carries_its_predicted_risk_or_none():
 
 # -- dispatcher: the K table ------------------------------------------------------------------
 def test_table_answers_at_once_and_the_free_worker_refines_for_the_cache(harness):
-    h = harness(solver=FakeSolver(table=[OTHER]))
+    h = harness(solver=FakeSolver(table=[OTHER]), refinement=Refinement('always'))
     h.submit(0.1, OTHER)
     assert h.emitted == [(0.1, 0.1 + 2 * OFFSET, 'table')]     # at once, from the table
     assert h.solver.started.acquire(timeout=WAIT)              # the worker refines it
@@ -290,7 +290,7 @@ def test_refinement_does_not_delay_an_estimate_answered_from_the_table(harness):
     """The worker refines one gait; the next table gait is answered at once meanwhile."""
     inside = CONFIG.replace(walking={'step_length': 0.36}).walking
     outside = CONFIG.replace(walking={'step_length': 0.4}).walking
-    h = harness(solver=FakeSolver(table=[OTHER, inside]))
+    h = harness(solver=FakeSolver(table=[OTHER, inside]), refinement=Refinement('always'))
     h.submit(0.1, OTHER)
     assert h.solver.started.acquire(timeout=WAIT)              # refining OTHER
     h.submit(0.2, outside)                                     # queued for the worker
@@ -312,7 +312,8 @@ def test_mailbox_a_refinement_gives_way_to_newer_estimates():
     outside = CONFIG.replace(walking={'step_length': 0.4}).walking
     emitted = []
     dispatcher = Dispatcher(FakeSolver(table=gaits), lambda r, a: emitted.append(a.source)
-                            or True, clock=FakeClock())            # never started
+                            or True, clock=FakeClock(),            # never started
+                            refinement=Refinement('always'))
     first = dispatcher.submit(None, 0.1, 0.01, gaits[0], 100.0, 100.4)
     assert dispatcher._queued is first and first.refine and first.state == 'answered'
     second = dispatcher.submit(None, 0.2, 0.01, gaits[1], 100.0, 100.4)
@@ -324,6 +325,37 @@ def test_mailbox_a_refinement_gives_way_to_newer_estimates():
     assert emitted == ['table', 'table', 'table']
     assert dispatcher.stats.snapshot()['superseded'] == 1      # 'real', by the last answer
     assert dispatcher.next_deadline() is None
+
+
+def test_repeated_refines_a_gait_only_when_the_table_answers_it_again(harness):
+    """The default: a footstep plan that changes every step costs no exact solve at all."""
+    gaits = [CONFIG.replace(walking={'step_length': s}).walking for s in (0.31, 0.32, 0.33)]
+    h = harness(solver=FakeSolver(table=gaits))
+    for mu, gait in zip((0.1, 0.2, 0.3), gaits):               # every gait new: no refine
+        h.submit(mu, gait)
+    assert [e[2] for e in h.emitted] == ['table'] * 3
+    assert not h.solver.started.acquire(timeout=0.2) and h.solver.solves == []
+    h.submit(0.4, gaits[1])                                     # seen before: refined
+    assert h.solver.started.acquire(timeout=WAIT)
+    h.solver.release.release()
+    end = time.monotonic() + WAIT
+    while h.counts()['table_refines'] == 0 and time.monotonic() < end:
+        time.sleep(0.005)
+    h.submit(0.5, gaits[1])
+    assert [e[2] for e in h.emitted] == ['table'] * 4 + ['cache']
+    assert h.solver.solves == [0.4] and h.counts()['table_refines'] == 1
+
+
+def test_refinement_modes_and_memory():
+    gaits = [CONFIG.replace(walking={'step_length': s}).walking for s in (0.31, 0.32, 0.33)]
+    never, always = Refinement('never'), Refinement('always')
+    assert [never.wants(g) for g in gaits * 2] == [False] * 6
+    assert [always.wants(g) for g in gaits * 2] == [True] * 6
+    short = Refinement('repeated', memory=2)                     # remembers the last two gaits
+    assert [short.wants(g) for g in (gaits[0], gaits[1], gaits[2], gaits[0], gaits[2])] == [
+        False, False, False, False, True]
+    with pytest.raises(ValueError, match='not one of'):
+        Refinement('sometimes')
 
 
 # -- dispatcher: deadlines --------------------------------------------------------------------

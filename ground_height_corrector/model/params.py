@@ -62,6 +62,8 @@ class Spec:
                 raise ConfigError(f'{name}: expected true or false, got {value!r}')
             return value
         elif self.kind is str:
+            if value is False and 'off' in self.choices:
+                value = 'off'        # YAML 1.1 (ROS parameter files, -p x:=off): off is false
             if not isinstance(value, str):
                 raise ConfigError(f'{name}: expected a string, got {value!r}')
             if self.choices and value not in self.choices:
@@ -160,6 +162,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'once; empty: none'),
         'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
                                          '(false: warn, run without it)'),
+        'table_refine': Spec(str, doc='exact solve after a table answer, for the cache: '
+                                      'repeated (a gait answered from the table before), '
+                                      'always, never',
+                             choices=('repeated', 'always', 'never')),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),

@@ -84,6 +84,25 @@ def declarations(config: params.Config) -> list[tuple[str, Any, ParameterDescrip
     return out
 
 
+def read_off_as_off(overrides: dict) -> list[str]:
+    """Turn a bare ``off`` that YAML read as false back into 'off'; return the names fixed.
+
+    ROS parameter files and ``-p name:=off`` are YAML 1.1, where off is a boolean, so
+    ``sensor_model.mode: off`` would arrive as false and be refused as the wrong type.
+    ``overrides`` is the node's name -> rclpy Parameter mapping, changed in place.
+    """
+    from rclpy.parameter import Parameter
+    fixed = []
+    for name, parameter in list(overrides.items()):
+        group, _, field = name.partition('.')
+        spec = params.SCHEMA.get(group, {}).get(field)
+        if (spec is not None and spec.kind is str and 'off' in spec.choices
+                and parameter.value is False):
+            overrides[name] = Parameter(name, Parameter.Type.STRING, 'off')
+            fixed.append(name)
+    return fixed
+
+
 def nested(flat: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """``{'group.name': v}`` into ``{'group': {'name': v}}`` (values converted from ROS)."""
     out: dict[str, dict[str, Any]] = {}

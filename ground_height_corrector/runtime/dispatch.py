@@ -12,11 +12,12 @@ go out in estimate order. A worker that raises is replaced by a new one after it
 estimate got the fallback.
 
 K table: an estimate the policy answers from the table (source ``table``, a gait
-inside the solver's table and not cached) is, if the worker is free (not solving,
-nothing queued but another refinement), also queued as a refinement: the worker
-runs the exact solve, whose curve goes to the cache for the next estimate of that
-gait; it is never published for this estimate (counted as ``table_refines``). A
-newer estimate replaces a queued refinement without counting it as superseded.
+inside the solver's table and not cached) may also be queued as a refinement, if the
+worker is free (not solving, nothing queued but another refinement) and the
+:class:`Refinement` policy wants it: the worker runs the exact solve, whose curve goes
+to the cache for the next estimate of that gait; it is never published for this
+estimate (counted as ``table_refines``). A newer estimate replaces a queued refinement
+without counting it as superseded.
 
 ``compute_ms`` of a worker answer is the whole worker solve: the gait check (which
 builds the Scenario) included.
@@ -34,7 +35,7 @@ from typing import Callable
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.policy import Answer, AnswerPolicy
 from ground_height_corrector.runtime.stats import Stats
-from ground_height_corrector.solver import Solution
+from ground_height_corrector.solver import Solution, walking_key
 
 JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all calls together
 DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer granularity)
@@ -67,6 +68,39 @@ class Request:
         return self.mu if self.perceived is None else self.perceived
 
 
+class Refinement:
+    """Which table answers are worth an exact solve for the cache (``solver.table_refine``).
+
+    ``repeated`` (the default): a gait answered from the table before, among the last
+    ``memory`` gaits so answered. A robot that keeps a gait gets the exact curve from its
+    third estimate on; one whose footstep plan changes every step (where the exact solve
+    would be used by no later estimate) costs no simulation at all. ``always``: every
+    table answer (the exact curve from the second estimate of a gait on, a full solve of
+    CPU per estimate when gaits never repeat). ``never``: the table alone.
+    """
+
+    MODES = ('repeated', 'always', 'never')
+
+    def __init__(self, mode: str = 'repeated', memory: int = 64):
+        if mode not in self.MODES:
+            raise ValueError(f'table refinement {mode!r} is not one of {list(self.MODES)}')
+        self.mode = mode
+        self.memory = memory
+        self._seen: dict[tuple, None] = {}         # insertion-ordered: oldest first
+
+    def wants(self, walking) -> bool:
+        """Note a table answer for ``walking``; True if it should be refined."""
+        if self.mode != 'repeated':
+            return self.mode == 'always'
+        key = walking_key(walking)
+        if key in self._seen:
+            return True
+        self._seen[key] = None
+        if len(self._seen) > self.memory:
+            del self._seen[next(iter(self._seen))]
+        return False
+
+
 class Dispatcher:
     """Mailbox, deadlines and the worker thread between the executor and the solver.
 
@@ -74,15 +108,18 @@ class Dispatcher:
     sent) and is called with the dispatcher's lock held, so answers leave in order.
     ``schedule(deadline or None)`` is told, also under the lock, when the earliest
     open deadline may have changed. ``before_solve(n, stop) -> bool`` (a test hook)
-    runs before the n-th full solve; False means stopped.
+    runs before the n-th full solve; False means stopped. ``refinement`` decides which
+    table answers the free worker refines (default: :class:`Refinement` ``repeated``).
     """
 
     def __init__(self, solver, emit: Callable[[Request, Answer], bool], *,
                  clock: Callable[[], float] = time.monotonic, stats: Stats | None = None,
                  log: Log | None = None,
                  schedule: Callable[[float | None], None] | None = None,
-                 before_solve: Callable[[int, threading.Event], bool] | None = None):
+                 before_solve: Callable[[int, threading.Event], bool] | None = None,
+                 refinement: Refinement | None = None):
         self.solver = solver
+        self.refinement = Refinement() if refinement is None else refinement
         self.policy = AnswerPolicy(solver)
         self.clock = clock
         self.stats = Stats() if stats is None else stats
@@ -195,6 +232,8 @@ class Dispatcher:
     def _refine_locked(self, request: Request) -> None:
         """Queue an estimate answered from the table for the exact solve, if the worker is free."""
         queued = self._queued
+        if not self.refinement.wants(request.walking):
+            return
         if self._active is None and (queued is None or queued.refine):
             request.refine = True
             self._queued = request
