@@ -33,11 +33,16 @@ def _busy(args):
 
 
 def _load(args):
-    """Publish sequence-coded estimates at ``rate`` Hz, walking parameters every n-th one."""
+    """Publish sequence-coded estimates at ``rate`` Hz, walking parameters every n-th one.
+
+    With ``--touchdowns``, after each estimate a touchdown for the one before it, every
+    ``TOUCHDOWN_BAD``-th of them unusable in turn (non-finite, for no estimate, a duplicate).
+    """
     import rclpy
-    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
     from std_msgs.msg import Float64MultiArray
-    from support.messages import coded_estimate, walking, walking_pool, walking_schedule
+    from support.messages import (coded_estimate, mu_of, seq_stamp, touchdown, walking,
+                                  walking_pool, walking_schedule)
 
     count = min(int(args.rate * args.duration), 200_000)
     pool = walking_pool(args.pool)
@@ -47,11 +52,13 @@ def _load(args):
     node = rclpy.create_node('ghc_load', context=context)
     estimates = node.create_publisher(PoseWithCovarianceStamped, 'surface_estimate', 10)
     walking_pub = node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
-    summary = {'requested': count, 'sent': 0, 'walking_sent': 0}
+    touchdowns = node.create_publisher(PointStamped, 'touchdown', 10)
+    summary = {'requested': count, 'sent': 0, 'walking_sent': 0, 'touchdowns_sent': 0}
     try:
         end = time.monotonic() + args.match_timeout
         while (estimates.get_subscription_count() < 1
-               or walking_pub.get_subscription_count() < 1):
+               or walking_pub.get_subscription_count() < 1
+               or (args.touchdowns and touchdowns.get_subscription_count() < 1)):
             if time.monotonic() > end:
                 summary['error'] = 'node not discovered'
                 print(json.dumps(summary), flush=True)
@@ -75,6 +82,9 @@ def _load(args):
                 lags.append(now - due)
             estimates.publish(msg)
             summary['sent'] += 1
+            if args.touchdowns and seq > 0:
+                touchdowns.publish(_load_touchdown(seq - 1, mu_of, seq_stamp, touchdown))
+                summary['touchdowns_sent'] += 1
         elapsed = time.monotonic() - t0
         summary.update(elapsed_s=elapsed, rate_hz=count / elapsed if elapsed > 0 else 0.0,
                        max_lag_ms=1e3 * max(lags, default=0.0))
@@ -84,6 +94,23 @@ def _load(args):
         rclpy.try_shutdown(context=context)
     print(json.dumps(summary), flush=True)
     return 0
+
+
+TOUCHDOWN_BAD = 25
+
+
+def _load_touchdown(seq, mu_of, seq_stamp, touchdown):
+    """Touchdown of estimate ``seq``: a few mm from its μ, or one of the unusable kinds."""
+    z = mu_of(seq) + 0.002 * ((seq * 7919) % 11 - 5) / 5.0
+    kind = (seq // TOUCHDOWN_BAD) % 3 if seq % TOUCHDOWN_BAD == 0 else None
+    if kind == 0:
+        z = float('nan')
+    stamp = seq_stamp(seq)
+    if kind == 1:
+        stamp = (stamp[0] + 100_000, stamp[1])            # no estimate has this stamp
+    if kind == 2:
+        stamp = seq_stamp(seq - 1)                        # its predecessor's, again
+    return touchdown(z, stamp=stamp, frame='map')
 
 
 def main(argv=None):
@@ -103,6 +130,8 @@ def main(argv=None):
     load.add_argument('--match-timeout', type=float, default=30.0)
     load.add_argument('--settle', type=float, default=1.0)
     load.add_argument('--linger', type=float, default=1.0)
+    load.add_argument('--touchdowns', action='store_true',
+                      help='a touchdown after every estimate (for the one before it)')
     load.set_defaults(func=_load)
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))

@@ -78,12 +78,16 @@ def allowed_offsets(pool):
 def run_load(warmup, duration, profile):
     total = warmup + duration
     env = source_env()
-    with running(module_cmd(), env) as node, observer() as obs:
+    # A touchdown after every estimate: the sensor model pairs and refits at 1 kHz too, but
+    # is not applied (mode off still learns), so every answer keeps an offset the check
+    # below knows.
+    node_cmd = module_cmd('-p', 'sensor_model.mode:=off')
+    with running(node_cmd, env) as node, observer() as obs:
         node.wait_line('ready', READY_TIMEOUT)
         obs.wait_matched()
         rss_ready = None
         cmd = helper_cmd('load', '--rate', LOAD_RATE, '--duration', total, '--walking-every',
-                         10, '--pool', LOAD_POOL, '--seed', LOAD_SEED)
+                         10, '--pool', LOAD_POOL, '--seed', LOAD_SEED, '--touchdowns')
         with RssSampler(node.proc.pid) as rss, helper_processes([cmd], env) as (load,):
             time.sleep(0.3)
             rss_ready = rss.samples[0][1]
@@ -102,12 +106,25 @@ def run_load(warmup, duration, profile):
 
     # Nothing lost, every estimate accounted for, nothing broken.
     estimates, published = _int(final, 'estimates'), _int(final, 'published')
-    superseded, rejected = _int(final, 'superseded'), _int(final, 'rejected_total')
+    rejected_td = {k: int(v) for k, v in final.items() if k.startswith('rejected.touchdown_')}
+    superseded = _int(final, 'superseded')
+    rejected = _int(final, 'rejected_total') - sum(rejected_td.values())    # estimates only
     assert estimates == published + superseded + rejected, final
     assert rejected == 0 and published == len(outputs), (final, len(outputs))
     for key in ('worker_faults', 'callback_errors', 'non_finite_results', 'late_results'):
         assert _int(final, key) == 0, (key, final)
     assert estimates <= summary['sent']
+
+    # Touchdowns: every one that arrived is accounted for, the model stays finite.
+    arrived = _int(final, 'touchdowns')
+    paired = _int(final, 'touchdowns_paired')
+    assert 0 < arrived <= summary['touchdowns_sent'], (arrived, summary)
+    assert arrived == paired + _int(final, 'touchdowns_unpaired') + sum(rejected_td.values()), (
+        final)
+    assert paired > 0.5 * arrived and rejected_td.get('rejected.touchdown_non_finite', 0) > 0, (
+        final)
+    assert math.isfinite(float(final['sensor_model_bias_m'])), final
+    assert math.isfinite(float(final['sensor_model_scale'])), final
 
     # Latest wins: strictly increasing estimate numbers, each answer from its own estimate.
     seqs = [seq for _, seq, *_ in outputs]
@@ -141,11 +158,15 @@ def run_load(warmup, duration, profile):
         assert steady_mb < 20, steady_mb
     FIGURES.record(
         f'load: 1 kHz for {duration:g} s (+{warmup:g} s warm-up), walking every 10th, '
+        'a touchdown after every estimate, '
         f'{profile}', True,
         rate_hz=round(summary['rate_hz']), sent=summary['sent'],
         reached_node=estimates, answered=published, superseded=superseded,
         fallbacks=_int(final, 'fallbacks'), deadline_misses=_int(final, 'deadline_misses'),
         simulations=_int(final, 'simulations'), cache_hits=_int(final, 'cache_hits'),
+        touchdowns_sent=summary['touchdowns_sent'], touchdowns_arrived=arrived,
+        touchdowns_paired=paired, touchdowns_unpaired=_int(final, 'touchdowns_unpaired'),
+        touchdowns_rejected=sum(rejected_td.values()),
         out_of_order=0, mis_published=0, lost_on_output=published - len(outputs),
         latency_ms_p99=float(final.get('latency_ms_p99', 'nan')),
         diagnostics_max_gap_s=round(max_gap, 2),
