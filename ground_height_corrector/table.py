@@ -118,6 +118,9 @@ class KTable:
     fingerprint: str
     model: dict            # model_parameters of the config that built it
     build_seconds: float = math.nan
+    # Per node curve, what the cliff interpolation needs of it (see _node_cliffs).
+    _cliff_memo: dict = dataclasses.field(default_factory=dict, init=False, repr=False,
+                                          compare=False)
 
     @property
     def spacing(self) -> float:
@@ -185,26 +188,46 @@ class KTable:
 
     def _cliff_curve(self, walking: dict) -> np.ndarray | None:
         """K with the cliff positions interpolated (see ``curve``), or None if not applicable."""
-        corners = list(self._corners(walking))
         penalty = float(self.model['indicator']['fall_penalty'])
-        n, centre = self.z.size, self.z.size // 2
-        nodes = np.arange(n)
-        inner = np.zeros(n)
+        nodes = np.arange(self.z.size)
+        inner = np.zeros(self.z.size)
         left = right = 0.0
-        for index, w in corners:
-            k = self.k[index]
-            fell = self.falls[index] > 0.5
-            lo = int(np.max(np.nonzero(fell[:centre])[0], initial=-1))
-            hi = centre + int(np.min(np.nonzero(fell[centre:])[0], initial=n - centre))
-            if not (np.all(fell[:lo + 1]) and np.all(fell[hi:])) or hi - lo < 2:
+        for index, w in self._corners(walking):
+            cliffs = self._node_cliffs(index)
+            if cliffs is None:
                 return None
-            inner += w * k[np.clip(nodes, lo + 1, hi - 1)]
+            lo, hi, extended = cliffs
+            inner += w * extended
             left += w * lo
             right += w * hi
         out = inner
         out[nodes <= math.floor(left + 0.5)] = penalty
         out[nodes >= math.floor(right + 0.5)] = penalty
         return out
+
+    def _node_cliffs(self, index: tuple):
+        """(lo, hi, K extended flat past them) of one node curve, or None; memoised.
+
+        lo / hi: the last falling grid index left of z̃ = 0 / the first right of it
+        (−1 / n where none falls). None where a walking run lies beyond a cliff or
+        nothing walks between them: the plain interpolation applies then.
+        """
+        memo = self._cliff_memo
+        if index in memo:
+            return memo[index]
+        k = self.k[index]
+        fell = self.falls[index] > 0.5
+        n, centre = self.z.size, self.z.size // 2
+        lo = int(np.max(np.nonzero(fell[:centre])[0], initial=-1))
+        hi = centre + int(np.min(np.nonzero(fell[centre:])[0], initial=n - centre))
+        if not (np.all(fell[:lo + 1]) and np.all(fell[hi:])) or hi - lo < 2:
+            result = None
+        else:
+            extended = k[np.clip(np.arange(n), lo + 1, hi - 1)]
+            extended.flags.writeable = False
+            result = (lo, hi, extended)
+        memo[index] = result
+        return result
 
     def fall_fraction(self, walking: dict) -> np.ndarray:
         """Interpolated fall indicator on ``z``: the weighted share of corner gaits falling."""

@@ -276,13 +276,28 @@ class Config:
         return 0.5 * self.robot.sole_length * self.total_mass * GRAVITY
 
     def replace(self, **groups: Mapping[str, Any]) -> 'Config':
-        """Return a copy with some fields of some groups changed, re-validated."""
-        flat = self.as_dict()
+        """Return a copy with some fields of some groups changed, re-validated.
+
+        The changed groups are checked field by field and the whole passes the
+        cross-group checks, as ``from_dict`` would; the unchanged groups are valid
+        already and shared (a walking update per estimate must stay cheap).
+        """
+        changed = {}
         for group, values in groups.items():
             if group not in SCHEMA:
                 raise ConfigError(f'unknown parameter group {group!r}')
-            flat[group] = {**flat[group], **dict(values)}
-        return from_dict(flat)
+            specs = SCHEMA[group]
+            current = getattr(self, group)
+            merged = {**{name: getattr(current, name) for name in specs}, **dict(values)}
+            extra = set(merged) - set(specs)
+            if extra:
+                raise ConfigError(f'unknown parameter(s) in {group}: {sorted(extra)}')
+            changed[group] = _GROUP_TYPES[group](**{
+                name: spec.check(f'{group}.{name}', merged[name])
+                for name, spec in specs.items()})
+        config = dataclasses.replace(self, **changed)
+        _check_consistency(config)
+        return config
 
     def with_walking(self, values: Mapping[str, Any]) -> 'Config':
         """``replace(walking=values)`` re-validating only what a new gait can break.
