@@ -483,10 +483,13 @@ def main(argv=None, *, hard_exit: bool = True) -> int:
 
     A signal during a long solve: the worker is waited for at most
     ``SHUTDOWN_JOIN_TIMEOUT``; if it is still inside a kernel then (which cannot be
-    interrupted, and whose result would not be published any more), the process ends
-    with ``os._exit`` after the ROS shutdown instead of running interpreter
-    finalisation next to a kernel that keeps both cores busy (``hard_exit=False``
-    returns instead, for callers that keep the process).
+    interrupted, and whose result would not be published any more), the process does
+    not wait for it. After the node is closed (the learned state written) and ROS shut
+    down, the process ends with ``os._exit``: interpreter finalisation would only free
+    memory, and it is slow next to a kernel that keeps both cores busy, or with kernels
+    compiled in memory (a broken numba cache: tearing their LLVM modules down took
+    1.4 s idle, over 2 s under load). ``hard_exit=False`` returns instead, for callers
+    that keep the process.
     """
     args = list(sys.argv if argv is None else argv)
     logger = rclpy.logging.get_logger(NODE_NAME)
@@ -524,9 +527,10 @@ def main(argv=None, *, hard_exit: bool = True) -> int:
             stuck = not node.close(SHUTDOWN_JOIN_TIMEOUT)
             node.destroy_node()
         rclpy.try_shutdown()
-    if stuck and hard_exit:
+    if stuck:
         logger.info('solver worker still inside a kernel at shutdown: exiting without '
                     'waiting for it')
+    if hard_exit:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
