@@ -121,7 +121,8 @@ def run_load(warmup, duration, profile):
     assert 0 < arrived <= summary['touchdowns_sent'], (arrived, summary)
     assert arrived == paired + _int(final, 'touchdowns_unpaired') + sum(rejected_td.values()), (
         final)
-    assert paired > 0.5 * arrived and rejected_td.get('rejected.touchdown_non_finite', 0) > 0, (
+    # A touchdown pairs only if its estimate reached the node (best effort drops some).
+    assert 0 < paired <= estimates and rejected_td.get('rejected.touchdown_non_finite', 0) > 0, (
         final)
     assert math.isfinite(float(final['sensor_model_bias_m'])), final
     assert math.isfinite(float(final['sensor_model_scale'])), final

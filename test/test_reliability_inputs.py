@@ -412,7 +412,10 @@ class Session:
             else:
                 n_sigma = config.solver.n_sigma
                 b, c = g.node.feedback.model.bias_scale(frame)
-                assert abs(z - (mu + b)) <= n_sigma * c * sigma + 1e-9, (z, mu, b, c, sigma)
+                # Doubles: μ + b and then + δ each round to the grid of |μ| (0.03 m at 1e14 m).
+                rounding = 4 * math.ulp(abs(mu) + 1.0)
+                assert abs(z - (mu + b)) <= n_sigma * c * sigma + 1e-9 + rounding, (
+                    z, mu, b, c, sigma)
                 self.record(frame, (stamp.sec, stamp.nanosec), mu)
             key = f'passthrough.{reason}' if outcome == 'passthrough' else None
         delta = self.delta(before, after)
