@@ -14,7 +14,10 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
   ``point.z`` = measured height of the foothold, header = the header of the
   estimate it was planned from; teaches the sensor model (``runtime/feedback.py``).
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
-  ``node.diagnostics_period``).
+  ``node.diagnostics_period``, and at once after a reset of the sensor model).
+- ``~/solver_events`` (out, diagnostic_msgs/DiagnosticArray, reliable, keep last 100):
+  how each answer came about and which estimates the worker solved (``ros/outputs.py``),
+  for recordings and their replay.
 - ``~/reset_sensor_model`` (service, std_srvs/Trigger): forget what was learned.
 
 Threading. The executor only validates, answers from the K-curve cache (one
@@ -212,7 +215,8 @@ class GroundHeightCorrector(LifecycleNode):
         solver = Solver(self._config, table=table)
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
-                                     before_solve=faults if faults.active else None)
+                                     before_solve=faults if faults.active else None,
+                                     solved=self.outputs.solved)
         self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)
         self.get_logger().info(self.feedback.start())
         self.inputs = inputs.Inputs(self.stats, self.log, self.dispatcher.submit,
@@ -392,6 +396,9 @@ class GroundHeightCorrector(LifecycleNode):
         try:
             response.message = self.feedback.reset()
             response.success = True
+            # The status goes out at once: a recording then shows when the model was reset
+            # (its sensor_model_resets count), which a replay of the touchdowns needs.
+            self._publish_diagnostics()
         except Exception as exc:  # noqa: BLE001 - answer the caller, keep running
             self.log.unexpected('reset_sensor_model', exc)
             response.success, response.message = False, f'{type(exc).__name__}: {exc}'

@@ -34,8 +34,10 @@ import numpy as np
 from ground_height_corrector.bags.reader import BagError, BagReader, absolute
 from ground_height_corrector.bags.recorder import PARAMETERS_METADATA
 from ground_height_corrector.model import params
+from ground_height_corrector.ros import diagnostics as diag_names
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import parameters as rosparams
+from ground_height_corrector.runtime.feedback import SensorFeedback
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.policy import AnswerPolicy
 from ground_height_corrector.solver import Solver, walking_key
@@ -43,8 +45,11 @@ from ground_height_corrector.solver import Solver, walking_key
 ESTIMATE_TYPE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 WALKING_TYPE = 'std_msgs/msg/Float64MultiArray'
 TOUCHDOWN_TYPE = 'geometry_msgs/msg/PointStamped'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+EVENTS_TOPIC = '/ground_height_corrector/solver_events'   # the node's ~/solver_events
 TOLERANCE = 1e-9            # [m] a recorded answer this close to the replayed one matches
 HISTORY = 32               # K curves per walking-parameter set kept for re-synchronising
+STALE = 4                  # replaced curves per walking-parameter set a look-up may have seen
 EXIT_TRUNCATED = 1          # replayed what could be read of a damaged or unfinished bag
 CSV_COLUMNS = ('stamp', 'frame_id', 'mu', 'sigma', 'recorded_z', 'replayed_z', 'offset',
                'difference', 'source', 'status', 'touchdown_z', 'residual',
@@ -66,7 +71,14 @@ def add_arguments(parser) -> None:
     parser.add_argument('--corrected-topic', default=None,
                         help='the corrector\'s recorded answers (default: node.output_topic)')
     parser.add_argument('--touchdown-topic', default=None,
-                        help='measured touchdowns, PointStamped (default: touchdown)')
+                        help='measured touchdowns, PointStamped (default: '
+                             'node.touchdown_topic)')
+    parser.add_argument('--events-topic', default=None,
+                        help='the corrector\'s solver events, DiagnosticArray (default: '
+                             f'{EVENTS_TOPIC}); without them the order of its solves is '
+                             'inferred from the answers')
+    parser.add_argument('--diagnostics-topic', default=None,
+                        help='the corrector\'s status, DiagnosticArray (default: /diagnostics)')
     parser.add_argument('--no-plot', action='store_true')
 
 
@@ -84,6 +96,10 @@ class Row:
     fallback: float                    # what the deadline fallback would have published
     recorded: float = math.nan         # the node's recorded answer, if any
     touchdown: float = math.nan
+    planned_mu: float = math.nan       # μ + b the node planned with (NaN: μ itself)
+    planned_sigma: float = math.nan    # c σ
+    planned_checked: bool = False      # compared with the node's (μ, σ) in its events
+    recorded_source: str = ''          # the source of the node's answer (its events)
     # 'match', 'fallback' (the recorded answer is the deadline fallback), 'differs',
     # 'superseded' (answered by the node, superseded in the replay), 'unanswered'
     status: str = 'unanswered'
@@ -132,11 +148,18 @@ def _later_state_explains(before, after, recorded: float) -> bool:
 
 @dataclasses.dataclass(eq=False)
 class _Request:
-    """An accepted estimate in the replica: its row, walking parameters and evidence."""
+    """An accepted estimate in the replica: its row, walking parameters and evidence.
+
+    ``mu``, ``sigma`` and ``distribution`` are what the solver plans with, as in the
+    node's ``Dispatcher.submit``: the perceived (μ, σ), or the sensor model's correction.
+    """
 
     row: Row
     walking: object
     answer_time: int | None            # log time of its recorded answer [ns], if any
+    mu: float = math.nan
+    sigma: float = math.nan
+    distribution: object = None
     state: str = 'pending'             # 'pending', 'answered', 'superseded'
     solution: object = None            # the worker's result, applied when it finishes
 
@@ -157,16 +180,28 @@ class NodeReplica:
     every solve finishes before the next input.
     """
 
-    def __init__(self, config: params.Config, timing: bool = True):
+    def __init__(self, config: params.Config, timing: bool = True, events: bool = False):
         # Without recorded answers there is no evidence of timing: each solve is taken
         # to finish before the next input arrives.
         self.timing = timing
+        # With the node's solver events the inputs only build the requests (with the
+        # sensor model's p); ``apply_events`` then answers them in the node's order.
+        self.events = events
+        self.requests: dict[tuple, collections.deque] = collections.defaultdict(
+            collections.deque)
+        self._replaced: dict[tuple, list] = {}  # walking key -> curves solves replaced
         self.config = config
         self.solver = Solver(config)
         self.policy = AnswerPolicy(self.solver)
         self.counts = collections.Counter()
+        self.now = 0.0                        # [s] log time of the input being handled
+        # The node's sensor model, with the bag's log time as its clock: fed the accepted
+        # estimates and the touchdowns in recorded order, it gives each estimate the p the
+        # node planned it with. Resets come from the recorded diagnostics (``reset``).
+        self.feedback = SensorFeedback(config, self, Log(), clock=lambda: self.now)
         # The node's own input checks, counting into ``counts`` (warnings dropped).
-        self.inputs = inputs.Inputs(self, Log(), self._submit, self._set_walking)
+        self.inputs = inputs.Inputs(self, Log(), self._submit, self._set_walking,
+                                    self.feedback)
         self._row: Row | None = None          # of the estimate being handled
         self._recorded: tuple[float, int] | None = None
         self._active: _Request | None = None
@@ -188,10 +223,25 @@ class NodeReplica:
         self.counts[name] += n
 
     # -- inputs ---------------------------------------------------------------------------
+    def _clock(self, log_time: int) -> None:
+        self.now = log_time * 1e-9
+        self.advance(log_time)
+
     def on_walking(self, msg, log_time: int) -> None:
         """Apply a walking_parameters message like the node (or count why not)."""
-        self.advance(log_time)
+        self._clock(log_time)
         self.inputs.walking(msg, self.config)
+
+    def on_touchdown(self, msg, log_time: int) -> None:
+        """Pair a touchdown with its estimate in the sensor model, as the node does."""
+        self._clock(log_time)
+        self.inputs.touchdown(msg)
+
+    def reset_sensor_model(self, log_time: int) -> None:
+        """Forget what the sensor model learned (the node's ``~/reset_sensor_model``)."""
+        self._clock(log_time)
+        self.feedback.reset()
+        self.counts['sensor_model_resets_replayed'] += 1
 
     def _set_walking(self, updates) -> tuple[bool, str]:
         """Apply walking updates as the node's parameter path does (``Inputs`` calls it)."""
@@ -209,7 +259,7 @@ class NodeReplica:
 
         ``recorded`` is the node's recorded answer (height, log time) for it, if any.
         """
-        self.advance(log_time)
+        self._clock(log_time)
         self._row, self._recorded = None, recorded
         self.inputs.estimate(msg, log_time, self.config)
         return self._row
@@ -218,8 +268,8 @@ class NodeReplica:
                 correction=None) -> None:
         """Take an estimate the input checks accepted (the node's ``Dispatcher.submit``).
 
-        The replica has no sensor model (``correction`` is always None here): answers the
-        node planned with a learned μ + b, c σ are reported as differing.
+        ``correction`` is the sensor model's p for it: planned with while its mode is in
+        use (the row keeps the perceived μ, σ; the offset is reported against μ).
         """
         recorded = self._recorded
         self._settle_queue()
@@ -228,16 +278,25 @@ class NodeReplica:
         self._row = row
         if recorded is not None:
             row.recorded = recorded[0]
-        request = _Request(row, walking, None if recorded is None else recorded[1])
+        request = _Request(row, walking, None if recorded is None else recorded[1], mu, sigma)
+        if correction is not None and correction.mode in ('bias_scale', 'empirical'):
+            request.mu, request.sigma = correction.mu, correction.sigma
+            request.distribution = correction.distribution
+            row.planned_mu, row.planned_sigma = correction.mu, correction.sigma
+        if self.events:
+            if passthrough:
+                request.sigma = 0.0
+            self.requests[row.key].append(request)
+            return
         self._pending.append(request)
         if passthrough:
             self._answer(request, mu, 0.0, 'passthrough')
         elif self.policy.known_falls(request.walking) is not None:
-            self._answer(request, mu, 0.0, 'gait_falls')
+            self._answer(request, request.mu, 0.0, 'gait_falls')
         else:
             self._settle_active(request)
             self._settle_late(request)
-            cached = self.solver.solve_cached(mu, sigma, request.walking)
+            cached = self._solve_cached(request)
             if not _reproduces(cached, row.recorded):
                 cached = self._resynchronise(request) or cached
             if cached is not None:
@@ -258,12 +317,20 @@ class NodeReplica:
             return None
         key = walking_key(request.walking)
         for curve in reversed(self._history.get(key, ())):
-            solution = self.solver.solve_with(row.mu, row.sigma, curve, remember=False)
+            solution = self._solve_with(request, curve)
             if _reproduces(solution, row.recorded):
                 self.solver.store(curve)
                 self.counts['resynchronised'] += 1
-                return self.solver.solve_cached(row.mu, row.sigma, request.walking)
+                return self._solve_cached(request)
         return None
+
+    def _solve_cached(self, request: _Request):
+        return self.solver.solve_cached(request.mu, request.sigma, request.walking,
+                                        distribution=request.distribution)
+
+    def _solve_with(self, request: _Request, curve):
+        return self.solver.solve_with(request.mu, request.sigma, curve, remember=False,
+                                      distribution=request.distribution)
 
     # -- the worker -----------------------------------------------------------------------
     def _remember(self, curve) -> None:
@@ -300,9 +367,8 @@ class NodeReplica:
         curve = getattr(active.solution, 'curve', None)
         if curve is None or walking_key(request.walking) != curve.walking:
             return
-        now = self.solver.solve_with(row.mu, row.sigma, self.solver.peek_curve(curve.walking),
-                                     remember=False)
-        later = self.solver.solve_with(row.mu, row.sigma, curve, remember=False)
+        now = self._solve_with(request, self.solver.peek_curve(curve.walking))
+        later = self._solve_with(request, curve)
         if _later_state_explains(now, later, row.recorded):
             self.advance(active.answer_time + 1)
 
@@ -319,16 +385,16 @@ class NodeReplica:
         curve = getattr(active.solution, 'curve', None)
         if curve is None or walking_key(request.walking) != curve.walking:
             return
-        before = self.solver.solve_with(row.mu, row.sigma,
-                                        self.solver.peek_curve(curve.walking), remember=False)
-        after = self.solver.solve_with(row.mu, row.sigma, curve, remember=False)
+        before = self._solve_with(request, self.solver.peek_curve(curve.walking))
+        after = self._solve_with(request, curve)
         if _later_state_explains(before, after, row.recorded):
             self._finish_active()
 
     def _enqueue(self, request: _Request) -> None:
         row = request.row
-        fallback = self.solver.fallback(row.mu, row.sigma, request.walking)
-        row.fallback = row.mu if self.policy.all_falls(fallback) else fallback.z_exp
+        fallback = self.solver.fallback(request.mu, request.sigma, request.walking,
+                                        distribution=request.distribution)
+        row.fallback = request.mu if self.policy.all_falls(fallback) else fallback.z_exp
         if self._queued is not None and self._queued.state == 'pending':
             self._supersede(self._queued)
         self._queued = request
@@ -342,12 +408,11 @@ class NodeReplica:
         if request is None or request.state != 'pending':
             return
         self._active = request
-        row = request.row
         if self.policy.gait_falls(request.walking) is not None:
             request.solution = None
             return
-        request.solution = self.solver.solve(row.mu, row.sigma, request.walking,
-                                             commit=False)
+        request.solution = self.solver.solve(request.mu, request.sigma, request.walking,
+                                             commit=False, distribution=request.distribution)
 
     def _finish_active(self) -> None:
         request, self._active = self._active, None
@@ -357,11 +422,12 @@ class NodeReplica:
             self._remember(solution.curve)
         if request.state == 'pending':
             if solution is None:
-                self._answer(request, request.row.mu, 0.0, 'gait_falls')
+                self._answer(request, request.mu, 0.0, 'gait_falls')
             else:
                 self._answer_solution(request, solution)
         elif solution is not None:
-            request.row.z_exp, request.row.offset = solution.z_exp, solution.offset
+            request.row.z_exp = solution.z_exp
+            request.row.offset = solution.z_exp - request.row.mu
             request.row.source = f'late_{solution.source}'
         self._start_next()
 
@@ -385,16 +451,21 @@ class NodeReplica:
     # -- answers --------------------------------------------------------------------------
     def _answer_solution(self, request: _Request, solution) -> None:
         if self.policy.all_falls(solution):
-            self._answer(request, request.row.mu, 0.0, 'all_falls')
+            self._answer(request, request.mu, 0.0, 'all_falls')
         else:
             self._answer(request, solution.z_exp, solution.offset, solution.source)
 
     def _answer(self, request: _Request, z_exp: float, offset: float, source: str) -> None:
         row = request.row
-        row.z_exp, row.offset, row.source = z_exp, offset, source
+        if not math.isfinite(z_exp):          # the node's guard: never a non-finite height
+            z_exp, source = row.mu, 'mu'
+        # The offset the planner sees is from the perceived μ (the node's dispatcher).
+        row.z_exp, row.offset, row.source = z_exp, z_exp - row.mu, source
         if math.isnan(row.fallback):
             row.fallback = z_exp
         request.state = 'answered'
+        if request not in self._pending:      # answered from the node's events
+            return
         # An answer supersedes every older estimate still waiting (outputs stay in order).
         for other in self._pending[:self._pending.index(request)]:
             if other.state == 'pending':
@@ -404,6 +475,176 @@ class NodeReplica:
     def _supersede(self, request: _Request) -> None:
         request.state = 'superseded'
         self.counts['superseded'] += 1
+
+    # -- the node's solver events -----------------------------------------------------------
+    def apply_events(self, events: list) -> None:
+        """Answer the requests in the order of the node's ``~/solver_events``.
+
+        ``events``: (kind, source, key, mu, sigma) in publication order. A ``solve``
+        event runs the worker's solve of that estimate and puts its curve in the cache
+        (the worker solves one estimate at a time, so the cache it starts from is the
+        one all earlier solves left); an ``answer`` event gives the estimate the answer
+        of its source: the worker's solution, a cache look-up, the deadline fallback or
+        μ. The worker stores its curve just before it reports the solve, so a look-up
+        that ran in between may already have seen it: if the cache does not give the
+        recorded answer and the next solve's curve does, that solve is applied first
+        (counted as ``early_commits``). The (μ, σ) the node planned with is in each
+        event; where the replayed sensor model gives another p (a touchdown the node
+        handled after the estimate, or before it, unlike the bag's order), the node's
+        is used and the estimate counted in ``sensor_model_differs``.
+        """
+        solves = collections.deque(i for i, e in enumerate(events) if e[0] == 'solve')
+        ahead: dict[int, object] = {}      # event index -> solution applied early
+        for index, (kind, source, key, mu, sigma) in enumerate(events):
+            request = self._event_request(key, kind, mu, sigma)
+            if request is None:
+                self.counts['events_unpaired'] += 1
+                continue
+            if kind == 'solve':
+                while solves and solves[0] <= index:
+                    solves.popleft()
+                solution = ahead.pop(index, None)
+                if solution is None:
+                    solution = self._worker_solve(request)
+                request.solution = solution if solution is not None else 'gait_falls'
+                continue
+            if request.state != 'pending':
+                continue
+            worker = request.solution is not None and not source.startswith(
+                ('fallback_', 'cache', 'table', 'passthrough'))
+            if source == 'passthrough':
+                self._answer(request, request.row.mu, 0.0, 'passthrough')
+            elif worker:
+                self._answer_from(request, request.solution, source)
+            else:
+                if not self._explains(request, source) and solves:
+                    self._commit_early(request, source, events, solves[0], ahead)
+                if not self._answer_stale(request, source):
+                    self._answer_immediate(request, source)
+            request.row.recorded_source = source
+
+    def _commit_early(self, request, source, events, following, ahead) -> None:
+        """Apply the next solve before ``request``'s look-up if that explains its answer."""
+        _, _, key, mu, sigma = events[following]
+        pending = self._event_request(key, 'solve', mu, sigma, peek=True)
+        solution = None if pending is None else self._worker_solve(pending, commit=False)
+        if solution is None or solution.curve is None:
+            return
+        held = self.solver.peek_curve(solution.curve.walking)
+        self.solver.store(solution.curve)
+        if self._explains(request, source):
+            self._commit(solution, held)
+            ahead[following] = solution
+            self.counts['early_commits'] += 1
+        elif held is not None:
+            self.solver.store(held)
+        else:
+            self.solver.forget(solution.curve.walking)
+
+    def _event_request(self, key, kind, mu, sigma, peek=False) -> _Request | None:
+        """Find the request an event is about; its (μ, σ) become the node's.
+
+        The first estimate of that stamp and frame not solved (``solve``) or not
+        answered (``answer``) yet.
+        """
+        request = None
+        for candidate in self.requests.get(key, ()):
+            if (candidate.solution is None if kind == 'solve'
+                    else candidate.state == 'pending'):
+                request = candidate
+                break
+        if request is None:
+            return None
+        if (mu, sigma) != (request.mu, request.sigma):
+            if not request.row.planned_checked:
+                self.counts['sensor_model_differs'] += 1
+            request.mu, request.sigma = mu, sigma
+        request.row.planned_checked = True
+        return request
+
+    def _worker_solve(self, request: _Request, commit: bool = True):
+        """Run the worker's solve (None: the model falls with the gait, no curve)."""
+        if self.policy.gait_falls(request.walking) is not None:
+            return None
+        solution = self.solver.solve(request.mu, request.sigma, request.walking,
+                                     commit=False, distribution=request.distribution)
+        if commit:
+            self._commit(solution)
+        return solution
+
+    def _commit(self, solution, held=None) -> None:
+        """Put a solve's curve in the cache, keeping the ones it replaces (``_answer_stale``)."""
+        if solution.curve is not None:
+            key = solution.curve.walking
+            held = self.solver.peek_curve(key) if held is None else held
+            if held is not None:
+                replaced = self._replaced.setdefault(key, [])
+                replaced.append(held)
+                del replaced[:-STALE]
+        self.solver.commit(solution)
+
+    def _answer_stale(self, request: _Request, source: str) -> bool:
+        """Answer from a curve the cache held before the last solves, if that explains it.
+
+        The executor looks a cached answer up before it takes the dispatcher's lock to
+        send it; a solve the worker reported meanwhile comes first in the events although
+        the look-up still saw the curve it replaced. Only a look-up that the cache as it
+        is does not explain is tried against the replaced curves (newest first); the
+        last offset stays the later solve's, as in the node. Counted as ``stale_lookups``.
+        """
+        row = request.row
+        if source != 'cache' or math.isnan(row.recorded) or self._explains(request, source):
+            return False
+        for curve in reversed(self._replaced.get(walking_key(request.walking), ())):
+            solution = self._solve_with(request, curve)
+            if _reproduces(solution, row.recorded):
+                self.counts['stale_lookups'] += 1
+                self._answer_from(request, solution, source)
+                return True
+        return False
+
+    def _explains(self, request: _Request, source: str) -> bool:
+        """Tell whether the cache as it is now gives the recorded answer (no change to it)."""
+        recorded = request.row.recorded
+        if math.isnan(recorded):
+            return True
+        if source.startswith('fallback_'):
+            saved = dict(self.solver._last_offset)
+            try:
+                answer = self.policy.fallback(request.mu, request.sigma, request.walking,
+                                              'deadline missed', request.distribution)
+            finally:
+                self.solver._last_offset = saved
+            return abs(answer.z_exp - recorded) <= TOLERANCE
+        solution = self._solve_with(request, self.solver.peek_curve(walking_key(request.walking)))
+        if solution is None:
+            return False
+        if self.policy.all_falls(solution):
+            return abs(request.mu - recorded) <= TOLERANCE
+        return _reproduces(solution, recorded)
+
+    def _answer_immediate(self, request: _Request, source: str) -> None:
+        """Answer from the cache (the executor's look-up) or with the deadline fallback."""
+        if source.startswith('fallback_'):
+            answer = self.policy.fallback(request.mu, request.sigma, request.walking,
+                                          'deadline missed', request.distribution)
+            request.row.fallback = answer.z_exp
+            self._answer(request, answer.z_exp, 0.0, answer.source)
+            return
+        answer = self.policy.immediate(request.mu, request.sigma, request.walking,
+                                       request.distribution)
+        if answer is None:            # the node's cache held a curve the replica's lacks
+            self.counts['events_unexplained'] += 1
+            self._answer(request, math.nan, 0.0, 'none')
+            return
+        self._answer(request, answer.z_exp, 0.0, answer.source)
+
+    def _answer_from(self, request: _Request, solution, source: str) -> None:
+        if solution == 'gait_falls':
+            self._answer(request, request.mu, 0.0, 'gait_falls')
+            return
+        answer = self.policy.from_solution(request.mu, request.walking, solution)
+        self._answer(request, answer.z_exp, 0.0, answer.source)
 
 
 @dataclasses.dataclass
@@ -434,9 +675,41 @@ def _optional_topic(reader: BagReader, name: str, type_name: str, explicit: bool
     return reader.topic(name, type_name).name
 
 
+def _status_values(msg) -> dict[str, str] | None:
+    """Return the corrector's key-values in a DiagnosticArray (None: not its status)."""
+    for status in msg.status:
+        if status.name == diag_names.STATUS_NAME:
+            return {kv.key: kv.value for kv in status.values}
+    return None
+
+
+def _count(values: dict, key: str) -> int | None:
+    try:
+        return int(values[key])
+    except (KeyError, ValueError):
+        return None
+
+
+def _solver_events(reader: BagReader, topic: str) -> list:
+    """Read the node's ``~/solver_events`` in order: (kind, source, key, μ, σ)."""
+    events = []
+    for bag_message in reader.messages([topic]):
+        msg = bag_message.message
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name not in ('answer', 'solve'):
+                continue
+            try:
+                mu, sigma = float(values['mu']), float(values['sigma'])
+            except (KeyError, ValueError):
+                continue
+            events.append((status.name, status.message, _key(msg.header), mu, sigma))
+    return events
+
+
 def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
            walking_topic=None, corrected_topic=None, touchdown_topic=None,
-           log=print) -> ReplayResult:
+           diagnostics_topic=None, events_topic=None, log=print) -> ReplayResult:
     """Run the recorded inputs through a NodeReplica; BagError if the bag cannot be used."""
     start = time.perf_counter()
     node = config.node
@@ -447,8 +720,12 @@ def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
                                    walking_topic is not None),
         'corrected': _optional_topic(reader, corrected_topic or node.output_topic,
                                      ESTIMATE_TYPE, corrected_topic is not None),
-        'touchdowns': _optional_topic(reader, touchdown_topic or 'touchdown', TOUCHDOWN_TYPE,
-                                      touchdown_topic is not None),
+        'touchdowns': _optional_topic(reader, touchdown_topic or node.touchdown_topic,
+                                      TOUCHDOWN_TYPE, touchdown_topic is not None),
+        'diagnostics': _optional_topic(reader, diagnostics_topic or '/diagnostics',
+                                       DIAGNOSTICS_TYPE, diagnostics_topic is not None),
+        'events': _optional_topic(reader, events_topic or EVENTS_TOPIC, DIAGNOSTICS_TYPE,
+                                  events_topic is not None),
     }
     if reader.topics[estimates].message_count == 0:
         raise BagError(f'{reader.path} has no surface estimates on {estimates}: nothing to '
@@ -461,15 +738,32 @@ def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
         msg = bag_message.message
         z = msg.pose.pose.position.z if bag_message.topic == topics['corrected'] else msg.point.z
         side[bag_message.topic][_key(msg.header)].append((float(z), bag_message.log_time))
-    replica = NodeReplica(config, timing=topics['corrected'] is not None)
+    events = _solver_events(reader, topics['events']) if topics['events'] else []
+    if not events:
+        topics['events'] = None
+    replica = NodeReplica(config, timing=topics['corrected'] is not None, events=bool(events))
     log('warming up the solver (compiling the kernels on a first run) ...')
     warm_up_s = replica.warm_up()
     rows = []
-    inputs_topics = [t for t in (estimates, topics['walking']) if t is not None]
+    inputs_topics = [t for t in (estimates, topics['walking'], topics['touchdowns'],
+                                 topics['diagnostics']) if t is not None]
+    resets = 0
     for bag_message in reader.messages(inputs_topics):
         msg = bag_message.message
-        if bag_message.topic != estimates:
+        if bag_message.topic == topics['walking']:
             replica.on_walking(msg, bag_message.log_time)
+            continue
+        if bag_message.topic == topics['touchdowns']:
+            replica.on_touchdown(msg, bag_message.log_time)
+            continue
+        if bag_message.topic == topics['diagnostics']:
+            # The node publishes its status right after a reset of the sensor model: the
+            # first status with a higher count marks where the reset happened.
+            values = _status_values(msg)
+            count = None if values is None else _count(values, 'sensor_model_resets')
+            if count is not None and count > resets:
+                replica.reset_sensor_model(bag_message.log_time)
+                resets = count
             continue
         queue = answers.get(_key(msg.header))
         row = replica.on_estimate(msg, bag_message.log_time, queue.popleft() if queue else None)
@@ -478,6 +772,8 @@ def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
                 row.touchdown = touchdowns[row.key].popleft()[0]
             rows.append(row)
     replica.finish()
+    if events:
+        replica.apply_events(events)
     for row in rows:
         row.classify()
     if replica.counts['estimates'] == 0:
@@ -678,7 +974,9 @@ def main(args) -> int:
         print(f'warning: {reader.truncation.describe(args.bag)}', file=sys.stderr, flush=True)
     result = replay(reader, config, estimate_topic=args.estimate_topic,
                     walking_topic=args.walking_topic, corrected_topic=args.corrected_topic,
-                    touchdown_topic=args.touchdown_topic)
+                    touchdown_topic=args.touchdown_topic,
+                    diagnostics_topic=args.diagnostics_topic,
+                    events_topic=args.events_topic)
     for topic, (count, reason) in sorted(reader.undecodable.items()):
         print(f'warning: {count} messages on {topic} could not be decoded (first: {reason})',
               file=sys.stderr)

@@ -370,6 +370,11 @@ class Solver:
             while len(self._curves) > self.cache_size:
                 self._curves.popitem(last=False)
 
+    def forget(self, key: tuple) -> None:
+        """Drop the cached curve of a walking-parameter key (an offline replay's undo)."""
+        with self._lock:
+            self._curves.pop(key, None)
+
     def commit(self, solution: Solution) -> None:
         """Store what ``solve(..., commit=False)`` computed: its curve and its offset.
 

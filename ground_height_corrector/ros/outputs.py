@@ -5,14 +5,27 @@ with ``position.z`` = z_exp,opt. A further per-estimate output (a second topic)
 gets its publisher here (a lifecycle publisher, ``create_lifecycle_publisher``, so
 that it is silent while the node is inactive) and is sent from :meth:`Outputs.emit`,
 next to the first.
+
+``~/solver_events`` (diagnostic_msgs/DiagnosticArray, reliable, keep last 100) says how
+each answer came about, for recordings: one status per message, the header that of the
+estimate. ``answer``: sent with every answer, ``message`` = its source (``cache``,
+``simulated``, ``extended``, ``passthrough``, ``fallback_<source>``, …); ``solve``: the
+worker finished a solve (its K curve entered the cache), ``message`` = the solver's source,
+also for an estimate that was superseded or got its fallback meanwhile. Both carry the
+dispatcher's ``seq`` and the (μ, σ) planned with (``repr``, exact). They leave in the
+dispatcher's order (under its lock), so an offline replay rebuilds the worker's solves and
+the cache history from them instead of guessing it from timing.
 """
 
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 OUTPUT_QOS_DEPTH = 10
+EVENTS_TOPIC = '~/solver_events'
+EVENTS_QOS_DEPTH = 100
 
 
 def output_qos() -> QoSProfile:
@@ -35,6 +48,17 @@ def corrected_surface(estimate: PoseWithCovarianceStamped, z_exp: float
     return out
 
 
+def solver_event(estimate: PoseWithCovarianceStamped, kind: str, source: str, seq: int,
+                 mu: float, sigma: float) -> DiagnosticArray:
+    """Build one ``~/solver_events`` message (``kind``: 'answer' or 'solve')."""
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=kind, message=str(source))
+    status.values = [KeyValue(key='seq', value=str(seq)), KeyValue(key='mu', value=repr(mu)),
+                     KeyValue(key='sigma', value=repr(sigma))]
+    array = DiagnosticArray(status=[status])
+    array.header = estimate.header
+    return array
+
+
 class Outputs:
     """The publishers of the answers; ``emit`` is the dispatcher's emit callback."""
 
@@ -44,6 +68,11 @@ class Outputs:
         # Lifecycle publishers: silent while the node is inactive.
         self.corrected = node.create_lifecycle_publisher(PoseWithCovarianceStamped, topic,
                                                          output_qos())
+        self.events = node.create_lifecycle_publisher(
+            DiagnosticArray, EVENTS_TOPIC,
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EVENTS_QOS_DEPTH,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE))
 
     def emit(self, request, answer) -> bool:
         """Publish the answer of ``request``; False if it could not be sent (or inactive)."""
@@ -55,4 +84,18 @@ class Outputs:
             if self._node.context.ok():
                 self._report_error('publish', f'publishing the corrected surface failed: {exc}')
             return False
+        self._event(request, 'answer', answer.source)
         return True
+
+    def solved(self, request, solution) -> None:
+        """Tell ``~/solver_events`` that the worker finished the solve of ``request``."""
+        if self.events.is_activated:
+            self._event(request, 'solve', solution.source)
+
+    def _event(self, request, kind: str, source: str) -> None:
+        try:
+            self.events.publish(solver_event(request.payload, kind, source, request.seq,
+                                             request.mu, request.sigma))
+        except Exception as exc:  # noqa: BLE001 - e.g. the context is shutting down
+            if self._node.context.ok():
+                self._report_error('publish_events', f'publishing a solver event failed: {exc}')

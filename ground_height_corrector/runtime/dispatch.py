@@ -74,14 +74,18 @@ class Dispatcher:
     sent) and is called with the dispatcher's lock held, so answers leave in order.
     ``schedule(deadline or None)`` is told, also under the lock, when the earliest
     open deadline may have changed. ``before_solve(n, stop) -> bool`` (a test hook)
-    runs before the n-th full solve; False means stopped.
+    runs before the n-th full solve; False means stopped. ``solved(request, solution)``
+    is told, under the lock and before the request is answered, of every solve the worker
+    finished (its curve is in the cache then): with the answers it gives the order of the
+    worker's solves, which an offline replay needs to rebuild the cache history.
     """
 
     def __init__(self, solver, emit: Callable[[Request, Answer], bool], *,
                  clock: Callable[[], float] = time.monotonic, stats: Stats | None = None,
                  log: Log | None = None,
                  schedule: Callable[[float | None], None] | None = None,
-                 before_solve: Callable[[int, threading.Event], bool] | None = None):
+                 before_solve: Callable[[int, threading.Event], bool] | None = None,
+                 solved: Callable[[Request, Solution], None] | None = None):
         self.solver = solver
         self.policy = AnswerPolicy(solver)
         self.clock = clock
@@ -90,6 +94,7 @@ class Dispatcher:
         self._emit = emit
         self._schedule = schedule
         self._before_solve = before_solve
+        self._solved = solved
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -323,6 +328,8 @@ class Dispatcher:
             self._active = None
             if self._stop.is_set():
                 return
+            if self._solved is not None:
+                self._solved(request, solution)
             if request.state == 'pending':
                 if self.clock() <= request.deadline:
                     self._answer_locked(request, self.policy.from_solution(

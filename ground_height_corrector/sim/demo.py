@@ -78,7 +78,15 @@ def recorded_topics(config):
         RecordedTopic('footstep_request', PointStamped),
         RecordedTopic(node.touchdown_topic, PointStamped),
         RecordedTopic('/diagnostics', DiagnosticArray),
+        RecordedTopic(events_topic(), DiagnosticArray),
     )
+
+
+def events_topic(namespace: str = '/') -> str:
+    """Return the corrector's ``~/solver_events`` as an absolute name (for the recorder)."""
+    from ground_height_corrector.model.params import NODE_NAME
+    from ground_height_corrector.ros.outputs import EVENTS_TOPIC
+    return namespace.rstrip('/') + '/' + NODE_NAME + EVENTS_TOPIC[1:]
 
 
 def _loopback_environment() -> None:
