@@ -53,7 +53,7 @@ STALE = 4                  # replaced curves per walking-parameter set a look-up
 EXIT_TRUNCATED = 1          # replayed what could be read of a damaged or unfinished bag
 CSV_COLUMNS = ('stamp', 'frame_id', 'mu', 'sigma', 'recorded_z', 'replayed_z', 'offset',
                'difference', 'source', 'status', 'touchdown_z', 'residual',
-               'normalised_residual')
+               'normalised_residual', 'planned_mu', 'planned_sigma', 'recorded_source')
 
 
 def add_arguments(parser) -> None:
@@ -77,6 +77,9 @@ def add_arguments(parser) -> None:
                         help='the corrector\'s solver events, DiagnosticArray (default: '
                              f'{EVENTS_TOPIC}); without them the order of its solves is '
                              'inferred from the answers')
+    parser.add_argument('--ignore-events', action='store_true',
+                        help='infer the order of the solves from the answers even if the bag '
+                             'has solver events')
     parser.add_argument('--diagnostics-topic', default=None,
                         help='the corrector\'s status, DiagnosticArray (default: /diagnostics)')
     parser.add_argument('--no-plot', action='store_true')
@@ -108,6 +111,11 @@ class Row:
     def key(self) -> tuple[int, str]:
         """Pairing key: header stamp [ns] and frame id."""
         return self.stamp_ns, self.frame_id
+
+    @property
+    def timing_dependent(self) -> bool:
+        """Tell whether the recorded answer was a deadline fallback (by its source or value)."""
+        return self.recorded_source.startswith('fallback_') or self.status == 'fallback'
 
     @property
     def residual(self) -> float:
@@ -555,11 +563,12 @@ class NodeReplica:
                 break
         if request is None:
             return None
-        if (mu, sigma) != (request.mu, request.sigma):
-            if not request.row.planned_checked:
+        if not request.row.planned_checked:
+            request.row.planned_checked = True
+            self.counts['planned_checked'] += 1
+            if (mu, sigma) != (request.mu, request.sigma):
                 self.counts['sensor_model_differs'] += 1
-            request.mu, request.sigma = mu, sigma
-        request.row.planned_checked = True
+        request.mu, request.sigma = mu, sigma
         return request
 
     def _worker_solve(self, request: _Request, commit: bool = True):
@@ -663,6 +672,23 @@ class ReplayResult:
         """Rows per status."""
         return collections.Counter(r.status for r in self.rows)
 
+    def reproduction(self) -> dict:
+        """Return the reproduction figures: answers, deadline fallbacks, the rest, matches.
+
+        A deadline fallback is timing-dependent (the deadline passed before the solve
+        ended, which depends on the machine's load, not on the inputs): with the node's
+        solver events its value is replayed too, but it is left out of the ratio, as are
+        the fallbacks recognised by their value in a bag without events.
+        """
+        answered = [r for r in self.rows if r.status != 'unanswered']
+        fallbacks = [r for r in answered if r.timing_dependent]
+        others = [r for r in answered if not r.timing_dependent]
+        reproduced = [r for r in others if r.status == 'match']
+        return {'answered': len(answered), 'fallbacks': len(fallbacks),
+                'fallbacks_reproduced': sum(r.status == 'match' for r in fallbacks),
+                'considered': len(others), 'reproduced': len(reproduced),
+                'ratio': len(reproduced) / len(others) if others else math.nan}
+
 
 def _key(header) -> tuple[int, str]:
     return inputs.stamp_ns(header.stamp), header.frame_id
@@ -709,7 +735,8 @@ def _solver_events(reader: BagReader, topic: str) -> list:
 
 def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
            walking_topic=None, corrected_topic=None, touchdown_topic=None,
-           diagnostics_topic=None, events_topic=None, log=print) -> ReplayResult:
+           diagnostics_topic=None, events_topic=None, use_events=True,
+           log=print) -> ReplayResult:
     """Run the recorded inputs through a NodeReplica; BagError if the bag cannot be used."""
     start = time.perf_counter()
     node = config.node
@@ -738,7 +765,8 @@ def replay(reader: BagReader, config: params.Config, *, estimate_topic=None,
         msg = bag_message.message
         z = msg.pose.pose.position.z if bag_message.topic == topics['corrected'] else msg.point.z
         side[bag_message.topic][_key(msg.header)].append((float(z), bag_message.log_time))
-    events = _solver_events(reader, topics['events']) if topics['events'] else []
+    events = (_solver_events(reader, topics['events']) if topics['events'] and use_events
+              else [])
     if not events:
         topics['events'] = None
     replica = NodeReplica(config, timing=topics['corrected'] is not None, events=bool(events))
@@ -841,7 +869,8 @@ def write_csv(result: ReplayResult, path: str) -> None:
             writer.writerow([f'{sec}.{nsec:09d}', r.frame_id, _cell(r.mu), _cell(r.sigma),
                              _cell(r.recorded), _cell(r.z_exp), _cell(r.offset),
                              _cell(r.recorded - r.z_exp), r.source, r.status,
-                             _cell(r.touchdown), _cell(r.residual), _cell(normalised)])
+                             _cell(r.touchdown), _cell(r.residual), _cell(normalised),
+                             _cell(r.planned_mu), _cell(r.planned_sigma), r.recorded_source])
 
 
 def sensor_error(rows) -> dict | None:
@@ -897,6 +926,27 @@ def summary_lines(result: ReplayResult, limit: int = 10) -> list[str]:
             + f', {status["fallback"]} equal the deadline fallback instead of the full '
             f'answer, {status["differs"]} differ, {status["superseded"]} superseded in the '
             f'replay; {status["unanswered"]} estimates without a recorded answer')
+        if result.topics.get('events'):
+            lines.append(
+                f'order of the solves: from the node\'s solver events on '
+                f'{result.topics["events"]}'
+                + (f' ({c["early_commits"]} look-ups that saw a curve before its solve was '
+                   'reported, ' if c['early_commits'] else ' (')
+                + f'{c["stale_lookups"]} that saw the curve a solve reported just before '
+                f'replaced); the sensor model\'s replayed p equals the node\'s for '
+                f'{c["planned_checked"] - c["sensor_model_differs"]} of '
+                f'{c["planned_checked"]} estimates'
+                + (f', {c["events_unexplained"]} answers the replayed cache cannot give'
+                   if c['events_unexplained'] else ''))
+        else:
+            lines.append('order of the solves: inferred from the recorded answers (the bag has '
+                         'no solver events)')
+        figures = result.reproduction()
+        lines.append(
+            f'reproduced: {figures["reproduced"]} of {figures["considered"]} answers that were '
+            f'not deadline fallbacks ({100 * figures["ratio"]:.1f} %) within {TOLERANCE:g} m; '
+            f'{figures["fallbacks"]} timing-dependent (fallback at a deadline), '
+            f'{figures["fallbacks_reproduced"]} of them reproduced too, not counted')
         differing = [r for r in rows if r.status == 'differs']
         for r in differing[:limit]:
             lines.append(f'  differs: stamp {r.stamp_ns * 1e-9:.9f} s, μ {r.mu:+.6f} m, '
@@ -976,7 +1026,7 @@ def main(args) -> int:
                     walking_topic=args.walking_topic, corrected_topic=args.corrected_topic,
                     touchdown_topic=args.touchdown_topic,
                     diagnostics_topic=args.diagnostics_topic,
-                    events_topic=args.events_topic)
+                    events_topic=args.events_topic, use_events=not args.ignore_events)
     for topic, (count, reason) in sorted(reader.undecodable.items()):
         print(f'warning: {count} messages on {topic} could not be decoded (first: {reason})',
               file=sys.stderr)

@@ -35,6 +35,7 @@ from ground_height_corrector.bags.recorder import (  # noqa: E402
     BagRecorder, PARAMETERS_METADATA, RecordedTopic, parameters_metadata)
 from ground_height_corrector.bags.writer import BagWriter  # noqa: E402
 from ground_height_corrector.model import params  # noqa: E402
+from ground_height_corrector.runtime.faults import FaultInjection  # noqa: E402
 from support.inprocess import Graph, TIMEOUT  # noqa: E402
 from support.messages import estimate, walking  # noqa: E402
 
@@ -65,9 +66,9 @@ def test_definition_is_the_installed_msg_text_with_each_dependency_once():
 class Recording:
     """The node under test, a probe and a BagRecorder in one Context (real DDS)."""
 
-    def __init__(self, path, overrides=None):
-        self.graph = Graph(overrides=overrides)
-        self.recorder = BagRecorder(path, TOPICS, context=self.graph.context,
+    def __init__(self, path, overrides=None, faults=None, topics=TOPICS):
+        self.graph = Graph(overrides=overrides, faults=faults)
+        self.recorder = BagRecorder(path, topics, context=self.graph.context,
                                     metadata={PARAMETERS_METADATA:
                                               parameters_metadata(self.graph.node)})
         self.executor = SingleThreadedExecutor(context=self.graph.context)
@@ -185,6 +186,57 @@ def test_recorded_real_topics_decode_with_the_mcap_ros2_decoder(tmp_path):
     assert max(abs(r.recorded - r.z_exp) for r in result.rows) <= replay.TOLERANCE
     assert {r.source for r in result.rows} >= {'cache', 'simulated', 'passthrough'}
     assert result.counts['walking_updates'] == 1
+
+
+EVENTS = RecordedTopic(replay.EVENTS_TOPIC, DiagnosticArray)
+
+
+@pytest.mark.slow
+def test_solver_events_make_a_session_with_deadline_fallbacks_replay_exactly(tmp_path):
+    # Every full solve takes longer than the deadline: the worker's estimates get their
+    # fallback, the late curves enter the cache afterwards, at a time the answers do not
+    # show. The solver events say it; the replay then reproduces every answer, and counts
+    # the fallbacks as timing-dependent.
+    path = tmp_path / 'fallbacks.mcap'
+    rec = Recording(str(path), overrides={'node.deadline_fraction': 0.25},
+                    faults=FaultInjection(solve_delay=0.5), topics=TOPICS + (EVENTS,))
+    sigmas = (0.01, 0.002, 0.002, 0.014, 0.0, 0.02, 0.006, 0.03, 0.01)
+    try:
+        node = rec.graph.node
+        for i, sigma in enumerate(sigmas):
+            stamp = (200 + i, 3)
+            rec.graph.send(estimate(mu=0.01 * i - 0.03, variance=sigma ** 2, stamp=stamp))
+            rec.graph.probe.output_for(stamp, timeout=30.0)
+            if i == 5:      # the next estimate arrives while the worker still solves this one
+                continue
+            time.sleep(0.05)
+            end = time.monotonic() + TIMEOUT
+            while node.dispatcher.busy:
+                assert time.monotonic() < end, 'the worker did not finish'
+                time.sleep(0.01)
+        d = rec.graph.diag()
+        rec.wait_recorded('/corrected_surface', len(sigmas))
+        rec.wait_recorded(EVENTS.name, d['published'] + d['simulations'])
+    finally:
+        rec.close()
+    assert d['deadline_misses'] >= 3 and d['late_results'] >= 3 and d['published'] == len(sigmas)
+    reader = BagReader(path)
+    result = replay.replay(reader, replay.recorded_config(reader), log=lambda *_: None)
+    figures = result.reproduction()
+    assert result.topics['events'] == replay.EVENTS_TOPIC
+    assert figures['answered'] == len(sigmas) and figures['fallbacks'] == d['fallbacks']
+    assert figures['reproduced'] == figures['considered'] > 0, replay.summary_lines(result)
+    assert figures['fallbacks_reproduced'] == figures['fallbacks']
+    assert {r.recorded_source for r in result.rows} >= {'cache', 'passthrough',
+                                                        'fallback_last_offset'}
+    lines = replay.summary_lines(result)
+    assert any('timing-dependent (fallback at a deadline)' in line for line in lines), lines
+    # Without the events the same bag is replayed by inference; the fallbacks are
+    # recognised by their value.
+    inferred = replay.replay(reader, replay.recorded_config(reader), use_events=False,
+                             log=lambda *_: None)
+    assert inferred.topics['events'] is None
+    assert inferred.reproduction()['fallbacks'] >= 1
 
 
 # -- replay: the sensor error a log shows ----------------------------------------------------
