@@ -1,6 +1,7 @@
 """The closed-loop demo over real ROS topics (a short run in a subprocess), and its bag."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -9,6 +10,7 @@ import pytest
 
 from ground_height_corrector import replay
 from ground_height_corrector.bags.reader import BagReader
+from ground_height_corrector.model import params
 
 
 @pytest.mark.ros
@@ -17,9 +19,15 @@ def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_p
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'   # set by conftest
     out = tmp_path / 'demo'
     bag = out / 'demo.mcap'
+    # The sensor model in use after 5 touchdowns (not 20): the short corrected runs plan
+    # with the learned p for most of their footholds.
+    text = open(params.default_config_path()).read()
+    assert text.count('min_samples: 20 ') == 1
+    config = tmp_path / 'config.yaml'
+    config.write_text(text.replace('min_samples: 20 ', 'min_samples: 5 '))
     proc = subprocess.run(
-        [sys.executable, '-m', 'ground_height_corrector.cli', 'demo', '--steps', '15',
-         '--seed', '4,5', '--out', str(out), '--record', str(bag),
+        [sys.executable, '-m', 'ground_height_corrector.cli', '--config', str(config), 'demo',
+         '--steps', '15', '--seed', '4,5', '--out', str(out), '--record', str(bag),
          '--json', str(tmp_path / 'demo.json')],
         env=env, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -45,16 +53,23 @@ def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_p
     counts = {name: t.message_count for name, t in reader.topics.items()}
     assert counts['/surface_estimate'] == 60 and counts['/footstep_request'] >= 60
     assert counts['/walking_parameters'] >= 60 and counts['/diagnostics'] >= 1
+    assert counts[replay.EVENTS_TOPIC] >= counts['/corrected_surface']
     assert f'recorded {sum(counts.values())} messages into {bag}' in proc.stdout
     result = replay.replay(reader, replay.recorded_config(reader), log=lambda *_: None)
     answered = [r for r in result.rows if r.status != 'unanswered']
     assert len(answered) == counts['/corrected_surface'] and result.unpaired_answers == 0
-    reproduced = [r for r in answered if r.status in ('match', 'fallback')]
-    # The baseline runs send estimates faster than the corrector solves: some answers
-    # depend on an inferred timing, and one wrong inference changes the answers after it
-    # until the cache history realigns (on a quiet machine nearly all are reproduced; 41 of
-    # 55 were once, with the machine's two cores busy with another test suite). Every
-    # corrected-run answer waits for its estimate.
-    assert len(reproduced) >= 0.7 * len(answered), replay.summary_lines(result)
+    # The corrected runs plan with the learned sensor model (reset before each of them,
+    # which the node's status shows at once); the baseline runs send estimates faster
+    # than the corrector solves. With the node's solver events the replay rebuilds the
+    # order of its solves, and its sensor model gives the node's p: every answer that was
+    # not a deadline fallback (those depend on the machine's load) is reproduced.
+    assert result.counts['sensor_model_resets_replayed'] == 2
+    assert result.counts['touchdowns_paired'] == counts['/touchdown'] > 0
+    figures = result.reproduction()
+    assert figures['considered'] > 0.8 * len(answered), replay.summary_lines(result)
+    assert figures['reproduced'] == figures['considered'], replay.summary_lines(result)
     assert all(abs(r.recorded - r.z_exp) <= replay.TOLERANCE for r in answered
-               if r.status == 'match')
+               if not r.timing_dependent)
+    assert result.counts['planned_checked'] >= len(answered)
+    corrected = [r for r in answered if not math.isnan(r.planned_mu)]
+    assert len(corrected) >= 10 and all(r.planned_sigma != r.sigma for r in corrected)
