@@ -132,7 +132,8 @@ def test_bad_touchdowns_are_counted_by_reason_and_the_model_stays_finite():
 
 
 def test_reset_service_forgets_what_was_learned():
-    with graph(overrides={'sensor_model.min_samples': 3}) as g:
+    # A long diagnostics period: the status right after the reset is the one the reset sends.
+    with graph(overrides={'sensor_model.min_samples': 3, 'node.diagnostics_period': 60.0}) as g:
         g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
         teach(g, 4)
         assert g.diag()['sensor_model_in_use'] == 'bias_scale'
@@ -140,6 +141,14 @@ def test_reset_service_forgets_what_was_learned():
         assert response.success and '4 touchdowns' in response.message
         d = g.diag()
         assert d['sensor_model_resets'] == 1 and d['sensor_model_samples'] == 0
+
+        def reset_status():
+            for status in g.probe.statuses:
+                values = {kv.key: kv.value for kv in status.values}
+                if values.get('sensor_model_resets') == '1':
+                    return values
+        values = g.probe.wait_for(reset_status, timeout=5.0)
+        assert values['sensor_model_samples'] == '0'
         out = g.probe.output_for(g.send(estimate(stamp=(200, 0)))).pose.pose.position.z
         assert out == pytest.approx(expected_answer(g, MU, SIGMA), abs=1e-9)
 

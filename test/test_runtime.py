@@ -349,6 +349,28 @@ def test_deadline_fallback_then_the_late_result_is_dropped(harness):
     assert any('deadline missed: published the fallback' in w for w in h.warnings)
 
 
+def test_every_finished_solve_is_reported_before_its_answer_also_a_late_one(harness):
+    solved = []
+    h = harness(solved=lambda request, solution: solved.append(
+        (request.mu, solution.source, len(h.emitted))))
+    h.submit(0.1, OTHER)
+    assert h.solver.started.acquire(timeout=WAIT)
+    h.solver.release.release()
+    h.wait_emitted(1)
+    assert solved == [(0.1, h.emitted[0][2], 0)]       # reported, then answered
+    h.submit(0.2, CONFIG.replace(walking={'step_length': 0.25}).walking)
+    assert h.solver.started.acquire(timeout=WAIT)
+    h.clock.now += 0.5
+    h.dispatcher.answer_overdue()                       # the fallback goes out first
+    assert h.wait_emitted(2)[1][2].startswith('fallback_')
+    h.solver.release.release()
+    end = time.monotonic() + WAIT
+    while len(solved) < 2 and time.monotonic() < end:
+        time.sleep(0.005)
+    assert [(mu, n) for mu, _, n in solved] == [(0.1, 0), (0.2, 2)]   # the late one too
+    assert len(h.emitted) == 2
+
+
 def test_an_overdue_estimate_gets_its_fallback_before_a_newer_one_is_queued(harness):
     """A starved executor may submit estimate n + 1 before the deadline timer of n runs.
 
