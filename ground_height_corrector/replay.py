@@ -154,6 +154,17 @@ def _later_state_explains(before, after, recorded: float) -> bool:
     return _reproduces(after, recorded) or (before is not None and after is None)
 
 
+def _table(config: params.Config):
+    """Load the K table the recorded node used (``solver.table_file``), as the node does."""
+    from ground_height_corrector import table as ktable
+    try:
+        return ktable.use_configured(config)
+    except ktable.TableError as exc:
+        raise BagError(f'the recorded node answered from the K table '
+                       f'{config.solver.table_file}, which cannot be used here ({exc}); '
+                       'pass --config with another solver.table_file') from None
+
+
 @dataclasses.dataclass(eq=False)
 class _Request:
     """An accepted estimate in the replica: its row, walking parameters and evidence.
@@ -199,7 +210,7 @@ class NodeReplica:
             collections.deque)
         self._replaced: dict[tuple, list] = {}  # walking key -> curves solves replaced
         self.config = config
-        self.solver = Solver(config)
+        self.solver = Solver(config, table=_table(config))
         self.policy = AnswerPolicy(self.solver)
         self.counts = collections.Counter()
         self.now = 0.0                        # [s] log time of the input being handled
@@ -488,23 +499,24 @@ class NodeReplica:
     def apply_events(self, events: list) -> None:
         """Answer the requests in the order of the node's ``~/solver_events``.
 
-        ``events``: (kind, source, key, mu, sigma) in publication order. A ``solve``
-        event runs the worker's solve of that estimate and puts its curve in the cache
-        (the worker solves one estimate at a time, so the cache it starts from is the
-        one all earlier solves left); an ``answer`` event gives the estimate the answer
-        of its source: the worker's solution, a cache look-up, the deadline fallback or
-        μ. The worker stores its curve just before it reports the solve, so a look-up
+        ``events``: (kind, source, key, μ, σ, walking key or None) in publication order.
+        A ``solve`` event runs the worker's solve of that estimate and puts its curve in
+        the cache (the worker solves one estimate at a time, so the cache it starts from
+        is the one all earlier solves left); an ``answer`` event gives the estimate the
+        answer of its source: the worker's solution, a cache look-up, the deadline
+        fallback or μ. The worker stores its curve just before it reports the solve, so a look-up
         that ran in between may already have seen it: if the cache does not give the
         recorded answer and the next solve's curve does, that solve is applied first
         (counted as ``early_commits``). The (μ, σ) the node planned with is in each
         event; where the replayed sensor model gives another p (a touchdown the node
         handled after the estimate, or before it, unlike the bag's order), the node's
-        is used and the estimate counted in ``sensor_model_differs``.
+        is used and the estimate counted in ``sensor_model_differs``; so are the walking
+        parameters (``walking_differs``).
         """
         solves = collections.deque(i for i, e in enumerate(events) if e[0] == 'solve')
         ahead: dict[int, object] = {}      # event index -> solution applied early
-        for index, (kind, source, key, mu, sigma) in enumerate(events):
-            request = self._event_request(key, kind, mu, sigma)
+        for index, (kind, source, key, mu, sigma, walking) in enumerate(events):
+            request = self._event_request(key, kind, mu, sigma, walking)
             if request is None:
                 self.counts['events_unpaired'] += 1
                 continue
@@ -533,8 +545,8 @@ class NodeReplica:
 
     def _commit_early(self, request, source, events, following, ahead) -> None:
         """Apply the next solve before ``request``'s look-up if that explains its answer."""
-        _, _, key, mu, sigma = events[following]
-        pending = self._event_request(key, 'solve', mu, sigma, peek=True)
+        _, _, key, mu, sigma, walking = events[following]
+        pending = self._event_request(key, 'solve', mu, sigma, walking)
         solution = None if pending is None else self._worker_solve(pending, commit=False)
         if solution is None or solution.curve is None:
             return
@@ -549,7 +561,7 @@ class NodeReplica:
         else:
             self.solver.forget(solution.curve.walking)
 
-    def _event_request(self, key, kind, mu, sigma, peek=False) -> _Request | None:
+    def _event_request(self, key, kind, mu, sigma, walking=None) -> _Request | None:
         """Find the request an event is about; its (μ, σ) become the node's.
 
         The first estimate of that stamp and frame not solved (``solve``) or not
@@ -568,7 +580,14 @@ class NodeReplica:
             self.counts['planned_checked'] += 1
             if (mu, sigma) != (request.mu, request.sigma):
                 self.counts['sensor_model_differs'] += 1
+            if walking is not None and walking != walking_key(request.walking):
+                # The node handled a walking_parameters message on the other side of
+                # this estimate than the bag's log times say.
+                self.counts['walking_differs'] += 1
         request.mu, request.sigma = mu, sigma
+        if walking is not None and walking != walking_key(request.walking):
+            request.walking = dataclasses.replace(
+                request.walking, **dict(zip(params.WALKING_FIELDS, walking)))
         return request
 
     def _worker_solve(self, request: _Request, commit: bool = True):
@@ -717,7 +736,7 @@ def _count(values: dict, key: str) -> int | None:
 
 
 def _solver_events(reader: BagReader, topic: str) -> list:
-    """Read the node's ``~/solver_events`` in order: (kind, source, key, μ, σ)."""
+    """Read the node's ``~/solver_events`` in order: (kind, source, key, μ, σ, walking)."""
     events = []
     for bag_message in reader.messages([topic]):
         msg = bag_message.message
@@ -727,9 +746,11 @@ def _solver_events(reader: BagReader, topic: str) -> list:
                 continue
             try:
                 mu, sigma = float(values['mu']), float(values['sigma'])
+                walking = (tuple(float(values[f]) for f in params.WALKING_FIELDS)
+                           if all(f in values for f in params.WALKING_FIELDS) else None)
             except (KeyError, ValueError):
                 continue
-            events.append((status.name, status.message, _key(msg.header), mu, sigma))
+            events.append((status.name, status.message, _key(msg.header), mu, sigma, walking))
     return events
 
 

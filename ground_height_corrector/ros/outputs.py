@@ -12,7 +12,8 @@ estimate. ``answer``: sent with every answer, ``message`` = its source (``cache`
 ``simulated``, ``extended``, ``passthrough``, ``fallback_<source>``, …); ``solve``: the
 worker finished a solve (its K curve entered the cache), ``message`` = the solver's source,
 also for an estimate that was superseded or got its fallback meanwhile. Both carry the
-dispatcher's ``seq`` and the (μ, σ) planned with (``repr``, exact). They leave in the
+dispatcher's ``seq``, the (μ, σ) planned with and the walking parameters in use
+(``repr``, exact). They leave in the
 dispatcher's order (under its lock), so an offline replay rebuilds the worker's solves and
 the cache history from them instead of guessing it from timing.
 """
@@ -22,6 +23,8 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ground_height_corrector.model.params import WALKING_FIELDS
 
 OUTPUT_QOS_DEPTH = 10
 EVENTS_TOPIC = '~/solver_events'
@@ -49,11 +52,14 @@ def corrected_surface(estimate: PoseWithCovarianceStamped, z_exp: float
 
 
 def solver_event(estimate: PoseWithCovarianceStamped, kind: str, source: str, seq: int,
-                 mu: float, sigma: float) -> DiagnosticArray:
+                 mu: float, sigma: float, walking=None) -> DiagnosticArray:
     """Build one ``~/solver_events`` message (``kind``: 'answer' or 'solve')."""
     status = DiagnosticStatus(level=DiagnosticStatus.OK, name=kind, message=str(source))
     status.values = [KeyValue(key='seq', value=str(seq)), KeyValue(key='mu', value=repr(mu)),
                      KeyValue(key='sigma', value=repr(sigma))]
+    if walking is not None:
+        status.values.extend(KeyValue(key=name, value=repr(float(getattr(walking, name))))
+                             for name in WALKING_FIELDS)
     array = DiagnosticArray(status=[status])
     array.header = estimate.header
     return array
@@ -95,7 +101,7 @@ class Outputs:
     def _event(self, request, kind: str, source: str) -> None:
         try:
             self.events.publish(solver_event(request.payload, kind, source, request.seq,
-                                             request.mu, request.sigma))
+                                             request.mu, request.sigma, request.walking))
         except Exception as exc:  # noqa: BLE001 - e.g. the context is shutting down
             if self._node.context.ok():
                 self._report_error('publish_events', f'publishing a solver event failed: {exc}')
