@@ -960,8 +960,8 @@ def summary_lines(result: ReplayResult, limit: int = 10) -> list[str]:
                 + (f', {c["events_unexplained"]} answers the replayed cache cannot give'
                    if c['events_unexplained'] else ''))
         else:
-            lines.append('order of the solves: inferred from the recorded answers (the bag has '
-                         'no solver events)')
+            lines.append('order of the solves: inferred from the recorded answers (no solver '
+                         'events in the bag, or --ignore-events)')
         figures = result.reproduction()
         lines.append(
             f'reproduced: {figures["reproduced"]} of {figures["considered"]} answers that were '
