@@ -62,6 +62,8 @@ class Spec:
                 raise ConfigError(f'{name}: expected true or false, got {value!r}')
             return value
         elif self.kind is str:
+            if value is False and 'off' in self.choices:
+                value = 'off'        # YAML 1.1 (ROS parameter files, -p x:=off): off is false
             if not isinstance(value, str):
                 raise ConfigError(f'{name}: expected a string, got {value!r}')
             if self.choices and value not in self.choices:
@@ -160,6 +162,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'once; empty: none'),
         'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
                                          '(false: warn, run without it)'),
+        'table_refine': Spec(str, doc='exact solve after a table answer, for the cache: '
+                                      'repeated (a gait answered from the table before), '
+                                      'always, never',
+                             choices=('repeated', 'always', 'never')),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
@@ -270,13 +276,28 @@ class Config:
         return 0.5 * self.robot.sole_length * self.total_mass * GRAVITY
 
     def replace(self, **groups: Mapping[str, Any]) -> 'Config':
-        """Return a copy with some fields of some groups changed, re-validated."""
-        flat = self.as_dict()
+        """Return a copy with some fields of some groups changed, re-validated.
+
+        The changed groups are checked field by field and the whole passes the
+        cross-group checks, as ``from_dict`` would; the unchanged groups are valid
+        already and shared (a walking update per estimate must stay cheap).
+        """
+        changed = {}
         for group, values in groups.items():
             if group not in SCHEMA:
                 raise ConfigError(f'unknown parameter group {group!r}')
-            flat[group] = {**flat[group], **dict(values)}
-        return from_dict(flat)
+            specs = SCHEMA[group]
+            current = getattr(self, group)
+            merged = {**{name: getattr(current, name) for name in specs}, **dict(values)}
+            extra = set(merged) - set(specs)
+            if extra:
+                raise ConfigError(f'unknown parameter(s) in {group}: {sorted(extra)}')
+            changed[group] = _GROUP_TYPES[group](**{
+                name: spec.check(f'{group}.{name}', merged[name])
+                for name, spec in specs.items()})
+        config = dataclasses.replace(self, **changed)
+        _check_consistency(config)
+        return config
 
     def with_walking(self, values: Mapping[str, Any]) -> 'Config':
         """``replace(walking=values)`` re-validating only what a new gait can break.
