@@ -110,6 +110,10 @@ class Dispatcher:
     open deadline may have changed. ``before_solve(n, stop) -> bool`` (a test hook)
     runs before the n-th full solve; False means stopped. ``refinement`` decides which
     table answers the free worker refines (default: :class:`Refinement` ``repeated``).
+    ``solved(request, solution)`` is told, under the lock and before the request is
+    answered, of every solve the worker finished (its curve is in the cache then): with
+    the answers it gives the order of the worker's solves, which an offline replay needs
+    to rebuild the cache history.
     """
 
     def __init__(self, solver, emit: Callable[[Request, Answer], bool], *,
@@ -117,7 +121,8 @@ class Dispatcher:
                  log: Log | None = None,
                  schedule: Callable[[float | None], None] | None = None,
                  before_solve: Callable[[int, threading.Event], bool] | None = None,
-                 refinement: Refinement | None = None):
+                 refinement: Refinement | None = None,
+                 solved: Callable[[Request, Solution], None] | None = None):
         self.solver = solver
         self.refinement = Refinement() if refinement is None else refinement
         self.policy = AnswerPolicy(solver)
@@ -127,6 +132,7 @@ class Dispatcher:
         self._emit = emit
         self._schedule = schedule
         self._before_solve = before_solve
+        self._solved = solved
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -362,6 +368,8 @@ class Dispatcher:
             self._active = None
             if self._stop.is_set():
                 return
+            if self._solved is not None:
+                self._solved(request, solution)
             if request.state == 'pending':
                 if self.clock() <= request.deadline:
                     self._answer_locked(request, self.policy.from_solution(
