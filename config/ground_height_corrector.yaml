@@ -74,6 +74,10 @@ ground_height_corrector:
       num_threads: 0             # [-] numba threads for the batch, 0 = all cores
       table_file: ""             # K table from `ground-height-corrector table build`; "" = none
       table_required: true       # unusable table_file: true = refuse to start, false = warn
+      swing_heights: []          # [m] candidate swing heights of the step onto the estimated
+      #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off
+      swing_height_mode: "plan"  # plan: ẑ from eq. 5, then h; joint: argmin over (ẑ, h)
+      swing_cost: 1.0            # [-] J per cm of swing height away from walking.swing_height
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

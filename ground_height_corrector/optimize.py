@@ -492,6 +492,24 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray | N
                    float(p_opt), float(p_mu), c.objective)
 
 
+def objective_at(distribution: Distribution, prepared: PreparedCurve, delta: float,
+                 fall_weight: float = 1.0) -> tuple[float, float]:
+    """(J(δ), P_fall(δ)) of one prepared curve at a given offset δ (no search).
+
+    P_fall is NaN for a curve prepared without its fall mask.
+    """
+    c = prepared
+    nodes, weights = _quadrature(distribution, 0.5 * c.step)
+    kind, p0, p1 = distribution.cdf_parameters()
+    cost = _objective_at(c.code, c.grid_lo, c.step, c.values, c.slopes, nodes, weights,
+                         float(delta), kind, p0, p1, c.fall_lo, c.fall_hi, float(fall_weight),
+                         c.k_max)
+    p_fall = math.nan
+    if c.with_falls:
+        p_fall = _fall_mass(kind, p0, p1, nodes, weights, c.fall_lo, c.fall_hi, float(delta))
+    return float(cost), float(p_fall)
+
+
 def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:
     """Make the configured distribution family for a perceived σ."""
     if kind == 'truncated_gaussian':

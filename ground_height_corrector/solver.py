@@ -36,11 +36,12 @@ from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
 from ground_height_corrector.model import robot_state
 from ground_height_corrector.model import state_aware
+from ground_height_corrector.model import swing as swing_model
 from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import (Optimum, PreparedCurve, make_distribution,
-                                              optimal_height, prepare_curve)
+                                              objective_at, optimal_height, prepare_curve)
 
 # A known gait warm-starts the periodic-state Newton of a new one if every walking field
 # is within this distance (same order as WALKING_FIELDS): close enough for 1-2 Newton steps.
@@ -135,10 +136,17 @@ class Solution:
     curve: KCurve | None = None
     optimum: Optimum | None = None
     state_rejected: str | None = None   # why a given robot state was not used (validate)
+    # The swing height chosen with z_exp (solver.swing_heights; NaN when off or unknown)
+    # and the model's J and P_fall at (z_exp, swing_height).
+    swing_height: float = math.nan
+    swing_expected_cost: float = math.nan
+    swing_fall_probability: float = math.nan
 
     @property
     def expected_cost(self) -> float:
-        """J at z_exp (NaN without a K curve)."""
+        """J at z_exp (and at swing_height when one was chosen; NaN without a K curve)."""
+        if math.isfinite(self.swing_height):
+            return self.swing_expected_cost
         return self.optimum.cost if self.optimum is not None else math.nan
 
     @property
@@ -148,7 +156,9 @@ class Solution:
 
     @property
     def fall_probability(self) -> float:
-        """Predicted probability of a fall when planning at z_exp (NaN without a K curve)."""
+        """Predicted P_fall planning at z_exp (and swing_height if chosen; NaN without K)."""
+        if math.isfinite(self.swing_height):
+            return self.swing_fall_probability
         return self.optimum.fall_probability if self.optimum is not None else math.nan
 
     @property
@@ -157,8 +167,13 @@ class Solution:
         return self.optimum.fall_probability_at_mu if self.optimum is not None else math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-friendly summary (risk fields null without a K curve)."""
+        """JSON-friendly summary (risk fields null without a K curve).
+
+        With swing heights on, also ``swing_height`` [m] (null if none was chosen).
+        """
         risk = {name: getattr(self, name) for name in RISK_FIELDS}
+        if math.isfinite(self.swing_height):
+            risk['swing_height'] = self.swing_height
         return {'mu': self.mu, 'sigma': self.sigma, 'z_exp': self.z_exp, 'offset': self.offset,
                 'source': self.source, 'grid': self.simulated,
                 'compute_ms': self.compute_ms,
@@ -205,6 +220,13 @@ class Solver:
             collections.OrderedDict())
         self._ensembles: collections.OrderedDict[tuple, KCurve] = collections.OrderedDict()
         self.state_rejections: collections.Counter = collections.Counter()
+        # Swing heights chosen with the ground height (model/swing.py): the candidates,
+        # a SwingSurface (tables, prefixes) per gait and a K surface per gait.
+        self.swing_heights = tuple(float(h) for h in sol.swing_heights)
+        self._swing_builders: collections.OrderedDict[tuple, swing_model.SwingSurface] = (
+            collections.OrderedDict())
+        self._surfaces: collections.OrderedDict[tuple, swing_model.Surface] = (
+            collections.OrderedDict())
 
     # -- sizing -----------------------------------------------------------------------
     def distribution(self, sigma: float):
@@ -235,6 +257,9 @@ class Solver:
         curve = self._simulate(scenario, walking_key(self.config.walking),
                                np.linspace(-0.01, 0.01, 5))
         optimal_height(0.0, self.distribution(0.001), curve.z, curve.k)
+        if self.swing_heights:
+            self.swing_builder(walking_key(self.config.walking)).surface(
+                np.linspace(-0.01, 0.01, 5), parallel=True, n_threads=self.num_threads)
         return time.perf_counter() - start
 
     def prepare(self) -> None:
@@ -357,10 +382,93 @@ class Solver:
             self.extensions += 1
         else:
             z = np.linspace(-half_width, half_width, self.grid_points)
-            curve, simulated, source = self._simulate(scenario, key, z), z.size, 'simulated'
+            if self.swing_heights and use_cache and store:
+                curve, simulated = self._simulate_with_swing(scenario, key, z)
+            else:
+                curve, simulated = self._simulate(scenario, key, z), z.size
+            source = 'simulated'
         if use_cache and store:
             self.store(curve)
         return curve, simulated, source
+
+    # -- swing heights --------------------------------------------------------------------
+    def swing_builder(self, key: tuple) -> swing_model.SwingSurface:
+        """Return the (cached) candidate tables and prefixes of a gait."""
+        with self._lock:
+            builder = self._swing_builders.get(key)
+        if builder is None:
+            builder = swing_model.SwingSurface(self.scenario(dict(zip(WALKING_FIELDS, key))),
+                                               self.swing_heights)
+            self._remember(self._swing_builders, key, builder)
+        return builder
+
+    def _simulate_with_swing(self, scenario: Scenario, key: tuple, z: np.ndarray
+                             ) -> tuple[KCurve, int]:
+        """The nominal curve and the K surface of the candidates, in one batch."""
+        numba.set_num_threads(self.num_threads)
+        surface, raw = self.swing_builder(key).surface(z, n_threads=self.num_threads)
+        i = surface.nominal
+        curve = KCurve(key, z, surface.k[i], raw, scenario.reference, surface.fell[i])
+        self._remember(self._surfaces, key, dataclasses.replace(surface, z=curve.z))
+        return curve, surface.simulated
+
+    def swing_surface(self, curve: KCurve) -> swing_model.Surface | None:
+        """The cached K surface on ``curve``'s grid, or None (never simulates)."""
+        with self._lock:
+            surface = self._surfaces.get(curve.walking)
+        if surface is None or surface.z is not curve.z:
+            return None
+        return surface
+
+    def ensure_swing_surface(self, curve: KCurve) -> tuple[swing_model.Surface, int]:
+        """The K surface on ``curve``'s grid: (surface, lanes simulated now). Worker only."""
+        surface = self.swing_surface(curve)
+        if surface is not None:
+            return surface, 0
+        numba.set_num_threads(self.num_threads)
+        self.prepare()
+        nominal = (curve.k, curve.falls, np.asarray(curve.raw.get(
+            'fall_reason', np.zeros(curve.z.size))))
+        surface, _ = self.swing_builder(curve.walking).surface(
+            curve.z, nominal_curve=nominal, n_threads=self.num_threads)
+        surface = dataclasses.replace(surface, z=curve.z)
+        self._remember(self._surfaces, curve.walking, surface)
+        return surface, surface.simulated
+
+    def choose_swing(self, distribution, optimum: Optimum, surface: swing_model.Surface,
+                     curve: KCurve, clipped: bool):
+        """(h, J, P_fall, offset) minimising J + cost(h) (``solver.swing_height_mode``).
+
+        plan: ẑ stays the nominal eq.-5 answer and only h is chosen; joint: the argmin
+        over (ẑ, h). cost(h) = swing_cost · |h − h₀| / 1 cm (J's units). Ties keep h₀.
+        """
+        sol = self.config.solver
+        indicator = self.config.indicator
+        objective = indicator.objective
+        h0 = surface.heights[surface.nominal]
+        best = None
+        for i, h in enumerate(surface.heights):
+            if i == surface.nominal:
+                cost, p_fall, offset = optimum.cost, optimum.fall_probability, optimum.offset
+            else:
+                key = (i, objective)
+                prepared = surface.prepared.get(key)
+                if prepared is None:
+                    prepared = prepare_curve(surface.z, surface.k[i], surface.fell[i], objective)
+                    surface.prepared[key] = prepared
+                if sol.swing_height_mode == 'joint':
+                    o = optimal_height(0.0, distribution, None, None, constant_outside=clipped,
+                                       fall_weight=indicator.fall_penalty, prepared=prepared)
+                    cost, p_fall, offset = o.cost, o.fall_probability, o.offset
+                else:
+                    offset = optimum.offset
+                    cost, p_fall = objective_at(distribution, prepared, offset,
+                                                indicator.fall_penalty)
+            total = cost + sol.swing_cost * abs(h - h0) / 0.01
+            rank = (total, i != surface.nominal, h)
+            if best is None or rank < best[0]:
+                best = (rank, float(h), cost, p_fall, offset)
+        return best[1:]
 
     def store(self, curve: KCurve) -> None:
         """Cache ``curve`` for its walking parameters (the least recently used goes)."""
@@ -411,6 +519,9 @@ class Solver:
             return self._passthrough(mu, sigma, start)
         half_width = self.half_width(sigma, distribution)
         curve, simulated, source = self.curve(walking, half_width, use_cache, store=commit)
+        if self.swing_heights and use_cache and commit:
+            _surface, more = self.ensure_swing_surface(curve)
+            simulated += more
         return self._optimise(mu, sigma, curve, simulated, source, start, remember=commit,
                               distribution=distribution)
 
@@ -484,10 +595,19 @@ class Solver:
         optimum = optimal_height(mu, distribution, None, None, constant_outside=clipped,
                                  fall_weight=indicator.fall_penalty,
                                  prepared=curve.prepared(indicator.objective))
+        swing = {}
+        z_exp, offset = optimum.z_exp, optimum.offset
+        surface = self.swing_surface(curve) if self.swing_heights else None
+        if surface is not None:
+            h, cost, p_fall, offset = self.choose_swing(distribution, optimum, surface, curve,
+                                                        clipped)
+            z_exp = mu + offset
+            swing = {'swing_height': h, 'swing_expected_cost': cost,
+                     'swing_fall_probability': p_fall}
         if remember:
-            self._last_offset[curve.walking] = optimum.offset
-        return Solution(mu, sigma, optimum.z_exp, optimum.offset, source, simulated,
-                        1e3 * (time.perf_counter() - start), curve, optimum)
+            self._last_offset[curve.walking] = offset
+        return Solution(mu, sigma, z_exp, offset, source, simulated,
+                        1e3 * (time.perf_counter() - start), curve, optimum, **swing)
 
     # -- from the robot's state -----------------------------------------------------------
     def _remember(self, cache: collections.OrderedDict, key, value) -> None:

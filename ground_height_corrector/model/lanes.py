@@ -96,6 +96,39 @@ def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offse
 
 
 @njit(**dyn.KERNEL)
+def shared_lanes_tables(tables, chunk_table, chunk_lo, chunk_hi, ground, changed, arm, n0, n1,
+                        dt, prm, state, acc, offsets, order, sync, slot):
+    """``shared_lanes`` for lanes that walk different patterns: chunk c uses tables[chunk_table[c]].
+
+    Chunk c covers lanes chunk_lo[c] .. chunk_hi[c] (at most CHUNK, all on one
+    pattern), so a chunk still shares one pattern row per sample and stays
+    vectorised; lanes are independent, so each one is bit for bit what
+    ``simulate_lanes_serial`` computes on its own table. Used by the swing-height
+    surface (``model/swing.py``): candidates × z̃ lanes in one batch.
+    """
+    if slot > 0 and _atomic_cas(sync, slot, IDLE, JOINED) != IDLE:
+        return 0
+    no_trace = np.empty((0, dyn.N_TRACE))
+    done = 0
+    while True:
+        c = _atomic_add(sync, 0, 1)
+        if c >= order.size:
+            break
+        k = order[c]
+        dyn._simulate_chunk(tables[chunk_table[k]], ground, changed, arm, n0, n1, dt, prm,
+                            state, acc, offsets, chunk_lo[k], chunk_hi[k], no_trace)
+        done += 1
+    if slot > 0:
+        _atomic_add(sync, slot, DONE - JOINED)
+    else:
+        for s in range(1, sync.size):
+            if _atomic_cas(sync, s, IDLE, CLOSED) == JOINED:
+                while _atomic_add(sync, s, 0) != DONE:
+                    pass
+    return done
+
+
+@njit(**dyn.KERNEL)
 def _spin_until(flag, value, iterations):
     """Spin until flag[0] >= value, at most ``iterations`` times; tell whether it came."""
     for _ in range(iterations):
@@ -178,17 +211,22 @@ class LanePool:
                 if self._serial == seen_job:
                     continue                   # nothing came: sleep again
                 seen_job, job = self._serial, self._job
-            if job is not None and slot < job[-1].size:
-                shared_lanes(*job, slot)
+            if job is not None and slot < job[1][-1].size:
+                job[0](*job[1], slot)
 
     def run(self, args: tuple, n_threads: int) -> None:
         """Integrate every lane of ``args`` (simulate_lanes_serial's arguments)."""
-        offsets = args[-1]
-        order = chunk_order(offsets.size)
+        self._run(shared_lanes, args, chunk_order(args[-1].size), n_threads)
+
+    def run_tables(self, args: tuple, order: np.ndarray, n_threads: int) -> None:
+        """Integrate the chunks of ``args`` (shared_lanes_tables' arguments) in ``order``."""
+        self._run(shared_lanes_tables, args, order, n_threads)
+
+    def _run(self, kernel, args: tuple, order: np.ndarray, n_threads: int) -> None:
         with self._run_lock:                   # one batch at a time
             helpers = max(0, min(n_threads, order.size) - 1)
             sync = np.zeros(1 + helpers, dtype=np.int64)
-            job = (*args, order, sync)
+            job = (kernel, (*args, order, sync))
             if helpers:
                 with self._cond:
                     self._ensure(helpers)
@@ -196,7 +234,7 @@ class LanePool:
                     self._serial += 1
                     self._posted[0] = self._serial
                     self._cond.notify_all()
-            shared_lanes(*job, 0)
+            kernel(*job[1], 0)
             if helpers:
                 with self._cond:
                     if self._job is job:

@@ -160,6 +160,12 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'once; empty: none'),
         'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
                                          '(false: warn, run without it)'),
+        'swing_heights': Spec(list, unit='m', doc='candidate swing-foot apex heights for the '
+                              'step onto the estimated foothold; empty: off (walking.swing_height)'),
+        'swing_height_mode': Spec(str, doc='plan: ẑ from eq. 5 at the nominal h, then the best h; '
+                                  'joint: argmin over (ẑ, h)', choices=('plan', 'joint')),
+        'swing_cost': Spec(float, 0.0, 1e6, '-', 'price in J per cm of swing height away '
+                           'from walking.swing_height'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
@@ -393,6 +399,11 @@ def from_dict(values: Mapping[str, Mapping[str, Any]]) -> Config:
     return config
 
 
+# Each candidate of solver.swing_heights: the range of walking.swing_height.
+SWING_HEIGHT_SPEC = SCHEMA['walking']['swing_height']
+MAX_SWING_HEIGHTS = 16
+
+
 def _check_consistency(config: Config) -> None:
     ind = config.indicator
     if not (len(ind.names) == len(ind.weights) == len(ind.scales)) or not ind.names:
@@ -418,6 +429,10 @@ def _check_consistency(config: Config) -> None:
     sol = config.solver
     if sol.min_half_width > sol.max_half_width:
         raise ConfigError('solver.min_half_width must not exceed solver.max_half_width')
+    if len(sol.swing_heights) > MAX_SWING_HEIGHTS:
+        raise ConfigError(f'solver.swing_heights: at most {MAX_SWING_HEIGHTS} candidates')
+    for h in sol.swing_heights:
+        SWING_HEIGHT_SPEC.check('solver.swing_heights entry', h)
     sensor = config.sensor_model
     history = sensor_history_length(sensor.window)
     for name in ('min_samples', 'empirical_min_samples'):

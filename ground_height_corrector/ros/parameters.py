@@ -74,13 +74,23 @@ def from_ros(value: Any) -> Any:
 
 
 def declarations(config: params.Config) -> list[tuple[str, Any, ParameterDescriptor]]:
-    """``(name, default, descriptor)`` for every schema entry, defaults from ``config``."""
+    """``(name, default, descriptor)`` for every schema entry, defaults from ``config``.
+
+    An empty list default (``solver.swing_heights: []``) has no ROS type (rclpy would
+    take it for a byte array and refuse a list of doubles later): it is declared unset
+    with dynamic typing, and an unset value reads back as [] (``nested``).
+    """
     flat = config.flat_items()
     out = []
     for group, specs in params.SCHEMA.items():
         for field, spec in specs.items():
             name = f'{group}.{field}'
-            out.append((name, to_ros(flat[name]), describe(name, spec)))
+            descriptor = describe(name, spec)
+            value = to_ros(flat[name])
+            if spec.kind is list and not value:
+                value = None
+                descriptor.dynamic_typing = True
+            out.append((name, value, descriptor))
     return out
 
 
@@ -89,8 +99,17 @@ def nested(flat: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for name, value in flat.items():
         group, field = name.split('.', 1)
-        out.setdefault(group, {})[field] = from_ros(value)
+        out.setdefault(group, {})[field] = _unset_list(name, from_ros(value))
     return out
+
+
+def _unset_list(name: str, value: Any) -> Any:
+    """An unset (None) list parameter is the empty list (see ``declarations``)."""
+    group, _, field = name.partition('.')
+    spec = params.SCHEMA.get(group, {}).get(field)
+    if value is None and spec is not None and spec.kind is list:
+        return []
+    return value
 
 
 def validate_update(config: params.Config, updates: Iterable[tuple[str, Any]]
@@ -107,7 +126,7 @@ def validate_update(config: params.Config, updates: Iterable[tuple[str, Any]]
         spec = params.SCHEMA.get(group, {}).get(field)
         if spec is None:
             raise params.ConfigError(f'{name}: unknown parameter')
-        groups.setdefault(group, {})[field] = spec.check(name, from_ros(value))
+        groups.setdefault(group, {})[field] = spec.check(name, _unset_list(name, from_ros(value)))
     return config.replace(**groups)
 
 
@@ -166,7 +185,9 @@ def markdown_table(config: params.Config | None = None) -> str:
     for name, value, descriptor in declarations(config):
         group, field = name.split('.', 1)
         spec = params.SCHEMA[group][field]
-        shown = ', '.join(map(str, value)) if isinstance(value, list) else repr(value)
+        if value is None and spec.kind is list:
+            value = []
+        shown = (', '.join(map(str, value)) or '[]') if isinstance(value, list) else repr(value)
         rows.append(f'| `{name}` | `{shown}` | {spec.unit or "-"} '
                     f'| {descriptor.additional_constraints or "-"} '
                     f'| {"no" if descriptor.read_only else "yes"} '
