@@ -211,7 +211,8 @@ def walk(plant, policy, mu, sigma, steps, walking, on_step=None) -> np.ndarray:
                               walking, view)
         planned = float(policy.plan(request))
         predicted[i] = policy.predicted_fall_probability()
-        record = plant.walk(planned)
+        swing = policy.swing_height()
+        record = plant.walk(planned) if not math.isfinite(swing) else plant.walk(planned, swing)
         policy.observe(record)
         if on_step is not None:
             on_step(record)
@@ -285,6 +286,17 @@ def evaluate(config, settings, policies, seeds, steps, n_workers=2, progress=Tru
             for s in settings]
 
 
+def parse_swing_heights(text: str) -> tuple[float, ...]:
+    """'0.03,0.04,0.05' [m] -> the candidates, each checked like walking.swing_height."""
+    heights = tuple(checks.numbers(text, '--swing-heights'))
+    from ground_height_corrector.model.params import MAX_SWING_HEIGHTS, SWING_HEIGHT_SPEC
+    if len(heights) > MAX_SWING_HEIGHTS:
+        raise ConfigError(f'--swing-heights: at most {MAX_SWING_HEIGHTS} candidates')
+    for h in heights:
+        SWING_HEIGHT_SPEC.check('--swing-heights entry', h)
+    return heights
+
+
 def parse_search(text: str) -> np.ndarray:
     """'START:STOP:COUNT' [m] -> COUNT offsets from START to STOP inclusive."""
     parts = str(text).split(':')
@@ -322,7 +334,12 @@ def add_arguments(parser) -> None:
                         help='comma separated: baseline, corrected, corrected_feedback (with '
                              'the sensor model learned from touchdowns), fixed, fixed=M [m], '
                              'corrected=FILE (a corrector whose params file FILE is merged '
-                             'over the configuration; label corrected:<stem>)')
+                             'over the configuration; label corrected:<stem>), '
+                             'corrected_swing[=FILE] (ẑ and the swing height)')
+    parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
+                        help='candidate swing heights [m] of policy corrected_swing (default: '
+                             'solver.swing_heights, else 0.03,0.04,0.05,0.06); the plant walks '
+                             'the recommended one')
     parser.add_argument('--fixed-offset', type=float, default=0.004,
                         help='the offset of policy fixed [m] (default %(default)s, the best '
                              'fixed offset of the default setting on the tuning seeds)')
@@ -378,6 +395,8 @@ def main(args) -> int:
             PolicySpec('fixed', _fixed_label(o), float(o)) for o in offsets]
     else:
         policies = parse_policies(args.policies, args.fixed_offset, config)
+    if getattr(args, 'swing_heights', None):
+        config = config.replace(solver={'swing_heights': parse_swing_heights(args.swing_heights)})
     print(f'ground_height_corrector evaluate: {len(settings)} setting(s) × {len(policies)} '
           f'policies × {len(seeds)} seeds × {args.steps} steps, s = '
           f'{config.walking.step_length} m, {args.jobs} job(s)', flush=True)

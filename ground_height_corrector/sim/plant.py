@@ -17,6 +17,7 @@ from the periodic state at the next step.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -86,6 +87,7 @@ class StepRecord:
     t_sat: float
     fell: bool
     fall_reason: str
+    swing_height: float = math.nan   # apex of the swing onto foothold k + 1 [m]
 
 
 class WalkingPlant:
@@ -155,8 +157,12 @@ class WalkingPlant:
         return RobotState(z - delta * np.cos(ph), zd, ph, phd, 0.0, FEET[k % 2], 0.0,
                           float(self.real[k]) - rear_plan, float(self.real[k + 1]), rear_plan)
 
-    def walk(self, planned_next: float) -> StepRecord:
-        """Simulate step k with foothold k + 1 planned at ``planned_next`` [m]."""
+    def walk(self, planned_next: float, swing_height: float | None = None) -> StepRecord:
+        """Simulate step k with foothold k + 1 planned at ``planned_next`` [m].
+
+        ``swing_height``: apex of this step's swing (onto foothold k + 1) [m]; None or
+        NaN: the configured walking.swing_height.
+        """
         k = self.step
         if k + 4 > self.real.size:
             raise IndexError('the terrain ends here')
@@ -172,7 +178,12 @@ class WalkingPlant:
         s = self.samples
         # One sample before the step too, to see a plate switch at its first sample.
         half = np.arange(2 * k * s - 2, 2 * (k + 1) * s + 1)
-        bodies, plate = _samples(self.gait, self.dt, half, heights, GRAVITY)
+        gait = self.gait
+        if swing_height is not None and math.isfinite(swing_height):
+            if not 0.0 < swing_height <= 0.5:
+                raise ValueError('swing height must be in (0, 0.5] m')
+            gait = dataclasses.replace(gait, swing_height=float(swing_height))
+        bodies, plate = _samples(gait, self.dt, half, heights, GRAVITY)
         table = pattern_table(bodies[2:], self.masses, self.config.robot.body_pitch_inertia)
         ground = np.ascontiguousarray(self.real[plate[1:] + 1])
         changed = np.ones_like(ground)
@@ -190,7 +201,7 @@ class WalkingPlant:
                             float(acc[dyn.A_PHI_MAX, 0]), float(acc[dyn.A_PHI_MIN, 0]),
                             float(max(acc[dyn.A_PHI_MAX, 0], -acc[dyn.A_PHI_MIN, 0])),
                             float(acc[dyn.A_TSAT, 0]), fell,
-                            dyn.FALL_REASONS[int(acc[dyn.A_REASON, 0])])
+                            dyn.FALL_REASONS[int(acc[dyn.A_REASON, 0])], gait.swing_height)
         if fell:
             # Count the fall; stand the robot up correctly for the next step.
             self.falls += 1

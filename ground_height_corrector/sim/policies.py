@@ -80,6 +80,10 @@ class Policy:
         """Return the model's fall probability for the last plan (NaN: no model)."""
         return math.nan
 
+    def swing_height(self) -> float:
+        """Swing apex [m] for the step of the last plan (NaN: the walking.swing_height)."""
+        return math.nan
+
     def observe(self, record) -> None:
         """See what the last step did (a ``StepRecord``); learning policies override this."""
 
@@ -126,6 +130,20 @@ class Corrected(Policy):
         return math.nan if self.last is None else self.last.fall_probability
 
 
+class CorrectedSwing(Corrected):
+    """The corrector with swing heights (solver.swing_heights): ẑ and the swing apex h.
+
+    The plant walks the step onto the planned foothold with the recommended h (the
+    nominal one when the answer has none: σ below min_sigma, a fallback).
+    """
+
+    name = 'corrected_swing'
+
+    def swing_height(self):
+        """The last answer's swing height (NaN: none recommended)."""
+        return math.nan if self.last is None else self.last.swing_height
+
+
 TOUCHDOWN_NOISE = 0.001     # [m] sd of the measured touchdown height (the demo robot's too)
 FRAME = 'map'
 
@@ -162,7 +180,10 @@ class CorrectedFeedback(Corrected):
                                  record.real + TOUCHDOWN_NOISE * self.rng.standard_normal())
 
 
-KINDS = ('baseline', 'corrected', 'corrected_feedback', 'fixed')
+KINDS = ('baseline', 'corrected', 'corrected_feedback', 'corrected_swing', 'fixed')
+
+# Candidates of corrected_swing when the configuration names none (solver.swing_heights).
+DEFAULT_SWING_HEIGHTS = (0.03, 0.04, 0.05, 0.06)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,6 +215,10 @@ class PolicySpec:
         solver = Solver(corrector, num_threads=num_threads)
         if self.kind == 'corrected':
             return Corrected(solver)
+        if self.kind == 'corrected_swing':
+            if not corrector.solver.swing_heights:
+                corrector = corrector.replace(solver={'swing_heights': DEFAULT_SWING_HEIGHTS})
+            return CorrectedSwing(Solver(corrector, num_threads=num_threads))
         from ground_height_corrector.sensor_model import SensorModel
         return CorrectedFeedback(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
                                  np.random.default_rng([seed, 2]))
@@ -210,7 +235,7 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
 
     ``corrected=FILE`` is a corrector whose configuration is FILE (a params file,
     usually only an ``indicator`` group) merged over the evaluation's; its label is
-    ``corrected:<file stem>``. ``fixed`` alone uses ``fixed_offset``. ``config``,
+    ``corrected:<file stem>`` (``corrected_swing=FILE`` likewise, with swing heights). ``fixed`` alone uses ``fixed_offset``. ``config``,
     when given, validates each variant now rather than in a worker.
     """
     specs = []
@@ -237,6 +262,8 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
                 raise ConfigError(f'--policies: fixed offset {offset} must be within ±0.1 m')
             specs.append(PolicySpec('fixed', 'fixed' if not sep else f'fixed{offset * 1e3:+g}mm',
                                     offset))
+        elif kind == 'corrected_swing' and not sep:
+            specs.append(PolicySpec('corrected_swing', 'corrected_swing'))
         elif kind == 'corrected_feedback':
             if sep:
                 raise ConfigError('--policies: corrected_feedback takes no value (its '
@@ -248,7 +275,7 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
             path = value.strip()
             groups = read_yaml(path)
             stem = os.path.splitext(os.path.basename(path))[0]
-            spec = PolicySpec('corrected', f'corrected:{stem}', overrides=_frozen_groups(groups),
+            spec = PolicySpec(kind, f'{kind}:{stem}', overrides=_frozen_groups(groups),
                               source=path)
             if config is not None:
                 spec.corrector_config(config)

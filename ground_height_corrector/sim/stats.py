@@ -62,6 +62,7 @@ JSON_KEYS = {
         'mean_offset_m': 'mean planned − μ [m]', 'mean_t_sat_s': 'mean t_sat per step [s]',
         'predicted_falls_per_1000': "the corrector's own P_fall summed, per 1,000 steps "
                                     '(null for policies without a model)',
+        'mean_swing_height_m': 'mean swing apex the plant walked [m] (null: not recorded)',
     },
     'comparison': {
         'mode': 'the policy', 'baseline': 'the policy it is paired with',
@@ -69,6 +70,8 @@ JSON_KEYS = {
         'falls_rel_pct': '100 · (policy / baseline − 1) of the fall rates (null: baseline 0)',
         'mean_abs_phi_diff': 'policy − baseline, mean max|φ| [rad]',
         'mean_abs_phi_rel_pct': '100 · (policy / baseline − 1) of mean max|φ|',
+        'toe_stub_rel_pct': '100 · (policy / baseline − 1) of the toe-stub fall rates '
+                            '(null: baseline 0)',
         '<statistic>_ci': '[low, high] 95 % paired bootstrap interval of each of the above',
     },
     'run': {
@@ -78,6 +81,7 @@ JSON_KEYS = {
         'p95_abs_phi': '95th percentile [rad]', 'mean_offset_m': 'mean planned − μ [m]',
         'mean_t_sat_s': 'mean t_sat per step [s]',
         'predicted_falls': "Σ of the corrector's P_fall (null without a model)",
+        'mean_swing_height_m': 'mean swing apex walked [m] (null: not recorded)',
         'seconds': 'wall time of the run',
     },
 }
@@ -106,6 +110,7 @@ class RunResult:
     offsets: np.ndarray         # planned − μ per step [m]
     predicted_fall: np.ndarray  # the policy's predicted P_fall per step (NaN: no model)
     seconds: float = 0.0
+    swing: np.ndarray | None = None   # swing apex walked per step [m] (NaN: not recorded)
 
     @classmethod
     def from_records(cls, setting, mode, seed, records, mu, predicted=None, seconds=0.0):
@@ -118,7 +123,8 @@ class RunResult:
                    np.array([r.t_sat for r in records], dtype=float),
                    np.array([r.planned - mu[r.foothold + 1] for r in records], dtype=float),
                    np.full(n, np.nan) if predicted is None else np.asarray(predicted, float),
-                   float(seconds))
+                   float(seconds),
+                   np.array([getattr(r, 'swing_height', math.nan) for r in records], dtype=float))
 
     @property
     def steps(self) -> int:
@@ -154,6 +160,13 @@ def _p95_or_nan(values) -> float:
     return float(np.percentile(values, 95)) if len(values) else math.nan
 
 
+def _mean_swing(runs):
+    values = [r.swing for r in runs if r.swing is not None]
+    values = np.concatenate(values) if values else np.zeros(0)
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if values.size else None
+
+
 def run_summary(run: RunResult) -> dict:
     """Return the JSON row of one run (keys documented in the README)."""
     predicted = run.predicted_fall[np.isfinite(run.predicted_fall)]
@@ -164,6 +177,7 @@ def run_summary(run: RunResult) -> dict:
             'mean_offset_m': _mean_or_nan(run.offsets),
             'mean_t_sat_s': _mean_or_nan(run.t_sat),
             'predicted_falls': float(predicted.sum()) if predicted.size else None,
+            'mean_swing_height_m': _mean_swing([run]),
             'seconds': run.seconds}
 
 
@@ -184,14 +198,16 @@ def policy_summary(runs) -> dict:
             'mean_t_sat_s': _mean_or_nan(np.concatenate([r.t_sat for r in runs]))
             if runs else math.nan,
             'predicted_falls_per_1000': 1000.0 * float(predicted.sum()) / steps
-            if predicted.size and steps else None}
+            if predicted.size and steps else None,
+            'mean_swing_height_m': _mean_swing(runs)}
 
 
 def _seed_totals(runs) -> np.ndarray:
-    """Per run (sorted by seed): steps, falls, Σ standing max|φ|, standing steps."""
+    """Per run (sorted by seed): steps, falls, Σ standing max|φ|, standing steps, toe stubs."""
     return np.array([[r.steps, r.falls, float(r.standing_abs_phi.sum()),
-                      r.standing_abs_phi.size] for r in sorted(runs, key=lambda r: r.seed)],
-                    dtype=float)
+                      r.standing_abs_phi.size,
+                      sum(1 for x, f in zip(r.reasons, r.fell) if f and x == 'toe_stub')]
+                     for r in sorted(runs, key=lambda r: r.seed)], dtype=float)
 
 
 def _comparison_statistics(base: np.ndarray, other: np.ndarray) -> dict[str, np.ndarray]:
@@ -205,7 +221,10 @@ def _comparison_statistics(base: np.ndarray, other: np.ndarray) -> dict[str, np.
                 'falls_rel_pct': np.where(base[..., 1] > 0, 100.0 * (rate_o / rate_b - 1.0),
                                           np.nan),
                 'mean_abs_phi_diff': mean_o - mean_b,
-                'mean_abs_phi_rel_pct': 100.0 * (mean_o / mean_b - 1.0)}
+                'mean_abs_phi_rel_pct': 100.0 * (mean_o / mean_b - 1.0),
+                'toe_stub_rel_pct': np.where(
+                    base[..., 4] > 0, 100.0 * (other[..., 4] / other[..., 0]
+                                               / (base[..., 4] / base[..., 0]) - 1.0), np.nan)}
 
 
 def paired_bootstrap(base_runs, other_runs, resamples: int = BOOTSTRAP_RESAMPLES,
@@ -281,6 +300,7 @@ def format_setting(summary: dict) -> str:
     seeds = summary['seeds']
     seed_text = (f'{len(seeds)} seed(s) {seeds[0]}…{seeds[-1]}' if len(seeds) > 3
                  else 'seed(s) ' + ','.join(map(str, seeds)))
+    swing = {m: p.get('mean_swing_height_m') for m, p in summary['policies'].items()}
     lines = [f'setting {summary["name"]}: {summary["description"]}',
              f'  {seed_text} × {summary["steps_per_run"]} steps']
     head = (f'  {"policy":22} {"steps":>6} {"falls":>5} {"/1000":>6} {"mean max|φ|":>11} '
@@ -294,6 +314,9 @@ def format_setting(summary: dict) -> str:
                      f'{1e3 * p["mean_offset_m"]:>+9.2f} {p["mean_t_sat_s"]:>10.3f} '
                      f'{"-" if pred is None else f"{pred:.1f}":>10}  '
                      f'{_reasons_text(p["falls_by_reason"])}')
+    if any(v is not None for v in swing.values()):
+        lines.append('  mean swing height walked [mm]: ' + ', '.join(
+            f'{m} {1e3 * v:.1f}' for m, v in swing.items() if v is not None))
     if summary['comparisons']:
         lines.append(f'  {"vs " + summary["comparisons"][0]["baseline"]:22} '
                      f'{"Δ falls/1000 [95 % CI]":>24}  {"falls [95 % CI]":>26}  '
@@ -303,4 +326,7 @@ def format_setting(summary: dict) -> str:
             lines.append(f'  {c["mode"]:22} {f"{d:+.1f} [{ci[0]:+.1f}, {ci[1]:+.1f}]":>24}  '
                          f'{_pct(c["falls_rel_pct"], c["falls_rel_pct_ci"]):>26}  '
                          f'{_pct(c["mean_abs_phi_rel_pct"], c["mean_abs_phi_rel_pct_ci"]):>26}')
+        lines.append('  toe-stub falls vs baseline [95 % CI]: ' + ', '.join(
+            f'{c["mode"]} {_pct(c["toe_stub_rel_pct"], c["toe_stub_rel_pct_ci"])}'
+            for c in summary['comparisons']))
     return '\n'.join(lines)
