@@ -82,6 +82,7 @@ ground_height_corrector:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"
       output_topic: "corrected_surface"
+      risk_topic: "footstep_risk"  # sensor_msgs/JointState per estimate, with swing_heights on
       input_qos_depth: 10        # [-] best-effort keep-last depth of both subscriptions (>= 5)
       deadline_fraction: 0.5     # [-] answer within this fraction of step_duration
       max_variance: 0.01         # [m^2] σ² above this (σ > 0.1 m) is rejected

@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from ground_height_corrector import checks
+from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model.scenario import Scenario
 
 CSV_COLUMNS = ('step_length', 'z_real', 'phi_max', 'phi_min', 'abs_phi_max', 'phi_con1',
@@ -75,6 +76,42 @@ def run_study(config, step_lengths, z_real, progress: Progress | None = None) ->
             progress.advance(1, f's = {s:.2f} m')
     return Study(np.asarray(z_real, dtype=float), tuple(step_lengths), raw, reference, scenarios,
                  time.perf_counter() - start)
+
+
+SWING_CSV_COLUMNS = ('step_length', 'swing_height', 'z_real', 'abs_phi_max', 'fell',
+                     'fall_reason')
+
+
+def swing_sweep(config, step_lengths, heights, z_real) -> list[dict]:
+    """K's raw indicators with the swing onto the changed foothold at each h, every z̃ simulated.
+
+    Returns one dict per (s, h): the EC fall cliff (smallest z̃ > 0 that falls, with
+    its reason), the LC cliff (largest z̃ < 0 that falls), max|φ| at z̃ = +20 mm and
+    the per-z̃ rows for the CSV (``SWING_CSV_COLUMNS``).
+    """
+    from ground_height_corrector.model.swing import SwingSurface
+    z = np.asarray(z_real, dtype=float)
+    out = []
+    for s in step_lengths:
+        scenario = Scenario(config.replace(walking={'step_length': float(s)}))
+        builder = SwingSurface(scenario, heights)
+        for row, h in enumerate(builder.heights):
+            raw = builder.raw([(row, z)])[0]
+            fell = raw['fell'] > 0
+            ec = z[(z > 0) & fell]
+            lc = z[(z < 0) & fell]
+            at20 = np.nonzero(np.isclose(z, 0.02))[0]
+            out.append({
+                'step_length': float(s), 'swing_height': float(h),
+                'ec_fall_from_m': float(ec.min()) if ec.size else None,
+                'ec_fall_reason': (dyn.FALL_REASONS[int(raw['fall_reason'][z == ec.min()][0])]
+                                   if ec.size else None),
+                'lc_fall_from_m': float(lc.max()) if lc.size else None,
+                'abs_phi_max_at_20mm': (float(raw['abs_phi_max'][at20[0]])
+                                        if at20.size and not fell[at20[0]] else None),
+                'rows': [(float(s), float(h), float(zi), float(raw['abs_phi_max'][i]),
+                          int(fell[i]), int(raw['fall_reason'][i])) for i, zi in enumerate(z)]})
+    return out
 
 
 def write_csv(study: Study, path: str) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import statistics
 import sys
@@ -50,6 +51,13 @@ def cmd_optimize(args) -> int:
         groups['solver'] = {'grid_points': args.grid}
     if args.distribution:
         groups.setdefault('solver', {})['distribution'] = args.distribution
+    swing = args.swing_heights is not None
+    if swing:
+        from ground_height_corrector.sim.evaluate import parse_swing_heights
+        groups.setdefault('solver', {})['swing_heights'] = parse_swing_heights(args.swing_heights)
+    for option, name in (('swing_cost', 'swing_cost'), ('swing_mode', 'swing_height_mode')):
+        if getattr(args, option) is not None:
+            groups.setdefault('solver', {})[name] = getattr(args, option)
     config = _config(args, **groups)
     # The node's checks of an estimate; a typed height is also bounded (see checks).
     checks.require(checks.height(args.height, '--height', checks.TYPED_HEIGHT_LIMIT),
@@ -67,10 +75,21 @@ def cmd_optimize(args) -> int:
         # Walking parameters treated as new every time: no cached K curve. With a
         # table, a gait inside it is answered from the table (source 'table').
         solution = solver.solve_table(args.height, args.sigma, config.walking)
-        if solution is None:
+        if solution is None and config.solver.swing_heights:
+            # The swing surface lives in the cache: a fresh solver per repeat keeps the
+            # walking parameters new every time.
+            solution = Solver(config, table=table).solve(args.height, args.sigma,
+                                                         config.walking)
+        elif solution is None:
             solution = solver.solve(args.height, args.sigma, config.walking, use_cache=False)
         times.append(solution.compute_ms)
     out = solution.as_dict()
+    if config.solver.swing_heights:
+        sol = config.solver
+        h = solution.swing_height
+        out.update({'swing_height': h if math.isfinite(h) else None,
+                    'swing_heights': list(sol.swing_heights),
+                    'swing_height_mode': sol.swing_height_mode, 'swing_cost': sol.swing_cost})
     out.update({'indicator': solver.indicator_label(), 'step_length': config.walking.step_length,
                 'distribution': config.solver.distribution,
                 'compute_ms': statistics.median(times), 'repeat': len(times),
@@ -89,6 +108,8 @@ def cmd_analyze(args) -> int:
     for step_length in step_lengths:            # the walking schema, as the node checks it
         config.replace(walking={'step_length': step_length})
     z_real = analysis.z_grid(args.z_min, args.z_max, args.z_step)
+    if args.swing_heights is not None:
+        return _analyze_swing(args, config, step_lengths, z_real)
     progress = analysis.Progress(len(step_lengths), 'simulating')
     study = analysis.run_study(config, step_lengths, z_real, progress)
     os.makedirs(args.out, exist_ok=True)
@@ -105,6 +126,33 @@ def cmd_analyze(args) -> int:
             print(f'  sigma = {sol.sigma * 1000:4.1f} mm: z_exp,opt - mu = '
                   f'{sol.offset * 1000:+.2f} mm ({sol.optimum.cost:.4f} vs '
                   f'{sol.optimum.cost_at_mu:.4f} at mu)')
+    return 0
+
+
+def _analyze_swing(args, config, step_lengths, z_real) -> int:
+    """``analyze --swing-heights``: the fall cliffs per swing height of the changed step."""
+    import csv
+    from ground_height_corrector import analysis
+    from ground_height_corrector.sim.evaluate import parse_swing_heights
+    heights = parse_swing_heights(args.swing_heights)
+    rows = analysis.swing_sweep(config, step_lengths, heights, z_real)
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, 'swing_sweep.csv')
+    with open(path, 'w', newline='', encoding='utf-8') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(analysis.SWING_CSV_COLUMNS)
+        for row in rows:
+            writer.writerows(row['rows'])
+    print(f'{"s [m]":>6} {"h [m]":>6} {"EC fall from":>13} {"reason":>9} {"LC fall from":>13} '
+          f'{"max|φ| +20 mm":>14}')
+    for row in rows:
+        def mm(v):
+            return '-' if v is None else f'{1e3 * v:+.1f} mm'
+        phi = row['abs_phi_max_at_20mm']
+        print(f'{row["step_length"]:>6.3f} {row["swing_height"]:>6.3f} '
+              f'{mm(row["ec_fall_from_m"]):>13} {row["ec_fall_reason"] or "-":>9} '
+              f'{mm(row["lc_fall_from_m"]):>13} {"fell" if phi is None else f"{phi:.3f} rad":>14}')
+    print(f'-> {path}')
     return 0
 
 
@@ -215,6 +263,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help='report the median compute_ms of R solves (JIT always excluded)')
     opt.add_argument('--table', default=None,
                      help='K table file (table build): answer a gait inside it from the table')
+    opt.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
+                     help='candidate swing heights [m] (solver.swing_heights): also choose h; '
+                          'the JSON gets swing_height, fall_probability at (z_exp, h)')
+    opt.add_argument('--swing-cost', type=float, default=None,
+                     help='price of swing height per cm away from nominal (solver.swing_cost)')
+    opt.add_argument('--swing-mode', choices=('plan', 'joint'), default=None,
+                     help='solver.swing_height_mode')
     opt.set_defaults(func=cmd_optimize)
 
     tab = sub.add_parser('table', help='K tables over the walking-parameter space')
@@ -240,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument('--z-step', type=float, default=0.001)
     ana.add_argument('--out', required=True, help='output directory')
     ana.add_argument('--no-figures', action='store_true')
+    ana.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
+                     help='instead: sweep the swing height of the step onto the changed '
+                          'foothold [m]; prints the fall cliffs per h, writes swing_sweep.csv')
     ana.set_defaults(func=cmd_analyze)
 
     _add_subcommand(sub, 'demo', 'closed-loop walking demo over ROS topics', cmd_demo,

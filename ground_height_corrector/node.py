@@ -199,7 +199,8 @@ class GroundHeightCorrector(LifecycleNode):
         if faults.active:
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
         try:
-            self.outputs = Outputs(self, node.output_topic, self.log.error)
+            self.outputs = Outputs(self, node.output_topic, self.log.error,
+                                   node.risk_topic if self._config.solver.swing_heights else None)
             for topic in (node.surface_topic, node.walking_topic, node.touchdown_topic):
                 self.resolve_topic_name(topic)
         except Exception as exc:  # noqa: BLE001 - NameValidationException or RCLError

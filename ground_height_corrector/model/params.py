@@ -171,6 +171,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
         'walking_topic': Spec(str, doc='walking parameter input topic'),
         'output_topic': Spec(str, doc='corrected surface output topic'),
+        'risk_topic': Spec(str, doc='per-estimate swing height and risk output topic '
+                           '(published only with solver.swing_heights)'),
         'input_qos_depth': Spec(int, 5, 1000, '-', 'keep-last depth of the subscriptions'),
         'deadline_fraction': Spec(float, 0.01, 1.0, '-', 'deadline as fraction of T'),
         'max_variance': Spec(float, 0.0, 100.0, 'm^2', 'largest accepted σ²', low_open=True),

@@ -36,7 +36,8 @@ class Answer:
     ``fallback.<source>`` key if this is a fallback; ``gait_falls`` marks μ answered
     because the model falls; ``warning`` is (key, message) of a rate-limited warning;
     ``risk`` the model's prediction for it (``solver.RISK_FIELDS`` in that order), None
-    when no K curve gave the height.
+    when no K curve gave the height; ``swing_height`` the swing height chosen with it
+    (``solver.swing_heights``), NaN when none was.
     """
 
     z_exp: float
@@ -47,6 +48,7 @@ class Answer:
     gait_falls: bool = False
     warning: tuple[str, str] | None = None
     risk: tuple[float, float, float, float] | None = None
+    swing_height: float = math.nan      # recommended swing height [m] (NaN: none chosen)
 
 
 def risk_of(solution) -> tuple[float, float, float, float] | None:
@@ -147,7 +149,7 @@ class AnswerPolicy:
                 f'({walking_text(walking)}; K is the fall penalty on the whole grid): '
                 'publishing μ unchanged'))
         return Answer(solution.z_exp, solution.offset, solution.source, solution.compute_ms,
-                      risk=risk_of(solution))
+                      risk=risk_of(solution), swing_height=float(solution.swing_height))
 
     def fallback(self, mu: float, sigma: float, walking, why: str,
                  distribution=None) -> Answer:
@@ -157,7 +159,8 @@ class AnswerPolicy:
             return self.last_resort(mu, sigma, why, solution.compute_ms)
         return dataclasses.replace(
             self._fallback(solution.z_exp, solution.offset, solution.source,
-                           solution.compute_ms, mu, sigma, why), risk=risk_of(solution))
+                           solution.compute_ms, mu, sigma, why), risk=risk_of(solution),
+            swing_height=float(solution.swing_height))
 
     def last_resort(self, mu: float, sigma: float, why: str,
                     compute_ms: float | None = None) -> Answer:

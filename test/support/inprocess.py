@@ -17,6 +17,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ground_height_corrector.node import GroundHeightCorrector
@@ -62,6 +63,8 @@ class Probe:
         self.statuses = []
         self.output_sub = self.node.create_subscription(
             PoseWithCovarianceStamped, 'corrected_surface', self._on_output, 10)
+        self.risks = []            # footstep_risk messages (swing heights on)
+        self.node.create_subscription(JointState, 'footstep_risk', self._on_risk, 10)
         self.node.create_subscription(
             DiagnosticArray, '/diagnostics', self._on_diag,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -70,6 +73,19 @@ class Probe:
         with self.cond:
             self.outputs.append((time.monotonic(), msg))
             self.cond.notify_all()
+
+    def _on_risk(self, msg):
+        with self.cond:
+            self.risks.append(msg)
+            self.cond.notify_all()
+
+    def risk_for(self, stamp, timeout=TIMEOUT):
+        """Wait for the footstep_risk message with this header stamp."""
+        def find():
+            for msg in self.risks:
+                if (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp:
+                    return msg
+        return self.wait_for(find, timeout)
 
     def _on_diag(self, msg):
         with self.cond:

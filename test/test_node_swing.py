@@ -1,0 +1,63 @@
+"""Swing heights through real topics: the footstep_risk output, its pairing and its parameters.
+
+With ``solver.swing_heights`` on, every answered estimate gets one
+``sensor_msgs/JointState`` on ``footstep_risk`` with the estimate's header; off (the
+default) the topic is not even advertised and ``corrected_surface`` is as before.
+"""
+
+import math
+
+import pytest
+
+from ground_height_corrector.ros.outputs import RISK_NAMES
+from support.inprocess import graph
+from support.messages import MU, estimate
+
+pytestmark = [pytest.mark.ros]
+
+CANDIDATES = [0.03, 0.04, 0.05, 0.06]
+
+
+def test_footstep_risk_paired_by_header_and_consistent():
+    with graph(overrides={'solver.swing_heights': CANDIDATES}) as g:
+        assert g.node.count_publishers('footstep_risk') == 1
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        stamp = g.send(estimate(variance=0.025 ** 2, stamp=(77, 5), frame='map'))
+        out = g.probe.output_for(stamp)
+        risk = g.probe.risk_for(stamp)
+        assert risk.header.frame_id == 'map' == out.header.frame_id
+        assert (risk.header.stamp.sec, risk.header.stamp.nanosec) == (77, 5)
+        assert tuple(risk.name) == RISK_NAMES
+        values = dict(zip(risk.name, risk.position))
+        assert all(math.isfinite(v) for v in values.values()), values
+        assert values['swing_height'] in CANDIDATES
+        # σ = 25 mm: a toe stub is likely at the nominal swing, so the swing goes up and
+        # the predicted risk at (z_exp, h) is below that of trusting μ at the nominal h.
+        assert values['swing_height'] > 0.03
+        assert values['fall_probability'] < values['fall_probability_at_mu_nominal']
+        assert values['expected_cost'] <= values['expected_cost_at_mu_nominal']
+        assert out.pose.pose.position.z > MU
+        d = g.diag()
+        assert d['last_fall_probability'] == pytest.approx(values['fall_probability'])
+        # A small σ keeps the nominal swing height.
+        stamp = g.send(estimate(variance=0.003 ** 2, stamp=(78, 0), frame='map'))
+        assert dict(zip(*(lambda m: (m.name, m.position))(g.probe.risk_for(stamp))))[
+            'swing_height'] == 0.03
+
+
+def test_footstep_risk_off_by_default():
+    with graph() as g:
+        stamp = g.send(estimate(stamp=(3, 0)))
+        g.probe.output_for(stamp)
+        assert g.node.count_publishers('footstep_risk') == 0
+        assert g.probe.risks == []
+
+
+@pytest.mark.parametrize('value, match', [([0.03, 0.7], 'must be <= 0.5'),
+                                          ([0.03, 0.0], 'must be > 0'),
+                                          (['high'], 'expected a number')])
+def test_swing_heights_validated_at_start(value, match):
+    from ground_height_corrector.node import StartupError
+    with pytest.raises(StartupError, match=match):
+        with graph(overrides={'solver.swing_heights': value}):
+            pass
