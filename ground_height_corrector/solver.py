@@ -404,7 +404,7 @@ class Solver:
 
     def _simulate_with_swing(self, scenario: Scenario, key: tuple, z: np.ndarray
                              ) -> tuple[KCurve, int]:
-        """The nominal curve and the K surface of the candidates, in one batch."""
+        """Simulate the nominal curve and the K surface of the candidates, in one batch."""
         numba.set_num_threads(self.num_threads)
         surface, raw = self.swing_builder(key).surface(z, n_threads=self.num_threads)
         i = surface.nominal
@@ -413,7 +413,7 @@ class Solver:
         return curve, surface.simulated
 
     def swing_surface(self, curve: KCurve) -> swing_model.Surface | None:
-        """The cached K surface on ``curve``'s grid, or None (never simulates)."""
+        """Return the cached K surface on ``curve``'s grid, or None (never simulates)."""
         with self._lock:
             surface = self._surfaces.get(curve.walking)
         if surface is None or surface.z is not curve.z:
@@ -421,7 +421,7 @@ class Solver:
         return surface
 
     def ensure_swing_surface(self, curve: KCurve) -> tuple[swing_model.Surface, int]:
-        """The K surface on ``curve``'s grid: (surface, lanes simulated now). Worker only."""
+        """Return the K surface on ``curve``'s grid and the lanes simulated now. Worker only."""
         surface = self.swing_surface(curve)
         if surface is not None:
             return surface, 0

@@ -17,7 +17,8 @@ PACKAGE_NAME = 'ground_height_corrector'
 EXECUTABLES = ('ground_height_corrector_node', 'ground-height-corrector')
 CONFIG_FILE = 'ground_height_corrector.yaml'
 EXEC_DEPENDS = {
-    'rclpy', 'std_msgs', 'geometry_msgs', 'diagnostic_msgs', 'sensor_msgs', 'python3-numpy', 'python3-yaml',
+    'rclpy', 'std_msgs', 'geometry_msgs', 'diagnostic_msgs', 'sensor_msgs', 'python3-numpy',
+    'python3-yaml',
 }
 
 # Lists what `ros2 run <package> <executable>` can start, the way ros2run.api does it:

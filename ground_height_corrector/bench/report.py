@@ -153,6 +153,16 @@ def targets(results) -> list:
                      f"{_f(varying['variants']['exact']['cpu_per_estimate_ms'])} ms)",
                      v['latency']['p99'] <= TARGETS['varying_table_p99_ms']
                      and v['cpu_per_estimate_ms'] <= TARGETS['varying_table_cpu_ms']))
+    swing = results.get('8')
+    if isinstance(swing, dict) and 'ratio' in swing:
+        from ground_height_corrector.bench.swing import TARGET_MS, TARGET_RATIO
+        med = swing['joint']['median']
+        rows.append(('Joint solve, 4 swing heights x 161 points, new walking parameters, '
+                     '2 threads: median <= 16 ms and <= 2.5x the single-height solve',
+                     f"{_f(med)} ms = {_f(swing['ratio'])}x the single-height "
+                     f"{_f(swing['single']['median'])} ms; cached "
+                     f"{_f(swing['joint_cached']['median'], 3)} ms",
+                     med <= TARGET_MS and swing['ratio'] <= TARGET_RATIO))
     single = results.get('1')
     if isinstance(single, dict) and 'ratio_solve_ivp' in single:
         rows.append(('One run: >= 100x faster than solve_ivp',
@@ -216,6 +226,9 @@ def render_markdown(results, info, command, elapsed, opts) -> str:
     out += _md_start(results.get('5'))
     out += _md_new_gait(results.get('6'))
     out += _md_varying(results.get('7'))
+    if _ok(results.get('8')):
+        from ground_height_corrector.bench import swing
+        out += swing.markdown(results['8'])
     return '\n'.join(out) + '\n'
 
 

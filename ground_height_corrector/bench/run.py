@@ -20,6 +20,7 @@ from ground_height_corrector.bench.report import (
     targets)
 from ground_height_corrector.bench.single_run import bench_single_run
 from ground_height_corrector.bench.solve import bench_solve
+from ground_height_corrector.bench.swing import bench_swing
 from ground_height_corrector.model.params import load_config
 from ground_height_corrector.solver import Solver
 
@@ -86,12 +87,13 @@ def main(argv=None) -> int:
     Solver(config).warm_up()
     functions = {'1': bench_single_run, '2': bench_solve, '3': bench_numpy_batch,
                  '4': bench_node, '5': bench_cold_start, '6': bench_breakdown,
-                 '7': bench_varying}
+                 '7': bench_varying, '8': bench_swing}
     titles = {'1': 'one simulation: kernel vs NumPy reference vs solve_ivp',
               '2': 'full solve: grids x threads x horizons', '3': 'NumPy-vectorised batch',
               '4': 'node end to end', '5': 'cold start',
               '6': 'new-gait solve part by part',
-              '7': 'node end to end, walking parameters varying every step, with/without table'}
+              '7': 'node end to end, walking parameters varying every step, with/without table',
+              '8': 'joint solve (4 swing heights) vs single-height solve'}
     results = {}
     loads = {}
     info['loads'] = loads

@@ -98,7 +98,7 @@ def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offse
 @njit(**dyn.KERNEL)
 def shared_lanes_tables(tables, chunk_table, chunk_lo, chunk_hi, ground, changed, arm, n0, n1,
                         dt, prm, state, acc, offsets, order, sync, slot):
-    """``shared_lanes`` for lanes that walk different patterns: chunk c uses tables[chunk_table[c]].
+    """Run ``shared_lanes`` for lanes on different patterns: chunk c on tables[chunk_table[c]].
 
     Chunk c covers lanes chunk_lo[c] .. chunk_hi[c] (at most CHUNK, all on one
     pattern), so a chunk still shares one pattern row per sample and stays

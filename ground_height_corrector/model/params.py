@@ -160,8 +160,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'once; empty: none'),
         'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
                                          '(false: warn, run without it)'),
-        'swing_heights': Spec(list, unit='m', doc='candidate swing-foot apex heights for the '
-                              'step onto the estimated foothold; empty: off (walking.swing_height)'),
+        'swing_heights': Spec(list, unit='m', doc='candidate swing-foot apex heights of the '
+                              'step onto the estimated foothold; empty: off'),
         'swing_height_mode': Spec(str, doc='plan: ẑ from eq. 5 at the nominal h, then the best h; '
                                   'joint: argmin over (ẑ, h)', choices=('plan', 'joint')),
         'swing_cost': Spec(float, 0.0, 1e6, '-', 'price in J per cm of swing height away '

@@ -21,10 +21,10 @@ the whole swing, so the foot meets no ground before its planned touchdown for
 any h; after touchdown (q = 1) the trajectories of all h are identical (B and
 its derivatives vanish there). The only effect of h on such a run is inertial:
 the 5 kg foot's different vertical motion during the swing, which reaches φ
-through the mass-weighted sums of the pattern. That effect is the same one the
-z̃ = 0 run shows: at most 1.3 mrad of max|φ| (K within 0.007; measured in
-``test_swing.py``: |K(z̃; h) − K(z̃; h₀)| on z̃ < 0 stays within that, and no fall
-appears or vanishes). So for z̃ < 0 a candidate reuses the nominal K: the same
+through the mass-weighted sums of the pattern. Measured (``test_swing.py``,
+every z̃ < 0 simulated for h = 4, 5, 6 cm against 3 cm): |K(z̃; h) − K(z̃; h₀)| < 0.01
+(2 mrad of max|φ|; about 0.002 typically, 0.008 right next to the LC cliff), and no
+fall appears or vanishes. So for z̃ < 0 a candidate reuses the nominal K: the same
 answer up to that inertial term, for about half the lanes. For z̃ >= 0 (early
 contact) h decides whether the toe catches the plate edge, so those are simulated.
 
@@ -47,7 +47,7 @@ from ground_height_corrector.model.pattern import _at_times, pattern_table
 
 
 def swing_table(scenario, height: float) -> np.ndarray:
-    """The Scenario's pattern table with the swing onto ``change_footstep`` at apex ``height``.
+    """Return the Scenario's pattern table with the swing onto ``change_footstep`` at ``height``.
 
     Rows outside that swing are the Scenario's own, bit for bit; rows inside it are
     sampled again with the candidate apex (body and stance foot do not depend on h).

@@ -49,7 +49,7 @@ def corrected_surface(estimate: PoseWithCovarianceStamped, z_exp: float
 
 
 def footstep_risk(estimate: PoseWithCovarianceStamped, answer, nominal_swing_height: float):
-    """The ``footstep_risk`` message of one answer (see the module docstring)."""
+    """Build the ``footstep_risk`` message of one answer (see the module docstring)."""
     from sensor_msgs.msg import JointState
     risk = answer.risk if answer.risk is not None else (math.nan,) * 4
     expected_cost, expected_cost_at_mu, fall_probability, fall_probability_at_mu = risk

@@ -104,7 +104,7 @@ def nested(flat: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
 
 
 def _unset_list(name: str, value: Any) -> Any:
-    """An unset (None) list parameter is the empty list (see ``declarations``)."""
+    """Read an unset (None) list parameter as the empty list (see ``declarations``)."""
     group, _, field = name.partition('.')
     spec = params.SCHEMA.get(group, {}).get(field)
     if value is None and spec is not None and spec.kind is list:

@@ -140,7 +140,7 @@ class CorrectedSwing(Corrected):
     name = 'corrected_swing'
 
     def swing_height(self):
-        """The last answer's swing height (NaN: none recommended)."""
+        """Return the last answer's swing height (NaN: none recommended)."""
         return math.nan if self.last is None else self.last.swing_height
 
 
@@ -235,8 +235,9 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
 
     ``corrected=FILE`` is a corrector whose configuration is FILE (a params file,
     usually only an ``indicator`` group) merged over the evaluation's; its label is
-    ``corrected:<file stem>`` (``corrected_swing=FILE`` likewise, with swing heights). ``fixed`` alone uses ``fixed_offset``. ``config``,
-    when given, validates each variant now rather than in a worker.
+    ``corrected:<file stem>`` (``corrected_swing=FILE`` likewise, with swing heights).
+    ``fixed`` alone uses ``fixed_offset``. ``config``, when given, validates each
+    variant now rather than in a worker.
     """
     specs = []
     for item in (x.strip() for x in text.split(',')):
