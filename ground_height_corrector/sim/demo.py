@@ -35,6 +35,10 @@ def add_arguments(parser) -> None:
                         help='record every topic of the demo into this bag (rosbag2 MCAP '
                              'layout); replay it with ground-height-corrector replay')
     parser.add_argument('--no-plot', action='store_true')
+    parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
+                        help='candidate swing heights [m] (solver.swing_heights): the corrector '
+                             'also recommends the swing height (footstep_risk) and the robot '
+                             'of the corrected run walks it')
     parser.add_argument('--no-feedback', action='store_true',
                         help='the robot reports no touchdowns: the corrector plans with the '
                              'claimed (μ, σ)')
@@ -103,7 +107,8 @@ class DemoGraph:
         from ground_height_corrector.node import GroundHeightCorrector
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        overrides = _overrides(config) if getattr(args, 'config', None) else []
+        overrides = (_overrides(config) if getattr(args, 'config', None)
+                     or config.solver.swing_heights else [])
         self.corrector = GroundHeightCorrector(context=self.context,
                                                parameter_overrides=overrides)
         self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
@@ -160,6 +165,7 @@ class DemoGraph:
         perception = TerrainPerceptionSim(mu, sigma, plant.gait.step_length,
                                           context=self.context)
         robot = WalkingRobotSim(plant, steps, mode, context=self.context,
+                                swing=bool(self.corrector.config.solver.swing_heights),
                                 on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'),
                                 touchdown_rng=np.random.default_rng([seed, 2]) if feedback
                                 else None)
@@ -290,6 +296,9 @@ def main(args) -> int:
     config = load_config(getattr(args, 'config', None))
     if args.step_length is not None:
         config = config.replace(walking={'step_length': args.step_length})
+    if getattr(args, 'swing_heights', None):
+        from ground_height_corrector.sim.evaluate import parse_swing_heights
+        config = config.replace(solver={'swing_heights': parse_swing_heights(args.swing_heights)})
     if args.steps < 5:
         raise ConfigError('--steps must be at least 5')
     seeds = parse_seeds(args.seed)

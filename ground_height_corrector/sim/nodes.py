@@ -83,11 +83,15 @@ class WalkingRobotSim(Node):
     'corrected' with the corrector's ``corrected_surface``. With ``touchdown_rng``
     (a numpy Generator) every step that did not fall ends with a ``touchdown``: the
     plant's real height of the foothold + N(0, ``TOUCHDOWN_NOISE``), with the header
-    (frame, stamp) of the estimate it was planned from.
+    (frame, stamp) of the estimate it was planned from. With ``swing`` (corrected
+    mode, the corrector's ``solver.swing_heights`` on) the robot also waits for the
+    ``footstep_risk`` message with the same stamp and swings onto the foothold at its
+    ``swing_height``.
     """
 
     def __init__(self, plant, steps, mode, on_step=None, retry_after=1.0,
-                 touchdown_rng: np.random.Generator | None = None, **kwargs):
+                 touchdown_rng: np.random.Generator | None = None, swing: bool = False,
+                 **kwargs):
         super().__init__('walking_robot_sim', **kwargs)
         if mode not in ('baseline', 'corrected'):
             raise ValueError(mode)
@@ -110,6 +114,12 @@ class WalkingRobotSim(Node):
         # No QoS event handlers: they stall a multi-threaded executor (ros/events.py).
         self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE,
                                  event_callbacks=no_event_handlers())
+        self.swing = swing and mode == 'corrected'
+        self._answers = {}           # stamp -> (corrected height message, swing height)
+        if self.swing:
+            from sensor_msgs.msg import JointState
+            self.create_subscription(JointState, 'footstep_risk', self._on_risk, RELIABLE,
+                                     event_callbacks=no_event_handlers())
         self._requested_at = 0.0
         self._pending = None
         self.ignored = 0
@@ -137,6 +147,17 @@ class WalkingRobotSim(Node):
             self.retries += 1
             self._request()
 
+    def _on_risk(self, msg) -> None:
+        with self._lock:
+            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            if self.done.is_set() or stamp != self._pending:
+                return
+            values = dict(zip(msg.name, msg.position))
+            height_msg, _ = self._answers.get(stamp, (None, None))
+            self._answers[stamp] = (height_msg, float(values.get('swing_height', math.nan)))
+            if height_msg is not None:
+                self._walk(height_msg, self._answers.pop(stamp)[1])
+
     def _on_height(self, msg: PoseWithCovarianceStamped) -> None:
         with self._lock:
             if self.done.is_set():
@@ -149,20 +170,35 @@ class WalkingRobotSim(Node):
                     msg.pose.pose.position.x - self.plant.foothold_x(foothold)) > 1e-6:
                 self.ignored += 1
                 return
-            z = msg.pose.pose.position.z
-            if not math.isfinite(z):
-                self.get_logger().error('received a non-finite height; planning with 0')
-                z = 0.0
-            self.heights[foothold] = z
-            record = self.plant.walk(z)
-            if self._touchdown_rng is not None and not record.fell:
-                self._touchdown(msg.header, record)
-            if self.on_step is not None:
-                self.on_step(record)
-            if self.plant.step >= self.steps:
-                self.done.set()
+            if not self.swing:
+                self._walk(msg, None)
                 return
-            self._request()
+            _, swing = self._answers.get(stamp, (None, None))
+            self._answers[stamp] = (msg, swing)
+            if swing is not None:
+                self._walk(msg, self._answers.pop(stamp)[1])
+
+    def _walk(self, msg: PoseWithCovarianceStamped, swing_height) -> None:
+        """Walk the pending foothold (lock held): planned at msg's z, with this swing."""
+        foothold = self.plant.next_foothold
+        self._answers.clear()
+        z = msg.pose.pose.position.z
+        if not math.isfinite(z):
+            self.get_logger().error('received a non-finite height; planning with 0')
+            z = 0.0
+        self.heights[foothold] = z
+        if swing_height is not None and math.isfinite(swing_height):
+            record = self.plant.walk(z, swing_height)
+        else:
+            record = self.plant.walk(z)
+        if self._touchdown_rng is not None and not record.fell:
+            self._touchdown(msg.header, record)
+        if self.on_step is not None:
+            self.on_step(record)
+        if self.plant.step >= self.steps:
+            self.done.set()
+            return
+        self._request()
 
     def _touchdown(self, header, record) -> None:
         touchdown = PointStamped()
