@@ -102,7 +102,11 @@ def test_bootstrap_is_reproducible_and_needs_paired_seeds():
     per_seed = {s: (np.full(20, 0.05 + 0.01 * s), np.arange(20) < s) for s in range(1, 5)}
     shifted = {s: (v[0] * 0.9, v[1]) for s, v in per_seed.items()}
     base, other = _runs('baseline', per_seed), _runs('p', shifted)
-    assert stats.paired_bootstrap(base, other) == stats.paired_bootstrap(base, other)
+    first, again = stats.paired_bootstrap(base, other), stats.paired_bootstrap(base, other)
+    # NaN-aware: no run has a toe stub, so the toe-stub statistics are undefined (NaN).
+    assert first.keys() == again.keys() and all(
+        np.array_equal(first[k], again[k], equal_nan=True) for k in first)
+    assert np.isnan(first['toe_stub_rel_pct'])
     assert stats.paired_bootstrap(base, other)['mean_abs_phi_rel_pct'] == pytest.approx(-10.0)
     with pytest.raises(ValueError):
         stats.paired_bootstrap(base, other[:-1])
