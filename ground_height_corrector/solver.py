@@ -258,7 +258,9 @@ class Solver:
                                np.linspace(-0.01, 0.01, 5))
         optimal_height(0.0, self.distribution(0.001), curve.z, curve.k)
         if self.swing_heights:
-            self.swing_builder(walking_key(self.config.walking)).surface(
+            # On the warm-up Scenario, cached nowhere: the gaits the solver knows (and so
+            # the Newton warm starts of new ones) stay those of the single-height solver.
+            swing_model.SwingSurface(scenario, self.swing_heights).surface(
                 np.linspace(-0.01, 0.01, 5), parallel=True, n_threads=self.num_threads)
         return time.perf_counter() - start
 

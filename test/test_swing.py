@@ -162,3 +162,17 @@ def test_analyze_sweeps_the_swing_height(tmp_path, capsys):
     assert 'toe_stub' in text and (tmp_path / 'swing_sweep.csv').exists()
     lines = (tmp_path / 'swing_sweep.csv').read_text().splitlines()
     assert lines[0].startswith('step_length,swing_height,z_real') and len(lines) == 1 + 2 * 101
+
+
+def test_new_gaits_give_the_single_height_curve_bit_for_bit(config):
+    # The swing solver must not learn gaits the single-height one does not (its warm-up
+    # included): the Newton warm starts, hence the periodic states, stay the same.
+    off = Solver(config, num_threads=2)
+    on = Solver(config.replace(solver={'swing_heights': HEIGHTS}), num_threads=2)
+    off.warm_up()
+    on.warm_up()
+    for step_length in (0.31, 0.335, 0.36):
+        walking = {**config.walking.__dict__, 'step_length': step_length}
+        a, b = off.solve(0.0, 0.01, walking), on.solve(0.0, 0.01, walking)
+        assert a.source == b.source == 'simulated'
+        assert np.array_equal(a.curve.k, b.curve.k)
