@@ -71,6 +71,7 @@ def recorded_topics(config):
     """Every topic of the demo, as ``demo --record`` records it (one line per topic)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+    from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from ground_height_corrector.bags.recorder import RecordedTopic
@@ -82,7 +83,7 @@ def recorded_topics(config):
         RecordedTopic('footstep_request', PointStamped),
         RecordedTopic(node.touchdown_topic, PointStamped),
         RecordedTopic('/diagnostics', DiagnosticArray),
-    )
+    ) + ((RecordedTopic(node.risk_topic, JointState),) if config.solver.swing_heights else ())
 
 
 def _loopback_environment() -> None:
