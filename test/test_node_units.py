@@ -134,7 +134,13 @@ def test_declarations_cover_the_schema_with_the_yaml_defaults():
     assert names == list(config.flat_items())
     for name, value, descriptor in decl:
         expected = config.flat_items()[name]
-        assert value == (list(expected) if isinstance(expected, tuple) else expected)
+        if expected == ():
+            # An empty list has no ROS type: declared unset with dynamic typing, read as [].
+            assert value is None and descriptor.dynamic_typing, name
+            assert rosparams.nested({name: None}) == {name.split('.')[0]: {
+                name.split('.')[1]: []}}
+        else:
+            assert value == (list(expected) if isinstance(expected, tuple) else expected)
         assert descriptor.read_only == (not rosparams.is_runtime(name))
         assert descriptor.description
 
