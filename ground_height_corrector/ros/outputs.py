@@ -10,10 +10,10 @@ next to the first.
 ``sensor_msgs/JointState`` per answered estimate, with the estimate's header (stamp
 and frame pair it with the ``corrected_surface`` answer) and the name/position pairs
 ``RISK_NAMES``: the recommended swing height [m] (the nominal walking.swing_height
-when none was chosen), the predicted fall probability and expected cost at
-(z_exp, swing_height) and at (μ, nominal swing height); NaN where the model gave no
-prediction (σ below solver.min_sigma, a fallback to μ or the last offset). velocity
-and effort stay empty.
+when none was chosen), the predicted fall probability and expected cost J (without
+the swing price) at (z_exp, swing_height) and at (μ, nominal swing height); NaN where
+the model gave no prediction (σ below solver.min_sigma, a fallback to μ or the last
+offset). velocity and effort stay empty.
 """
 
 from __future__ import annotations
