@@ -75,10 +75,15 @@ ground_height_corrector:
       table_file: ""             # K table from `ground-height-corrector table build`; "" = none
       table_required: true       # unusable table_file: true = refuse to start, false = warn
       table_refine: repeated     # exact solve for the cache after a table answer: repeated (the gait was answered from the table before), always, never
+      swing_heights: []          # [m] candidate swing heights of the step onto the estimated
+      #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off
+      swing_height_mode: "plan"  # plan: ẑ from eq. 5, then h; joint: argmin over (ẑ, h)
+      swing_cost: 1.0            # [-] J per cm of swing height away from walking.swing_height
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"
       output_topic: "corrected_surface"
+      risk_topic: "footstep_risk"  # sensor_msgs/JointState per estimate, with swing_heights on
       input_qos_depth: 10        # [-] best-effort keep-last depth of both subscriptions (>= 5)
       deadline_fraction: 0.5     # [-] answer within this fraction of step_duration
       max_variance: 0.01         # [m^2] σ² above this (σ > 0.1 m) is rejected

@@ -166,11 +166,19 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                       'repeated (a gait answered from the table before), '
                                       'always, never',
                              choices=('repeated', 'always', 'never')),
+        'swing_heights': Spec(list, unit='m', doc='candidate swing-foot apex heights of the '
+                              'step onto the estimated foothold; empty: off'),
+        'swing_height_mode': Spec(str, doc='plan: ẑ from eq. 5 at the nominal h, then the best h; '
+                                  'joint: argmin over (ẑ, h)', choices=('plan', 'joint')),
+        'swing_cost': Spec(float, 0.0, 1e6, '-', 'price in J per cm of swing height away '
+                           'from walking.swing_height'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
         'walking_topic': Spec(str, doc='walking parameter input topic'),
         'output_topic': Spec(str, doc='corrected surface output topic'),
+        'risk_topic': Spec(str, doc='per-estimate swing height and risk output topic '
+                           '(published only with solver.swing_heights)'),
         'input_qos_depth': Spec(int, 5, 1000, '-', 'keep-last depth of the subscriptions'),
         'deadline_fraction': Spec(float, 0.01, 1.0, '-', 'deadline as fraction of T'),
         'max_variance': Spec(float, 0.0, 100.0, 'm^2', 'largest accepted σ²', low_open=True),
@@ -414,6 +422,11 @@ def from_dict(values: Mapping[str, Mapping[str, Any]]) -> Config:
     return config
 
 
+# Each candidate of solver.swing_heights: the range of walking.swing_height.
+SWING_HEIGHT_SPEC = SCHEMA['walking']['swing_height']
+MAX_SWING_HEIGHTS = 16
+
+
 def _check_consistency(config: Config) -> None:
     ind = config.indicator
     if not (len(ind.names) == len(ind.weights) == len(ind.scales)) or not ind.names:
@@ -439,6 +452,10 @@ def _check_consistency(config: Config) -> None:
     sol = config.solver
     if sol.min_half_width > sol.max_half_width:
         raise ConfigError('solver.min_half_width must not exceed solver.max_half_width')
+    if len(sol.swing_heights) > MAX_SWING_HEIGHTS:
+        raise ConfigError(f'solver.swing_heights: at most {MAX_SWING_HEIGHTS} candidates')
+    for h in sol.swing_heights:
+        SWING_HEIGHT_SPEC.check('solver.swing_heights entry', h)
     sensor = config.sensor_model
     history = sensor_history_length(sensor.window)
     for name in ('min_samples', 'empirical_min_samples'):
