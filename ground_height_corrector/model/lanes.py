@@ -73,7 +73,7 @@ def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offse
     that no helper touches ``state``/``acc`` after it returns. A helper (slot >= 1)
     joins only if its slot is still IDLE.
     """
-    if slot > 0 and _atomic_cas(sync, slot, IDLE, JOINED) != IDLE:
+    if not _join(sync, slot):
         return 0
     no_trace = np.empty((0, dyn.N_TRACE))
     done = 0
@@ -85,6 +85,22 @@ def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offse
         dyn._simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
                             lo, min(lo + dyn.CHUNK, offsets.size), no_trace)
         done += 1
+    _leave(sync, slot)
+    return done
+
+
+@njit(**dyn.KERNEL)
+def _join(sync, slot):
+    """Tell whether this thread takes part: the caller always, a helper if its slot is IDLE."""
+    return slot == 0 or _atomic_cas(sync, slot, IDLE, JOINED) == IDLE
+
+
+@njit(**dyn.KERNEL)
+def _leave(sync, slot):
+    """End a thread's part: a helper marks DONE; the caller closes or waits for every helper.
+
+    After this returns in the caller, no helper touches the lanes' state any more.
+    """
     if slot > 0:
         _atomic_add(sync, slot, DONE - JOINED)
     else:
@@ -92,7 +108,6 @@ def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offse
             if _atomic_cas(sync, s, IDLE, CLOSED) == JOINED:
                 while _atomic_add(sync, s, 0) != DONE:
                     pass                       # a helper finishing its last chunk
-    return done
 
 
 @njit(**dyn.KERNEL)
@@ -106,7 +121,7 @@ def shared_lanes_tables(tables, chunk_table, chunk_lo, chunk_hi, ground, changed
     ``simulate_lanes_serial`` computes on its own table. Used by the swing-height
     surface (``model/swing.py``): candidates × z̃ lanes in one batch.
     """
-    if slot > 0 and _atomic_cas(sync, slot, IDLE, JOINED) != IDLE:
+    if not _join(sync, slot):
         return 0
     no_trace = np.empty((0, dyn.N_TRACE))
     done = 0
@@ -118,13 +133,7 @@ def shared_lanes_tables(tables, chunk_table, chunk_lo, chunk_hi, ground, changed
         dyn._simulate_chunk(tables[chunk_table[k]], ground, changed, arm, n0, n1, dt, prm,
                             state, acc, offsets, chunk_lo[k], chunk_hi[k], no_trace)
         done += 1
-    if slot > 0:
-        _atomic_add(sync, slot, DONE - JOINED)
-    else:
-        for s in range(1, sync.size):
-            if _atomic_cas(sync, s, IDLE, CLOSED) == JOINED:
-                while _atomic_add(sync, s, 0) != DONE:
-                    pass
+    _leave(sync, slot)
     return done
 
 
