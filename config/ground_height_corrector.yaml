@@ -90,6 +90,9 @@ ground_height_corrector:
       warm_up_sigma: 0.01        # [m] σ of the K curve cached at start for `walking` (0: none)
       touchdown_topic: "touchdown"  # geometry_msgs/PointStamped: measured foothold height, stamp of its estimate
       autostart: true            # configure and activate at start (false: wait for a lifecycle manager)
+      robot_state_topic: "robot_state"  # std_msgs/Float64MultiArray, labelled: z, z_rate, phi, phi_rate, phase, ...
+      prediction: "periodic"     # K from: "periodic" (flat-ground gait), "state" (robot_state), "ensemble"
+      robot_state_max_age: 0.1   # [s] an older robot state gets the periodic answer (counted)
     sensor_model:
       # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).
       mode: "bias_scale"         # "off", "bias_scale" (plan with μ + b, c σ) or "empirical"

@@ -13,6 +13,13 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
 - ``touchdown`` (in, geometry_msgs/PointStamped, same QoS as the inputs):
   ``point.z`` = measured height of the foothold, header = the header of the
   estimate it was planned from; teaches the sensor model (``runtime/feedback.py``).
+- ``robot_state`` (in, std_msgs/Float64MultiArray, same QoS): the robot's state,
+  labelled like ``walking_parameters`` (``z``, ``z_rate``, ``phi``, ``phi_rate``,
+  ``phase``; optional ``stance_foot``, ``stance_height``, ``other_height``,
+  ``stance_plan``, ``other_plan``, ``stamp``; ``ros/inputs.parse_robot_state``).
+  Used with ``node.prediction: state``: K is simulated from the newest valid state
+  for each estimate; missing, older than ``node.robot_state_max_age`` or
+  implausible -> the periodic answer, counted as ``state_fallback.<reason>``.
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
   ``node.diagnostics_period``).
 - ``~/reset_sensor_model`` (service, std_srvs/Trigger): forget what was learned.
@@ -200,7 +207,8 @@ class GroundHeightCorrector(LifecycleNode):
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
         try:
             self.outputs = Outputs(self, node.output_topic, self.log.error)
-            for topic in (node.surface_topic, node.walking_topic, node.touchdown_topic):
+            for topic in (node.surface_topic, node.walking_topic, node.touchdown_topic,
+                          node.robot_state_topic):
                 self.resolve_topic_name(topic)
         except Exception as exc:  # noqa: BLE001 - NameValidationException or RCLError
             raise StartupError(f'invalid topic name: {str(exc).split(", at ")[0]}') from None
@@ -213,7 +221,9 @@ class GroundHeightCorrector(LifecycleNode):
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
                                      before_solve=faults if faults.active else None,
-                                     refinement=Refinement(self._config.solver.table_refine))
+                                     refinement=Refinement(self._config.solver.table_refine),
+                                     prediction=node.prediction,
+                                     state_max_age=node.robot_state_max_age)
         self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)
         self.get_logger().info(self.feedback.start())
         self.inputs = inputs.Inputs(self.stats, self.log, self.dispatcher.submit,
@@ -264,6 +274,10 @@ class GroundHeightCorrector(LifecycleNode):
                                  _qos_in(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
+        self.create_subscription(Float64MultiArray, node.robot_state_topic, self._on_robot_state,
+                                 _qos_in(node.input_qos_depth),
+                                 callback_group=MutuallyExclusiveCallbackGroup(),
+                                 event_callbacks=no_event_handlers())
         self.create_service(Trigger, '~/reset_sensor_model', self._on_reset_sensor_model,
                             callback_group=MutuallyExclusiveCallbackGroup())
 
@@ -284,8 +298,15 @@ class GroundHeightCorrector(LifecycleNode):
         solver = self.dispatcher.solver
         solver.warm_up()
         sigma = self._config.node.warm_up_sigma
+        walking = self._config.walking
         if sigma > 0.0:
-            solver.solve(0.0, sigma, self._config.walking)
+            solver.solve(0.0, sigma, walking)
+            prediction = self._config.node.prediction
+            if prediction == 'state':      # the predictor of the gait; its kernels
+                state = solver.state_predictor(walking).orbit_state(0.0)
+                solver.solve_from_state(0.0, sigma, walking, state)
+            elif prediction == 'ensemble':
+                solver.solve_ensemble(0.0, sigma, walking)
 
     def _declare_parameters(self) -> params.Config:
         try:
@@ -389,6 +410,10 @@ class GroundHeightCorrector(LifecycleNode):
 
     def _on_touchdown(self, msg: PointStamped) -> None:
         self._guarded('touchdown', self.inputs.touchdown, msg)
+
+    def _on_robot_state(self, msg: Float64MultiArray) -> None:
+        self._guarded('robot_state', self.inputs.robot_state_message, msg,
+                      self.dispatcher.clock(), 1e-9 * self.get_clock().now().nanoseconds)
 
     def _on_reset_sensor_model(self, request, response):
         try:

@@ -519,13 +519,14 @@ class Solver:
 
     def solve_from_state(self, mu: float, sigma: float, walking=None,
                          state: RobotState | None = None, now: float | None = None,
-                         max_age: float | None = None) -> Solution:
+                         max_age: float | None = None, distribution=None) -> Solution:
         """Eq. 5 on K simulated from ``state`` (source 'state'). Worker thread only.
 
         The runs walk a flat plan (K depends on z̃ alone, as eq. 5 assumes; the
         state's footholds' plans, if any, are used by ``solve_from_state_plan``).
         A missing, stale or implausible state gets ``solve``'s periodic answer, with
         the reason in ``Solution.state_rejected`` and counted in ``state_rejections``.
+        ``distribution``: p to plan with instead of the configured family for σ.
         """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
@@ -533,17 +534,19 @@ class Solver:
         if reason is not None:
             with self._lock:
                 self.state_rejections[reason] += 1
-            return dataclasses.replace(self.solve(mu, sigma, walking), state_rejected=reason)
+            return dataclasses.replace(self.solve(mu, sigma, walking, distribution=distribution),
+                                       state_rejected=reason)
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
-        half_width = self.half_width(sigma)
+        half_width = self.half_width(sigma, distribution)
         z = np.linspace(-half_width, half_width, self.grid_points)
         self.prepare()
         predictor = self.state_predictor(walking)
         numba.set_num_threads(self.num_threads)
         k, raw = predictor.cost(state, z, n_threads=self.num_threads)
         curve = KCurve(walking_key(walking), z, k, raw, predictor.reference)
-        return self._optimise(mu, sigma, curve, z.size, 'state', start)
+        return self._optimise(mu, sigma, curve, z.size, 'state', start,
+                              distribution=distribution)
 
     def solve_from_state_plan(self, mu: float, sigma: float, walking=None,
                               state: RobotState | None = None, candidates=PLAN_CANDIDATES,
@@ -610,14 +613,38 @@ class Solver:
         self._remember(self._ensembles, key, curve)
         return curve, k.size, 'simulated'
 
-    def solve_ensemble(self, mu: float, sigma: float, walking=None) -> Solution:
-        """Eq. 5 on the ensemble K of σ's band (source 'ensemble'). Worker thread only."""
+    def solve_ensemble(self, mu: float, sigma: float, walking=None,
+                       distribution=None) -> Solution:
+        """Eq. 5 on the ensemble K of σ's band (source 'ensemble'). Worker thread only.
+
+        ``distribution``: p to plan with instead of the configured family for σ.
+        """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
         curve, simulated, _ = self.ensemble_curve(walking, sigma)
-        return self._optimise(mu, sigma, curve, simulated, 'ensemble', start)
+        return self._optimise(mu, sigma, curve, simulated, 'ensemble', start,
+                              distribution=distribution)
+
+    def solve_ensemble_cached(self, mu: float, sigma: float, walking=None,
+                              distribution=None) -> Solution | None:
+        """Answer from the cached ensemble K of σ's band (source 'ensemble'), or None.
+
+        None when the band's curve is not cached yet or does not cover p. Never
+        simulates; safe from any thread.
+        """
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        key = (walking_key(walking), self.further_steps, self.ensemble_band(sigma)[0])
+        with self._lock:
+            curve = self._ensembles.get(key)
+        half_width = self.half_width(sigma, distribution)
+        if curve is None or not curve.covers(half_width, self.spacing(half_width)):
+            return None
+        return self._optimise(mu, sigma, curve, 0, 'ensemble', start, distribution=distribution)
 
     def indicator_label(self) -> str:
         """Human-readable name of the configured K."""

@@ -187,6 +187,14 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'touchdown_topic': Spec(str, doc='touchdown (measured foothold height) input topic'),
         'autostart': Spec(bool, doc='configure and activate at start (false: unconfigured '
                                     'until a lifecycle manager configures it)'),
+        'robot_state_topic': Spec(str, doc='robot state input topic (for prediction: state)'),
+        'prediction': Spec(str, doc='K curves from: periodic (the flat-ground gait, cached), '
+                                    'state (the newest robot_state, simulated per estimate), '
+                                    'ensemble (averaged over the states σ leaves the robot '
+                                    'in, cached)',
+                           choices=('periodic', 'state', 'ensemble')),
+        'robot_state_max_age': Spec(float, 0.001, 10.0, 's',
+                                    'an older robot state gets the periodic answer'),
     },
     # The sensor-error model learned from touchdowns (sensor_model.py). Run-time settable:
     # what only changes how the stored touchdowns are weighted or used (they are refitted);

@@ -15,6 +15,7 @@ from typing import Callable
 from ground_height_corrector import checks
 from ground_height_corrector.checks import Rejection
 from ground_height_corrector.model.params import WALKING_FIELDS
+from ground_height_corrector.model.robot_state import FEET, REASONS as STATE_REASONS, RobotState
 
 # An estimate that is dropped: nothing is published for it.
 REJECT_REASONS = (
@@ -30,6 +31,16 @@ WALKING_REASONS = (
     'walking_duplicate_label', 'walking_out_of_range',
 )
 REQUIRED_WALKING = ('step_length', 'step_duration', 'swing_height')
+# A robot_state message that is ignored (the previous state stays).
+ROBOT_STATE_REASONS = (
+    'robot_state_wrong_size', 'robot_state_missing_label', 'robot_state_unknown_label',
+    'robot_state_duplicate_label', 'robot_state_stance_foot',
+)
+# The labels of the robot_state topic (std_msgs/Float64MultiArray, one dim per value).
+REQUIRED_STATE = ('z', 'z_rate', 'phi', 'phi_rate', 'phase')
+OPTIONAL_STATE = ('stance_foot', 'stance_height', 'other_height', 'stance_plan', 'other_plan',
+                  'stamp')
+STATE_LABELS = REQUIRED_STATE + OPTIONAL_STATE
 
 Z_Z = 14          # index of the z–z variance in the row-major 6×6 pose covariance
 
@@ -133,6 +144,81 @@ def check_touchdown(msg) -> Touchdown | Rejection:
     return Touchdown(frame, stamp_ns(msg.header.stamp), float(msg.point.z))
 
 
+def _labelled(msg, topic: str, prefix: str, known) -> list[tuple[str, float]] | Rejection:
+    """(label, value) pairs of a labelled Float64MultiArray, or why it cannot be read.
+
+    One ``layout.dim`` per value (size 1, data_offset 0), label = name, in the
+    order of ``data``; every label one of ``known`` and none repeated. Reasons are
+    ``<prefix>_wrong_size``, ``_unknown_label`` and ``_duplicate_label``.
+    """
+    dims = list(msg.layout.dim)
+    data = [float(v) for v in msg.data]
+    if len(dims) != len(data):
+        return Rejection(f'{prefix}_wrong_size',
+                         f'{topic}: {len(dims)} labels (layout.dim) but '
+                         f'{len(data)} values (data); expected one dim per value')
+    if msg.layout.data_offset != 0 or any(d.size > 1 for d in dims):
+        return Rejection(f'{prefix}_wrong_size',
+                         f'{topic}: expected data_offset 0 and one dim of size 1 '
+                         'per value')
+    labels = [d.label for d in dims]
+    unknown = [label for label in labels if label not in known]
+    if unknown:
+        return Rejection(f'{prefix}_unknown_label',
+                         f'{topic}: unknown label(s) {unknown}; expected {list(known)}')
+    if len(set(labels)) != len(labels):
+        return Rejection(f'{prefix}_duplicate_label',
+                         f'{topic}: repeated label(s) in {labels}')
+    return list(zip(labels, data))
+
+
+def parse_robot_state(msg, arrival: float, ros_now: float) -> RobotState | Rejection:
+    """Read a robot state from a labelled Float64MultiArray (the ``robot_state`` topic).
+
+    Labels (``model/robot_state.py`` for the meaning): ``z`` [m], ``z_rate`` [m/s],
+    ``phi`` [rad], ``phi_rate`` [rad/s], ``phase`` [s] required; ``stance_foot``
+    (0 = left, 1 = right; default left), ``stance_height``, ``other_height`` [m]
+    (default 0), ``stance_plan``, ``other_plan`` [m] (both or neither) and ``stamp``
+    [s] (the time the state was measured, on the node's ROS clock) optional. The
+    returned state's ``stamp`` is on the steady clock of ``arrival``: the measuring
+    time (``arrival − (ros_now − stamp)``), else the arrival. Values are not judged
+    here (non-finite, tilt, phase, age): ``robot_state.validate`` does that when an
+    estimate uses the state.
+    """
+    pairs = _labelled(msg, 'robot_state', 'robot_state', STATE_LABELS)
+    if isinstance(pairs, Rejection):
+        return pairs
+    values = dict(pairs)
+    missing = [name for name in REQUIRED_STATE if name not in values]
+    if missing:
+        return Rejection('robot_state_missing_label', f'robot_state: missing label(s) {missing}')
+    foot = values.pop('stance_foot', 0.0)
+    if foot not in (0.0, 1.0):
+        return Rejection('robot_state_stance_foot',
+                         f'robot_state: stance_foot = {foot} (expected 0 = left or 1 = right)')
+    stamp = values.pop('stamp', None)
+    measured = float(arrival) if stamp is None else float(arrival) - (float(ros_now) - stamp)
+    return RobotState(stance_foot=FEET[int(foot)], stamp=measured, **values)
+
+
+def state_fields(state: RobotState, stamp: float | None = None) -> list[tuple[str, float]]:
+    """(label, value) pairs of the robot_state message for ``state`` (the inverse of parsing).
+
+    ``stamp`` [s, the receiver's ROS clock] is sent if given; the plans only if the
+    state has them.
+    """
+    pairs = [(name, float(getattr(state, name))) for name in REQUIRED_STATE]
+    pairs.append(('stance_foot', float(FEET.index(state.stance_foot))))
+    pairs += [('stance_height', float(state.stance_height)),
+              ('other_height', float(state.other_height))]
+    if state.stance_plan is not None and state.other_plan is not None:
+        pairs += [('stance_plan', float(state.stance_plan)),
+                  ('other_plan', float(state.other_plan))]
+    if stamp is not None:
+        pairs.append(('stamp', float(stamp)))
+    return pairs
+
+
 def parse_walking(msg, current: dict) -> dict | Rejection:
     """Read walking parameters from a labelled Float64MultiArray, merged over ``current``.
 
@@ -141,31 +227,16 @@ def parse_walking(msg, current: dict) -> dict | Rejection:
     ``double_support_ratio`` keeps its current value when absent. Ranges are not
     checked here: the result goes through the parameter validation.
     """
-    dims = list(msg.layout.dim)
-    data = [float(v) for v in msg.data]
-    if len(dims) != len(data):
-        return Rejection('walking_wrong_size',
-                         f'walking_parameters: {len(dims)} labels (layout.dim) but '
-                         f'{len(data)} values (data); expected one dim per value')
-    if msg.layout.data_offset != 0 or any(d.size > 1 for d in dims):
-        return Rejection('walking_wrong_size',
-                         'walking_parameters: expected data_offset 0 and one dim of size 1 '
-                         'per value')
-    labels = [d.label for d in dims]
-    unknown = [label for label in labels if label not in WALKING_FIELDS]
-    if unknown:
-        return Rejection('walking_unknown_label',
-                         f'walking_parameters: unknown label(s) {unknown}; expected '
-                         f'{list(WALKING_FIELDS)}')
-    if len(set(labels)) != len(labels):
-        return Rejection('walking_duplicate_label',
-                         f'walking_parameters: repeated label(s) in {labels}')
+    pairs = _labelled(msg, 'walking_parameters', 'walking', WALKING_FIELDS)
+    if isinstance(pairs, Rejection):
+        return pairs
+    labels = [label for label, _ in pairs]
     missing = [name for name in REQUIRED_WALKING if name not in labels]
     if missing:
         return Rejection('walking_missing_label',
                          f'walking_parameters: missing label(s) {missing}')
     values = dict(current)
-    values.update(zip(labels, data))
+    values.update(pairs)
     return values
 
 
@@ -178,7 +249,9 @@ PASSTHROUGH_WARNINGS = {
 }
 # Counters the inputs own, listed in the diagnostics from the start.
 COUNTERS = tuple([f'rejected.{r}' for r in REJECT_REASONS + WALKING_REASONS
-                  + ('parameter_update',)] + [f'passthrough.{r}' for r in PASSTHROUGH_REASONS])
+                  + ROBOT_STATE_REASONS + ('parameter_update',)]
+                 + [f'passthrough.{r}' for r in PASSTHROUGH_REASONS]
+                 + ['robot_states'] + [f'state_fallback.{r}' for r in STATE_REASONS])
 
 
 def deadline_s(config) -> float:
@@ -208,6 +281,7 @@ class Inputs:
         self.last_stamp_ns: int | None = None
         self.backwards_run = 0            # stamp_backwards rejections in a row
         self.walking_received = False     # False: estimates use the configured walking
+        self.robot_state: RobotState | None = None    # the newest readable robot_state
 
     def reject(self, rejection: Rejection, consequence: str) -> None:
         """Count a rejected input by its reason and warn (rate-limited)."""
@@ -253,7 +327,16 @@ class Inputs:
                                                checked.mu, checked.sigma)
         self._submit(msg, checked.mu, checked.sigma, walking, arrival,
                      arrival + deadline_s(config), checked.passthrough is not None,
-                     correction)
+                     correction, robot_state=self.robot_state)
+
+    def robot_state_message(self, msg, arrival: float, ros_now: float) -> None:
+        """Keep a readable robot_state message as the newest state (judged when used)."""
+        self.stats.add('robot_states')
+        parsed = parse_robot_state(msg, arrival, ros_now)
+        if isinstance(parsed, Rejection):
+            self.reject(parsed, 'message ignored, the previous robot state stays')
+            return
+        self.robot_state = parsed
 
     def touchdown(self, msg) -> None:
         """Check a touchdown and hand it to the sensor model (which counts and warns)."""

@@ -11,6 +11,12 @@ stays cached. An answer supersedes every older estimate still waiting, so answer
 go out in estimate order. A worker that raises is replaced by a new one after its
 estimate got the fallback.
 
+Prediction (``node.prediction``): 'periodic' is the above; with 'state' an estimate
+with a valid robot state always goes to the worker, which simulates K from that
+state (no cache can hold these curves; deadlines and fallbacks as above), and one
+without gets the periodic answer, the reason counted (``state_fallback.<reason>``)
+and warned; with 'ensemble' the cached curves are the ensemble K of σ's band.
+
 K table: an estimate the policy answers from the table (source ``table``, a gait
 inside the solver's table and not cached) may also be queued as a refinement, if the
 worker is free (not solving, nothing queued but another refinement) and the
@@ -39,6 +45,20 @@ from ground_height_corrector.solver import Solution, walking_key
 
 JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all calls together
 DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer granularity)
+PREDICTIONS = ('periodic', 'state', 'ensemble')     # node.prediction
+# Why a robot state is not predicted from (robot_state.validate's reasons), for the warning.
+STATE_WARNINGS = {
+    'missing': 'no robot_state received yet',
+    'non_finite': 'robot state with a non-finite value',
+    'plan_incomplete': 'robot state with only one of stance_plan, other_plan',
+    'tilt': 'robot state tilted beyond falls.phi_limit (fallen)',
+    'diverged': 'robot state beyond falls.max_vertical_offset or falls.max_pitch_rate',
+    'phase_out_of_range': 'robot state phase outside [0, step_duration)',
+    'height_out_of_range': 'robot state foothold height beyond solver.max_half_width',
+    'stance_foot': 'robot state with an unknown stance foot',
+    'stale': 'robot state older than node.robot_state_max_age',
+    'future_stamp': 'robot state stamped more than node.robot_state_max_age ahead',
+}
 
 
 @dataclasses.dataclass(eq=False)
@@ -61,6 +81,7 @@ class Request:
     refine: bool = False            # answered from the K table; the worker solves it exactly
     distribution: object = None     # a learned p of the error (None: the configured family)
     perceived: float | None = None  # μ as perceived, if ``mu`` is corrected
+    robot_state: object = None      # prediction 'state': the valid RobotState K starts from
 
     @property
     def mu_perceived(self) -> float:
@@ -117,10 +138,15 @@ class Dispatcher:
                  log: Log | None = None,
                  schedule: Callable[[float | None], None] | None = None,
                  before_solve: Callable[[int, threading.Event], bool] | None = None,
-                 refinement: Refinement | None = None):
+                 refinement: Refinement | None = None, prediction: str = 'periodic',
+                 state_max_age: float | None = None):
+        if prediction not in PREDICTIONS:
+            raise ValueError(f'prediction must be one of {PREDICTIONS}')
         self.solver = solver
         self.refinement = Refinement() if refinement is None else refinement
-        self.policy = AnswerPolicy(solver)
+        self.prediction = prediction
+        self.state_max_age = state_max_age
+        self.policy = AnswerPolicy(solver, prediction)
         self.clock = clock
         self.stats = Stats() if stats is None else stats
         self.log = Log(count=self.stats.add) if log is None else log
@@ -189,12 +215,16 @@ class Dispatcher:
 
     # -- the executor's side --------------------------------------------------------------
     def submit(self, payload, mu: float, sigma: float, walking, arrival: float,
-               deadline: float, passthrough: bool = False, correction=None) -> Request:
+               deadline: float, passthrough: bool = False, correction=None,
+               robot_state=None) -> Request:
         """Answer an accepted estimate now, or queue it for the worker; return its request.
 
         ``passthrough``: answer μ unchanged (the input check found no usable σ).
         ``correction``: the sensor model's p for it (``sensor_model.Correction``: μ, σ,
         distribution, mode), planned with instead of (μ, σ) while its mode is in use.
+        ``robot_state``: the newest robot state (prediction 'state'): a valid one sends
+        the estimate to the worker, which simulates K from it; a missing, stale or
+        implausible one gets the periodic answer, counted as ``state_fallback.<reason>``.
         """
         with self._lock:
             # A starved executor may run this before the deadline timer: an estimate whose
@@ -209,9 +239,11 @@ class Dispatcher:
                 request.perceived = mu
                 request.mu, request.sigma = correction.mu, correction.sigma
                 request.distribution = correction.distribution
+        if self.prediction == 'state':
+            request.robot_state = self._usable_state(robot_state, request, arrival)
         try:
-            answer = self.policy.immediate(request.mu, request.sigma, walking,
-                                           request.distribution)
+            answer = None if request.robot_state is not None else self.policy.immediate(
+                request.mu, request.sigma, walking, request.distribution)
         except Exception as exc:  # noqa: BLE001 - let the worker (and its fault path) answer
             self.log.unexpected('cached answer', exc)
             answer = None
@@ -228,6 +260,20 @@ class Dispatcher:
             self._wake.notify()
             self._rearm_locked()
         return request
+
+    def _usable_state(self, state, request: Request, now: float):
+        """Return ``state`` if K can start from it for ``request``, else None (counted, warned)."""
+        try:
+            reason = self.solver.validate_state(state, request.walking, now, self.state_max_age)
+        except Exception as exc:  # noqa: BLE001 - a state must never stop an answer
+            self.log.unexpected('robot state check', exc)
+            reason = 'non_finite'
+        if reason is None:
+            return state
+        self.stats.add(f'state_fallback.{reason}')
+        self.log.warn(f'state_fallback.{reason}', STATE_WARNINGS.get(
+            reason, f'robot state not usable ({reason})') + '; answering from the periodic gait')
+        return None
 
     def _refine_locked(self, request: Request) -> None:
         """Queue an estimate answered from the table for the exact solve, if the worker is free."""
@@ -351,8 +397,16 @@ class Dispatcher:
         if self.policy.gait_falls(request.walking) is not None:    # builds the Scenario
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
-        solution = self.solver.solve(request.mu, request.sigma, request.walking,
-                                     distribution=request.distribution)
+        if request.robot_state is not None:
+            solution = self.solver.solve_from_state(request.mu, request.sigma, request.walking,
+                                                    request.robot_state,
+                                                    distribution=request.distribution)
+        elif self.prediction == 'ensemble':
+            solution = self.solver.solve_ensemble(request.mu, request.sigma, request.walking,
+                                                  distribution=request.distribution)
+        else:
+            solution = self.solver.solve(request.mu, request.sigma, request.walking,
+                                         distribution=request.distribution)
         return dataclasses.replace(solution, compute_ms=1e3 * (time.perf_counter() - start))
 
     def _deliver(self, request: Request, solution: Solution) -> None:

@@ -70,8 +70,9 @@ class AnswerPolicy:
     cache holds) and answered with μ at once from then on.
     """
 
-    def __init__(self, solver):
+    def __init__(self, solver, prediction: str = 'periodic'):
         self.solver = solver
+        self.prediction = prediction
         self._lock = threading.Lock()
         self._falling: collections.OrderedDict[tuple, str] = collections.OrderedDict()
 
@@ -126,11 +127,16 @@ class AnswerPolicy:
         """Return the answer needing no simulation (cache, table), or None: the worker solves.
 
         The K table has no learned p: a corrected ``distribution`` is answered from the
-        cache or solved.
+        cache or solved. With prediction 'ensemble' the cache is the ensemble K's
+        (``solver.solve_ensemble_cached``), the periodic table is not used.
         """
         falls = self.known_falls(walking)
         if falls is not None:
             return self.falls_answer(mu, walking, falls, 0.0)
+        if self.prediction == 'ensemble':
+            solution = self.solver.solve_ensemble_cached(mu, sigma, walking,
+                                                         distribution=distribution)
+            return None if solution is None else self.from_solution(mu, walking, solution)
         solution = self.solver.solve_cached(mu, sigma, walking, distribution=distribution)
         if solution is None and distribution is None:
             solution = self.solver.solve_table(mu, sigma, walking)

@@ -320,7 +320,9 @@ def add_arguments(parser) -> None:
     add_setting_arguments(parser, default_seeds='2000:2030')
     parser.add_argument('--policies', default='baseline,corrected,fixed',
                         help='comma separated: baseline, corrected, corrected_feedback (with '
-                             'the sensor model learned from touchdowns), fixed, fixed=M [m], '
+                             'the sensor model learned from touchdowns), corrected_state (K '
+                             'from the plant\'s reported state), corrected_ensemble (K '
+                             'averaged over the states σ leaves it in), fixed, fixed=M [m], '
                              'corrected=FILE (a corrector whose params file FILE is merged '
                              'over the configuration; label corrected:<stem>)')
     parser.add_argument('--fixed-offset', type=float, default=0.004,

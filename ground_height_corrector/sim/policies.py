@@ -8,10 +8,13 @@ is shown the plant's ``StepRecord`` (``observe``), so that a policy that learns
 from touchdowns (the real height of the foothold, the residual to μ) can.
 
 Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant),
-``corrected`` (the Solver's z_exp,opt for a corrector configuration) and
+``corrected`` (the Solver's z_exp,opt for a corrector configuration),
 ``corrected_feedback`` (the same, planned with the p of a ``SensorModel`` fed from
-every touchdown, as the node does). A ``PolicySpec`` describes one picklably, so
-evaluation workers build their own.
+every touchdown, as the node does), ``corrected_state`` (K simulated from the plant's
+reported ``RobotState`` for every step, the node's ``node.prediction: state``; a plant
+without a state gets the periodic answer) and ``corrected_ensemble`` (K averaged over
+the states a sensor of that σ leaves the model in, ``node.prediction: ensemble``).
+A ``PolicySpec`` describes one picklably, so evaluation workers build their own.
 """
 
 from __future__ import annotations
@@ -54,6 +57,15 @@ class PlantView:
     def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
         """(foothold, planned, real) [m] of the footholds in contact now."""
         return self._plant.contact_heights()
+
+    def robot_state(self):
+        """Return the ``RobotState`` the plant reports before the step, or None (no state).
+
+        The three-mass plant reports one (``WalkingPlant.robot_state``); the MuJoCo
+        multibody does not.
+        """
+        report = getattr(self._plant, 'robot_state', None)
+        return None if report is None else report()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +138,38 @@ class Corrected(Policy):
         return math.nan if self.last is None else self.last.fall_probability
 
 
+class CorrectedState(Corrected):
+    """The corrector predicting from the plant's state (``Solver.solve_from_state``).
+
+    A plant without a state (or an invalid one) gets the periodic answer, as the node
+    does; ``rejections`` counts why.
+    """
+
+    name = 'corrected_state'
+
+    def plan(self, request):
+        """z_exp,opt on K simulated from the plant's current state."""
+        self.last = self.solver.solve_from_state(request.mu, request.sigma, request.walking,
+                                                 request.plant.robot_state())
+        return self.last.z_exp
+
+    @property
+    def rejections(self):
+        """Why states were not used (``robot_state.validate`` reasons), counted."""
+        return self.solver.state_rejections
+
+
+class CorrectedEnsemble(Corrected):
+    """The corrector on the ensemble K of σ's band (``Solver.solve_ensemble``)."""
+
+    name = 'corrected_ensemble'
+
+    def plan(self, request):
+        """z_exp,opt on K averaged over the states a σ sensor leaves the model in."""
+        self.last = self.solver.solve_ensemble(request.mu, request.sigma, request.walking)
+        return self.last.z_exp
+
+
 TOUCHDOWN_NOISE = 0.001     # [m] sd of the measured touchdown height (the demo robot's too)
 FRAME = 'map'
 
@@ -162,7 +206,11 @@ class CorrectedFeedback(Corrected):
                                  record.real + TOUCHDOWN_NOISE * self.rng.standard_normal())
 
 
-KINDS = ('baseline', 'corrected', 'corrected_feedback', 'fixed')
+KINDS = ('baseline', 'corrected', 'corrected_feedback', 'corrected_state',
+         'corrected_ensemble', 'fixed')
+# Policies the Solver answers without further options, by kind.
+_SOLVER_POLICIES = {'corrected': Corrected, 'corrected_state': CorrectedState,
+                    'corrected_ensemble': CorrectedEnsemble}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,8 +240,8 @@ class PolicySpec:
         from ground_height_corrector.solver import Solver
         corrector = self.corrector_config(config)
         solver = Solver(corrector, num_threads=num_threads)
-        if self.kind == 'corrected':
-            return Corrected(solver)
+        if self.kind in _SOLVER_POLICIES:
+            return _SOLVER_POLICIES[self.kind](solver)
         from ground_height_corrector.sensor_model import SensorModel
         return CorrectedFeedback(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
                                  np.random.default_rng([seed, 2]))
@@ -237,11 +285,11 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
                 raise ConfigError(f'--policies: fixed offset {offset} must be within ±0.1 m')
             specs.append(PolicySpec('fixed', 'fixed' if not sep else f'fixed{offset * 1e3:+g}mm',
                                     offset))
-        elif kind == 'corrected_feedback':
+        elif kind in ('corrected_feedback', 'corrected_state', 'corrected_ensemble'):
             if sep:
-                raise ConfigError('--policies: corrected_feedback takes no value (its '
-                                  'sensor_model.* come from --config)')
-            specs.append(PolicySpec('corrected_feedback', 'corrected_feedback'))
+                raise ConfigError(f'--policies: {kind} takes no value (its parameters come '
+                                  'from --config)')
+            specs.append(PolicySpec(kind, kind))
         elif not sep:
             specs.append(PolicySpec('corrected', 'corrected'))
         else:

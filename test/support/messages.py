@@ -57,6 +57,18 @@ def walking(step_length=0.35, step_duration=0.8, swing_height=0.03, double_suppo
     return msg
 
 
+def robot_state(state=None, *, stamp=None, labels=None, data=None):
+    """Build a labelled Float64MultiArray robot state message (from a RobotState or labels)."""
+    if labels is None:
+        from ground_height_corrector.ros.inputs import state_fields
+        pairs = state_fields(state, stamp)
+        labels, data = [p[0] for p in pairs], [p[1] for p in pairs]
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
+    msg.data = [float(v) for v in data]
+    return msg
+
+
 def assert_finite(msg):
     pose = msg.pose.pose
     values = [pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,

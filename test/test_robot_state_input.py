@@ -1,0 +1,187 @@
+"""The robot_state input without ROS: the message check, and which answer a state gets.
+
+The message is read by its fields (a stand-in with ``layout.dim``, ``layout.data_offset``
+and ``data``); the dispatcher runs over the fake solver of ``test_runtime`` with
+``prediction`` 'state' and 'ensemble'. The same rules through real topics:
+``test_node_robot_state.py``.
+"""
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from ground_height_corrector.model import robot_state
+from ground_height_corrector.model.robot_state import RobotState
+from ground_height_corrector.ros import inputs
+from ground_height_corrector.solver import Solution
+from test_runtime import CONFIG, OFFSET, WALK, FakeSolver, Harness, curve
+
+STATE = RobotState(-0.006, 0.01, 0.02, -0.1, 0.1, 'right', 0.0, 0.004, 0.05, 0.03)
+
+
+def message(pairs, data_offset=0, sizes=None):
+    """Make a labelled Float64MultiArray stand-in: one dim (label, size) per value."""
+    sizes = sizes or [1] * len(pairs)
+    dims = [SimpleNamespace(label=label, size=size) for (label, _), size in zip(pairs, sizes)]
+    return SimpleNamespace(layout=SimpleNamespace(dim=dims, data_offset=data_offset),
+                           data=[value for _, value in pairs])
+
+
+def test_a_state_survives_the_message_and_its_stamp_moves_to_the_steady_clock():
+    pairs = inputs.state_fields(STATE, stamp=50.0)
+    parsed = inputs.parse_robot_state(message(pairs), arrival=7.0, ros_now=50.03)
+    # Measured 30 ms before it arrived: the age check sees it 30 ms older than the arrival.
+    assert parsed.stamp == pytest.approx(7.0 - 0.03, abs=1e-12)
+    assert dataclasses.replace(parsed, stamp=None) == STATE
+    # Without a stamp the arrival is the measuring time; without plans, none.
+    bare = RobotState(0.0, 0.0, 0.0, 0.0, 0.2)
+    parsed = inputs.parse_robot_state(message(inputs.state_fields(bare)), 3.0, 99.0)
+    assert parsed == dataclasses.replace(bare, stamp=3.0)
+    assert parsed.stance_foot == 'left' and parsed.stance_plan is None
+
+
+def test_only_the_five_state_values_are_required():
+    pairs = [('phase', 0.3), ('z', -0.006), ('phi', 0.01), ('z_rate', 0.0), ('phi_rate', 0.2)]
+    parsed = inputs.parse_robot_state(message(pairs), 1.0, 1.0)
+    assert (parsed.z, parsed.phi, parsed.phi_rate, parsed.phase) == (-0.006, 0.01, 0.2, 0.3)
+    assert (parsed.stance_height, parsed.other_height, parsed.stance_foot) == (0.0, 0.0, 'left')
+
+
+@pytest.mark.parametrize('pairs, reason, kwargs', [
+    ([('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0)],
+     'robot_state_missing_label', {}),
+    ([('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0), ('phase', 0.1),
+      ('pitch', 0.0)], 'robot_state_unknown_label', {}),
+    ([('z', 0.0), ('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0),
+      ('phase', 0.1)], 'robot_state_duplicate_label', {}),
+    ([('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0), ('phase', 0.1)],
+     'robot_state_wrong_size', {'data_offset': 1}),
+    ([('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0), ('phase', 0.1)],
+     'robot_state_wrong_size', {'sizes': [1, 1, 2, 1, 1]}),
+    ([('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0), ('phase', 0.1),
+      ('stance_foot', 0.5)], 'robot_state_stance_foot', {}),
+    ([('z', 0.0), ('z_rate', 0.0), ('phi', 0.0), ('phi_rate', 0.0), ('phase', 0.1),
+      ('stance_foot', math.nan)], 'robot_state_stance_foot', {}),
+])
+def test_an_unreadable_state_message_has_its_reason(pairs, reason, kwargs):
+    checked = inputs.parse_robot_state(message(pairs, **kwargs), 1.0, 1.0)
+    assert isinstance(checked, inputs.Rejection) and checked.reason == reason
+    assert f'rejected.{reason}' in inputs.COUNTERS
+
+
+def test_a_state_with_more_labels_than_values_is_the_wrong_size():
+    msg = message([('z', 0.0)] * 2)
+    msg.data = [0.0]
+    assert inputs.parse_robot_state(msg, 1.0, 1.0).reason == 'robot_state_wrong_size'
+
+
+def test_values_are_judged_when_used_not_when_read():
+    """A non-finite or tilted state is kept (it is the newest); the estimate falls back."""
+    pairs = inputs.state_fields(dataclasses.replace(STATE, phi=math.nan))
+    parsed = inputs.parse_robot_state(message(pairs), 1.0, 1.0)
+    assert isinstance(parsed, RobotState) and math.isnan(parsed.phi)
+    assert robot_state.validate(parsed, WALK.step_duration, CONFIG.falls, 0.15) == 'non_finite'
+
+
+def test_every_validate_reason_has_a_fallback_counter():
+    assert all(f'state_fallback.{r}' in inputs.COUNTERS for r in robot_state.REASONS)
+
+
+# -- which answer ----------------------------------------------------------------------------
+class StateSolver(FakeSolver):
+    """The fake solver with the state-aware entries: their answers are μ + 5 mm / + 7 mm."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.from_state = []
+        self.ensembles = set()
+
+    def validate_state(self, state, walking=None, now=None, max_age=None):
+        return robot_state.validate(state, WALK.step_duration, CONFIG.falls, 0.15, now,
+                                    max_age)
+
+    def solve_from_state(self, mu, sigma, walking, state, distribution=None):
+        self.from_state.append((mu, state))
+        self.started.release()
+        assert self.release.acquire(timeout=5.0)
+        return Solution(mu, sigma, mu + 0.005, 0.005, 'state', 5, 0.5, curve(0.1))
+
+    def solve_ensemble(self, mu, sigma, walking, distribution=None):
+        self.started.release()
+        assert self.release.acquire(timeout=5.0)
+        self.ensembles.add(sigma)
+        return Solution(mu, sigma, mu + 0.007, 0.007, 'ensemble', 5, 0.5, curve(0.1))
+
+    def solve_ensemble_cached(self, mu, sigma, walking, distribution=None):
+        if sigma in self.ensembles:
+            return Solution(mu, sigma, mu + 0.007, 0.007, 'ensemble', 0, 0.05, curve(0.1))
+        return None
+
+
+def submit(h, mu, state):
+    arrival = h.clock()
+    return h.dispatcher.submit(None, mu, 0.01, WALK, arrival, arrival + h.deadline,
+                               robot_state=state)
+
+
+def test_a_valid_state_is_solved_by_the_worker_even_when_the_periodic_curve_is_cached():
+    h = Harness(StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+    state = dataclasses.replace(STATE, stamp=h.clock() - 0.05)
+    submit(h, 0.1, state)
+    assert h.solver.started.acquire(timeout=5.0)
+    assert h.emitted == []                       # the cached periodic curve was not used
+    h.solver.release.release()
+    assert h.wait_emitted(1) == [(0.1, pytest.approx(0.105), 'state')]
+    assert h.solver.from_state == [(0.1, state)]
+    assert not any(k.startswith('state_fallback.') and v for k, v in h.stats.snapshot().items())
+
+
+@pytest.mark.parametrize('state, reason', [
+    (None, 'missing'),
+    (dataclasses.replace(STATE, stamp=100.0 - 0.2), 'stale'),
+    (dataclasses.replace(STATE, stamp=100.0 + 0.2), 'future_stamp'),
+    (dataclasses.replace(STATE, phi=0.3), 'tilt'),
+    (dataclasses.replace(STATE, z_rate=math.inf), 'non_finite'),
+    (dataclasses.replace(STATE, phase=0.8), 'phase_out_of_range'),
+])
+def test_an_unusable_state_gets_the_periodic_answer_counted_and_warned(state, reason):
+    h = Harness(StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+    submit(h, 0.1, state)
+    assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')]     # at once, from the periodic curve
+    assert h.solver.from_state == []
+    assert h.stats.snapshot()[f'state_fallback.{reason}'] == 1
+    assert any('periodic gait' in w for w in h.warnings), h.warnings
+
+
+def test_periodic_prediction_ignores_a_state():
+    h = Harness(StateSolver(cached=[WALK]))
+    submit(h, 0.1, dataclasses.replace(STATE, stamp=h.clock()))
+    assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')] and h.solver.from_state == []
+    assert not any(k.startswith('state_fallback.') for k in h.stats.snapshot())
+
+
+def test_ensemble_prediction_is_cached_per_band_and_never_uses_the_periodic_curve():
+    h = Harness(StateSolver(cached=[WALK]), prediction='ensemble')
+    submit(h, 0.1, None)
+    assert h.solver.started.acquire(timeout=5.0)
+    h.solver.release.release()
+    assert h.wait_emitted(1) == [(0.1, pytest.approx(0.107), 'ensemble')]
+    submit(h, 0.2, None)                          # cached now: answered at once
+    assert h.emitted[1] == (0.2, pytest.approx(0.207), 'ensemble')
+
+
+def test_a_state_deadline_miss_gets_the_periodic_fallback():
+    h = Harness(StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+    submit(h, 0.1, dataclasses.replace(STATE, stamp=h.clock()))
+    assert h.solver.started.acquire(timeout=5.0)
+    h.clock.now += 0.5
+    h.dispatcher.answer_overdue()
+    assert h.emitted == [(0.1, 0.1 + OFFSET, 'fallback_cache')]
+    h.solver.release.release()
+
+
+def test_the_dispatcher_refuses_an_unknown_prediction():
+    with pytest.raises(ValueError):
+        Harness(StateSolver(), prediction='oracle')
