@@ -589,7 +589,8 @@ class Solver:
         """K averaged over the states a σ sensor leaves the model in: (curve, simulated, source).
 
         The states: a chain of start-of-step states of the model walking flat ground,
-        planning with the periodic answer for the band's σ (``sample_start_states``),
+        planning with the periodic answer for the band's σ (on a curve simulated for it,
+        so that the ensemble is the same whatever was cached before; ``sample_start_states``),
         ``ENSEMBLE_STATES`` of them picked by φ strata; K is their mean.
         """
         band, centre, upper = self.ensemble_band(sigma)
@@ -599,7 +600,13 @@ class Solver:
         if cached is not None:
             return cached, 0, 'cache'
         predictor = self.state_predictor(walking)
-        offset = self.solve(0.0, centre, walking).offset
+        # The chain plans with the periodic answer for the band's centre, from a curve of
+        # its own (not whatever the cache holds): the ensemble does not depend on history.
+        centre_width = self.half_width(centre)
+        z = np.linspace(-centre_width, centre_width, self.grid_points)
+        periodic = self._simulate(self.scenario(walking), walking_key(walking), z)
+        offset = self._optimise(0.0, centre, periodic, z.size, 'simulated', time.perf_counter(),
+                                remember=False).offset
         chain = state_aware.sample_start_states(predictor, centre, offset, ENSEMBLE_CHAIN_STEPS,
                                                 n_sigma=self.config.solver.n_sigma)
         states = state_aware.representative_states(chain, ENSEMBLE_STATES)

@@ -58,6 +58,7 @@ class Probe:
                                                     'surface_estimate', 10)
         self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
         self.touchdowns = self.node.create_publisher(PointStamped, 'touchdown', 10)
+        self.robot_states = self.node.create_publisher(Float64MultiArray, 'robot_state', 10)
         self.outputs = []          # (receive time, msg)
         self.statuses = []
         self.output_sub = self.node.create_subscription(
@@ -127,6 +128,7 @@ class Graph:
             if (self.probe.estimates.get_subscription_count() >= 1
                     and self.probe.walking.get_subscription_count() >= 1
                     and self.probe.touchdowns.get_subscription_count() >= 1
+                    and self.probe.robot_states.get_subscription_count() >= 1
                     and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
                 return
             time.sleep(0.02)
