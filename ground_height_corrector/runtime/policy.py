@@ -106,6 +106,11 @@ class AnswerPolicy:
     def all_falls(self, solution) -> bool:
         """Tell whether every simulated run of the answer's K curve fell."""
         curve = getattr(solution, 'curve', None)
+        if (curve is not None and getattr(solution, 'source', None) == 'ensemble'
+                and 'fell' in curve.raw):
+            # K averaged over states, raw['fell'] the share of them that falls: only a grid
+            # on which every state falls everywhere has no meaningful argmin.
+            return bool(np.all(np.asarray(curve.raw['fell']) >= 1.0))
         return curve is not None and bool(
             np.all(curve.k >= self.solver.config.indicator.fall_penalty)
             or np.all(curve.falls))

@@ -7,6 +7,8 @@ The robot (plant) differs from the corrector's internal model by ``--mismatch``.
 In the corrected run the robot reports every touchdown (``touchdown`` topic), so the
 corrector learns the sensor's real error as it walks (``--no-feedback``: it does not);
 the sensor model is reset before each corrected run, so that runs stay independent.
+``--prediction`` sets the corrector's ``node.prediction``; with ``state`` the robot
+publishes its state (``robot_state`` topic) before every footstep request.
 """
 
 from __future__ import annotations
@@ -38,6 +40,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--no-feedback', action='store_true',
                         help='the robot reports no touchdowns: the corrector plans with the '
                              'claimed (μ, σ)')
+    parser.add_argument('--prediction', default=None, choices=('periodic', 'state', 'ensemble'),
+                        help="the corrector's K curves (node.prediction; default: the "
+                             "configuration's): periodic, state (the robot publishes its "
+                             'state on robot_state) or ensemble')
 
 
 @dataclasses.dataclass
@@ -104,6 +110,10 @@ class DemoGraph:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         overrides = _overrides(config) if getattr(args, 'config', None) else []
+        if getattr(args, 'prediction', None):
+            from rclpy.parameter import Parameter
+            overrides = [p for p in overrides if p.name != 'node.prediction'] + [
+                Parameter('node.prediction', value=args.prediction)]
         self.corrector = GroundHeightCorrector(context=self.context,
                                                parameter_overrides=overrides)
         self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
@@ -159,10 +169,12 @@ class DemoGraph:
             self.reset_sensor_model()
         perception = TerrainPerceptionSim(mu, sigma, plant.gait.step_length,
                                           context=self.context)
+        publish_state = (mode == 'corrected'
+                         and self.corrector.config.node.prediction == 'state')
         robot = WalkingRobotSim(plant, steps, mode, context=self.context,
                                 on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'),
                                 touchdown_rng=np.random.default_rng([seed, 2]) if feedback
-                                else None)
+                                else None, publish_state=publish_state)
         start = time.perf_counter()
         self.executor.add_node(perception)
         self.executor.add_node(robot)
@@ -224,6 +236,18 @@ def learned_line(run) -> str:
             f' ± {number("sensor_model_bias_sd_m", 1e3, 2).lstrip("+")} mm, c = '
             f'{number("sensor_model_scale", 1, 3).lstrip("+")} ± '
             f'{number("sensor_model_scale_sd", 1, 3).lstrip("+")}')
+
+
+def prediction_line(values) -> str:
+    """Describe where the corrector's answers came from (its diagnostics' counters)."""
+    answers = ', '.join(f'{k.split(".", 1)[1]} {v}' for k, v in sorted(values.items())
+                        if k.startswith('answers.') and v)
+    fallbacks = ', '.join(f'{k.split(".", 1)[1]} {v}' for k, v in sorted(values.items())
+                          if k.startswith('state_fallback.') and v)
+    return (f'corrector ({values["prediction"]} prediction; it answers the baseline runs\' '
+            f'estimates too): answers {answers or "none"}; '
+            f'robot states received {values["robot_states"]}, periodic instead of state: '
+            f'{fallbacks or "none"}')
 
 
 def _overrides(config):
@@ -294,9 +318,12 @@ def main(args) -> int:
         raise ConfigError('--steps must be at least 5')
     seeds = parse_seeds(args.seed)
     settings = settings_from_args(args)
+    if args.prediction is not None:
+        config = config.replace(node={'prediction': args.prediction})
     print(f'ground_height_corrector demo: {len(settings)} setting(s) × {len(seeds)} seed(s) × '
           f'{args.steps} footsteps, baseline (plan at μ) vs corrected (plan at z_exp,opt'
-          f'{"" if args.no_feedback else " with touchdown feedback"}), '
+          f'{"" if args.no_feedback else " with touchdown feedback"}, '
+          f'{config.node.prediction} prediction), '
           f's = {config.walking.step_length} m; ROS discovery: '
           f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}', flush=True)
@@ -325,6 +352,7 @@ def main(args) -> int:
             for run in (r for pair_runs in pairs for r in pair_runs if r.learned):
                 print(learned_line(run))
             print(stats.format_setting(summary), flush=True)
+        print(prediction_line(graph.corrector.diagnostic_values()), flush=True)
     finally:
         recorded = graph.close()     # also on Ctrl-C: the bag is finished and readable
         if graph.recorder is not None:

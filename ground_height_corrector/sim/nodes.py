@@ -7,6 +7,7 @@ They talk to each other and to the corrector only over topics:
     ground_height_corrector --corrected_surface--> walking_robot_sim (corrected run)
     walking_robot_sim --walking_parameters--> ground_height_corrector
     walking_robot_sim --touchdown (PointStamped, z = measured foothold height)--> corrector
+    walking_robot_sim --robot_state (Float64MultiArray, labelled; publish_state)--> corrector
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ground_height_corrector.ros.events import no_event_handlers
+from ground_height_corrector.ros.inputs import state_fields
 from ground_height_corrector.sim.policies import FRAME, TOUCHDOWN_NOISE
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
@@ -40,6 +42,16 @@ def walking_message(gait) -> Float64MultiArray:
     for label in values:
         msg.layout.dim.append(MultiArrayDimension(label=label, size=1, stride=1))
     msg.data = [float(v) for v in values.values()]
+    return msg
+
+
+def state_message(state, stamp: float | None = None) -> Float64MultiArray:
+    """Pack a RobotState into the labelled Float64MultiArray of the robot_state topic."""
+    msg = Float64MultiArray()
+    pairs = state_fields(state, stamp)
+    for label, _ in pairs:
+        msg.layout.dim.append(MultiArrayDimension(label=label, size=1, stride=1))
+    msg.data = [value for _, value in pairs]
     return msg
 
 
@@ -83,11 +95,14 @@ class WalkingRobotSim(Node):
     'corrected' with the corrector's ``corrected_surface``. With ``touchdown_rng``
     (a numpy Generator) every step that did not fall ends with a ``touchdown``: the
     plant's real height of the foothold + N(0, ``TOUCHDOWN_NOISE``), with the header
-    (frame, stamp) of the estimate it was planned from.
+    (frame, stamp) of the estimate it was planned from. With ``publish_state`` (and a
+    plant that reports one, ``robot_state()``) the robot publishes its state before
+    every footstep request, stamped with its clock.
     """
 
     def __init__(self, plant, steps, mode, on_step=None, retry_after=1.0,
-                 touchdown_rng: np.random.Generator | None = None, **kwargs):
+                 touchdown_rng: np.random.Generator | None = None, publish_state=False,
+                 **kwargs):
         super().__init__('walking_robot_sim', **kwargs)
         if mode not in ('baseline', 'corrected'):
             raise ValueError(mode)
@@ -106,6 +121,10 @@ class WalkingRobotSim(Node):
         self._touchdown_rng = touchdown_rng
         self._touchdown_pub = self.create_publisher(PointStamped, 'touchdown', RELIABLE)
         self.touchdowns = 0
+        self._state_pub = None
+        if publish_state and hasattr(plant, 'robot_state'):
+            self._state_pub = self.create_publisher(Float64MultiArray, 'robot_state', RELIABLE)
+        self.states_published = 0
         topic = 'surface_estimate' if mode == 'baseline' else 'corrected_surface'
         # No QoS event handlers: they stall a multi-threaded executor (ros/events.py).
         self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE,
@@ -122,6 +141,10 @@ class WalkingRobotSim(Node):
 
     def _request(self) -> None:
         self._walking_pub.publish(walking_message(self.plant.gait))
+        if self._state_pub is not None:
+            self._state_pub.publish(state_message(
+                self.plant.robot_state(), 1e-9 * self.get_clock().now().nanoseconds))
+            self.states_published += 1
         msg = PointStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = FRAME
