@@ -52,6 +52,9 @@ WARM_START_FIT = 8           # known gaits of the affine fit of the periodic sta
 ENSEMBLE_BAND_RATIO = 1.25
 ENSEMBLE_STATES = 16
 ENSEMBLE_CHAIN_STEPS = 400
+# A z̃ of the ensemble K counts as a fall (the fall mask of eq. 5's P_fall) if more than this
+# share of its states fall there (0: if any does).
+ENSEMBLE_FALL_SHARE = 0.0
 
 # Plan-aware state answer: candidate offsets [m] and error nodes per candidate.
 PLAN_CANDIDATES = (0.0, 0.006, 0.012, 0.018, 0.024, 0.030)
@@ -616,7 +619,8 @@ class Solver:
         numba.set_num_threads(self.num_threads)
         k, raw = predictor.cost_many(states, z, n_threads=self.num_threads)
         mean_raw = {name: np.mean(v, axis=0) for name, v in raw.items()}
-        curve = KCurve(key[0], z, k.mean(axis=0), mean_raw, predictor.reference)
+        fell = np.mean(np.asarray(raw['fell']) > 0, axis=0) > ENSEMBLE_FALL_SHARE
+        curve = KCurve(key[0], z, k.mean(axis=0), mean_raw, predictor.reference, fell)
         self._remember(self._ensembles, key, curve)
         return curve, k.size, 'simulated'
 
