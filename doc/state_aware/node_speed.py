@@ -1,0 +1,124 @@
+"""The node end to end with ``node.prediction: state``: robot state + estimate in, answer out.
+
+One process: the node under test in its own executor, a probe node in another, real
+DDS on loopback. Before every estimate the probe publishes a robot state (the
+periodic gait's at phase 0, pitched by N(0, 0.03) rad, pitch rate N(0, 0.2) rad/s),
+so every answer is a state-aware solve of 161 points. Reports the end-to-end
+latency (estimate published -> corrected_surface received), the node's own
+``solve_ms`` and the process CPU time per estimate (node, its lane-pool helper and
+the small probe), for ``periodic`` (cached curve) and ``state`` side by side.
+
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python doc/state_aware/node_speed.py --estimates 200
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import threading
+import time
+
+import numpy as np
+
+
+def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
+    """Time ``estimates`` answers of a node with ``node.prediction = prediction``."""
+    import rclpy
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from ground_height_corrector.node import GroundHeightCorrector
+    from ground_height_corrector.ros.inputs import state_fields
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = GroundHeightCorrector(context=context, parameter_overrides=[
+        Parameter('node.prediction', value=prediction),
+        Parameter('solver.num_threads', value=threads),
+        Parameter('node.robot_state_max_age', value=1.0)])
+    probe = rclpy.create_node('state_speed_probe', context=context)
+    states = probe.create_publisher(Float64MultiArray, 'robot_state', 10)
+    estimates_pub = probe.create_publisher(PoseWithCovarianceStamped, 'surface_estimate', 10)
+    received, cond = {}, threading.Condition()
+
+    def on_output(msg):
+        with cond:
+            received[msg.header.stamp.sec] = time.perf_counter()
+            cond.notify_all()
+    probe.create_subscription(PoseWithCovarianceStamped, 'corrected_surface', on_output, 10)
+    executors = [SingleThreadedExecutor(context=context) for _ in range(2)]
+    executors[0].add_node(node)
+    executors[1].add_node(probe)
+    spinners = [threading.Thread(target=e.spin, daemon=True) for e in executors]
+    for t in spinners:
+        t.start()
+    while estimates_pub.get_subscription_count() < 1 or states.get_subscription_count() < 1:
+        time.sleep(0.01)
+    time.sleep(0.5)
+    orbit = node.dispatcher.solver.state_predictor(node.config.walking).orbit_state(0.0)
+    rng = np.random.default_rng(0)
+    latency, cpu = [], []
+    warm = 5
+    for i in range(estimates + warm):
+        state = dataclasses.replace(orbit, phi=orbit.phi + rng.normal(0, 0.03),
+                                    phi_rate=orbit.phi_rate + rng.normal(0, 0.2))
+        msg = Float64MultiArray()
+        pairs = state_fields(state, 1e-9 * node.get_clock().now().nanoseconds)
+        msg.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1) for k, _ in pairs]
+        msg.data = [v for _, v in pairs]
+        states.publish(msg)
+        time.sleep(0.005)                  # the state is in before the estimate
+        est = PoseWithCovarianceStamped()
+        est.header.frame_id = 'odom'
+        est.header.stamp.sec = 10 + i
+        est.pose.pose.position.z = 0.1
+        est.pose.pose.orientation.w = 1.0
+        cov = [0.0] * 36
+        cov[0] = cov[7] = 1e-6
+        cov[14] = 0.01 ** 2
+        est.pose.covariance = cov
+        c0, t0 = time.process_time(), time.perf_counter()
+        estimates_pub.publish(est)
+        with cond:
+            if not cond.wait_for(lambda: 10 + i in received, timeout=5.0):
+                raise RuntimeError(f'no answer to estimate {i}')
+        if i >= warm:
+            latency.append(1e3 * (received[10 + i] - t0))
+            cpu.append(1e3 * (time.process_time() - c0))
+        time.sleep(period)
+    values = node.diagnostic_values()
+    for e in executors:
+        e.shutdown(timeout_sec=2.0)
+    node.close()
+    node.destroy_node()
+    probe.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return {'prediction': prediction, 'latency_p50': np.median(latency),
+            'latency_p99': np.percentile(latency, 99), 'solve_p50': values['solve_ms_p50'],
+            'solve_p99': values['solve_ms_p99'], 'cpu_p50': np.median(cpu),
+            'answers': {k: v for k, v in values.items() if k.startswith('answers.')},
+            'fallbacks': {k: v for k, v in values.items()
+                          if k.startswith('state_fallback.') and v}}
+
+
+def main(argv=None):
+    """Run both predictions, print one row each."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--estimates', type=int, default=200)
+    parser.add_argument('--threads', type=int, default=2)
+    parser.add_argument('--period', type=float, default=0.02,
+                        help='pause between estimates [s]')
+    args = parser.parse_args(argv)
+    print(f'{"prediction":10} {"e2e p50":>8} {"e2e p99":>8} {"solve p50":>9} {"solve p99":>9} '
+          f'{"CPU/est":>8}  [ms]')
+    for prediction in ('periodic', 'state'):
+        r = run(prediction, args.estimates, args.threads, args.period)
+        print(f'{r["prediction"]:10} {r["latency_p50"]:8.2f} {r["latency_p99"]:8.2f} '
+              f'{r["solve_p50"]:9.2f} {r["solve_p99"]:9.2f} {r["cpu_p50"]:8.2f}  '
+              f'{r["answers"]} {r["fallbacks"]}', flush=True)
+
+
+if __name__ == '__main__':
+    main()
