@@ -53,8 +53,11 @@ ENSEMBLE_BAND_RATIO = 1.25
 ENSEMBLE_STATES = 16
 ENSEMBLE_CHAIN_STEPS = 400
 # A z̃ of the ensemble K counts as a fall (the fall mask of eq. 5's P_fall) if more than this
-# share of its states fall there (0: if any does).
-ENSEMBLE_FALL_SHARE = 0.0
+# share of its states fall there. Half, not "any": with any, one tail state of the 16 marks
+# nearly the whole grid, the predicted P_fall is ~0.8 and the answer ~μ (tuning seeds
+# 1000-1029, shipped objective: hard +4.2 % falls vs baseline with any, -8.6 % with half;
+# default -17 % both, mean max|φ| -1.5 % vs -0.5 %).
+ENSEMBLE_FALL_SHARE = 0.5
 
 # Plan-aware state answer: candidate offsets [m] and error nodes per candidate.
 PLAN_CANDIDATES = (0.0, 0.006, 0.012, 0.018, 0.024, 0.030)
