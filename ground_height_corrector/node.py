@@ -17,7 +17,7 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
   labelled like ``walking_parameters`` (``z``, ``z_rate``, ``phi``, ``phi_rate``,
   ``phase``; optional ``stance_foot``, ``stance_height``, ``other_height``,
   ``stance_plan``, ``other_plan``, ``stamp``; ``ros/inputs.parse_robot_state``).
-  Used with ``node.prediction: state``: K is simulated from the newest valid state
+  Subscribed with ``node.prediction: state`` only: K is simulated from the newest valid state
   for each estimate; missing, older than ``node.robot_state_max_age`` or
   implausible -> the periodic answer, counted as ``state_fallback.<reason>``.
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
@@ -274,10 +274,11 @@ class GroundHeightCorrector(LifecycleNode):
                                  _qos_in(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
-        self.create_subscription(Float64MultiArray, node.robot_state_topic, self._on_robot_state,
-                                 _qos_in(node.input_qos_depth),
-                                 callback_group=MutuallyExclusiveCallbackGroup(),
-                                 event_callbacks=no_event_handlers())
+        if node.prediction == 'state':    # otherwise unused: no subscription, no cost
+            self.create_subscription(Float64MultiArray, node.robot_state_topic,
+                                     self._on_robot_state, _qos_in(node.input_qos_depth),
+                                     callback_group=MutuallyExclusiveCallbackGroup(),
+                                     event_callbacks=no_event_handlers())
         self.create_service(Trigger, '~/reset_sensor_model', self._on_reset_sensor_model,
                             callback_group=MutuallyExclusiveCallbackGroup())
 

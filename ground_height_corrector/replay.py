@@ -215,11 +215,13 @@ class NodeReplica:
         return self._row
 
     def _submit(self, msg, mu, sigma, walking, arrival, deadline, passthrough,
-                correction=None) -> None:
+                correction=None, robot_state=None) -> None:
         """Take an estimate the input checks accepted (the node's ``Dispatcher.submit``).
 
         The replica has no sensor model (``correction`` is always None here): answers the
-        node planned with a learned μ + b, c σ are reported as differing.
+        node planned with a learned μ + b, c σ are reported as differing. It predicts
+        periodically (``robot_state`` is ignored; the bags hold no robot_state topic), so
+        answers of a node run with ``node.prediction`` state or ensemble differ too.
         """
         recorded = self._recorded
         self._settle_queue()

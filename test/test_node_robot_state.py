@@ -96,14 +96,29 @@ def test_stale_implausible_missing_or_unreadable_states_get_the_periodic_answer(
         assert d['worker_alive'] and d['callback_errors'] == 0
 
 
-def test_by_default_a_state_changes_nothing():
-    with graph() as g:
+@pytest.mark.parametrize('prediction', ['periodic', 'ensemble'])
+def test_without_state_prediction_the_node_does_not_subscribe_to_robot_state(prediction):
+    with graph(overrides={'node.prediction': prediction}) as g:
+        assert g.node.count_subscribers('robot_state') == 0
+        assert len(list(g.node.subscriptions)) == 3      # estimates, walking, touchdowns
         g.set_walking(**GAIT)
-        send_state(g, off_gait(g), stamp=now_s(g))
-        assert answer(g, (10, 0)) == pytest.approx(periodic_answer(g), abs=1e-12)
+        g.probe.robot_states.publish(robot_state(off_gait(g), stamp=now_s(g)))
+        z = answer(g, (10, 0))
         d = g.diag()
-        assert d['prediction'] == 'periodic' and d['answers.cache'] == 1
+        assert d['prediction'] == prediction and d['robot_states'] == 0
         assert not any(k.startswith('state_fallback.') and v for k, v in d.items())
+        if prediction == 'periodic':
+            assert z == pytest.approx(periodic_answer(g), abs=1e-12)
+            assert d['answers.cache'] == 1
+
+
+def test_state_prediction_subscribes_to_the_configured_topic():
+    with graph(overrides={'node.prediction': 'state',
+                          'node.robot_state_topic': 'controller/state'},
+               wait_matched=False) as g:
+        assert g.node.count_subscribers('controller/state') == 1
+        assert g.node.count_subscribers('robot_state') == 0
+        assert len(list(g.node.subscriptions)) == 4
 
 
 def test_ensemble_prediction_answers_from_the_ensemble_curve():

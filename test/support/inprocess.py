@@ -128,7 +128,8 @@ class Graph:
             if (self.probe.estimates.get_subscription_count() >= 1
                     and self.probe.walking.get_subscription_count() >= 1
                     and self.probe.touchdowns.get_subscription_count() >= 1
-                    and self.probe.robot_states.get_subscription_count() >= 1
+                    and (self.probe.robot_states.get_subscription_count() >= 1
+                         or self.node.config.node.prediction != 'state')
                     and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
                 return
             time.sleep(0.02)
