@@ -1,6 +1,7 @@
 """The ROS-free closed-loop evaluation: arguments, policies, paired runs, workers, CLI, JSON."""
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -64,6 +65,33 @@ def test_policy_specs(tmp_path, config):
                 f'corrected={tmp_path}/missing.yaml', f'corrected={bad_variant}'):
         with pytest.raises(ConfigError):
             parse_policies(bad, 0.008, config)
+
+
+def test_state_and_ensemble_policies_call_their_solver_entries(config):
+    from ground_height_corrector.sim.policies import PlantView, StepRequest
+    from ground_height_corrector.solver import Solver
+    specs = parse_policies('corrected_state,corrected_ensemble', 0.008, config)
+    assert [s.kind for s in specs] == [s.label for s in specs] == [
+        'corrected_state', 'corrected_ensemble']
+    for bad in ('corrected_state=1', 'corrected_ensemble=x.yaml'):
+        with pytest.raises(ConfigError):
+            parse_policies(bad, 0.008, config)
+    state_policy, ensemble_policy = (s.build(config, num_threads=1) for s in specs)
+    plant = WalkingPlant(config, np.zeros(20))
+    plant.walk(0.004)                       # off the periodic gait now
+    request = StepRequest(plant.next_foothold, 0.0, 0.01, config.walking, PlantView(plant))
+    reference = Solver(config, num_threads=1)
+    z = state_policy.plan(request)
+    assert state_policy.last.source == 'state'
+    assert z == reference.solve_from_state(0.0, 0.01, config.walking, plant.robot_state()).z_exp
+    assert ensemble_policy.plan(request) == reference.solve_ensemble(0.0, 0.01).z_exp
+
+    class Stateless:                        # a plant that reports no state (the multibody)
+        step = 0
+        state = None
+    request = dataclasses.replace(request, plant=PlantView(Stateless()))
+    assert state_policy.plan(request) == reference.solve(0.0, 0.01).z_exp
+    assert state_policy.rejections['missing'] == 1
 
 
 class Recorder(Policy):
