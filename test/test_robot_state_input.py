@@ -10,6 +10,7 @@ import dataclasses
 import math
 from types import SimpleNamespace
 
+from hypothesis import given, settings, strategies as st
 import pytest
 
 from ground_height_corrector.model import robot_state
@@ -185,3 +186,28 @@ def test_a_state_deadline_miss_gets_the_periodic_fallback():
 def test_the_dispatcher_refuses_an_unknown_prediction():
     with pytest.raises(ValueError):
         Harness(StateSolver(), prediction='oracle')
+
+
+LABELS = st.sampled_from(inputs.STATE_LABELS + ('', 'pitch', 'z ', 'Z'))
+NUMBERS = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                    st.sampled_from([0.0, 1.0, -0.0, 1e308, -1e308, 5e-324]))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(pairs=st.lists(st.tuples(LABELS, NUMBERS), max_size=14),
+       extra_values=st.integers(-1, 1), arrival=NUMBERS, ros_now=NUMBERS)
+def test_any_state_message_gets_a_state_or_a_reason_and_any_state_a_verdict(
+        pairs, extra_values, arrival, ros_now):
+    msg = message(pairs)
+    if extra_values > 0:
+        msg.data = msg.data + [0.0]
+    elif extra_values < 0 and msg.data:
+        msg.data = msg.data[:-1]
+    checked = inputs.parse_robot_state(msg, arrival, ros_now)
+    if isinstance(checked, inputs.Rejection):
+        assert f'rejected.{checked.reason}' in inputs.COUNTERS and checked.message
+        return
+    assert isinstance(checked, RobotState)
+    reason = robot_state.validate(checked, WALK.step_duration, CONFIG.falls, 0.15,
+                                  now=arrival, max_age=0.1)
+    assert reason is None or reason in robot_state.REASONS
