@@ -284,11 +284,14 @@ class NodeReplica:
         return self._row
 
     def _submit(self, msg, mu, sigma, walking, arrival, deadline, passthrough,
-                correction=None) -> None:
+                correction=None, robot_state=None) -> None:
         """Take an estimate the input checks accepted (the node's ``Dispatcher.submit``).
 
         ``correction`` is the sensor model's p for it: planned with while its mode is in
         use (the row keeps the perceived μ, σ; the offset is reported against μ).
+        It predicts periodically (``robot_state`` is ignored; the bags hold no
+        robot_state topic), so answers of a node run with ``node.prediction`` state
+        or ensemble differ.
         """
         recorded = self._recorded
         self._settle_queue()

@@ -53,6 +53,12 @@ WARM_START_FIT = 8           # known gaits of the affine fit of the periodic sta
 ENSEMBLE_BAND_RATIO = 1.25
 ENSEMBLE_STATES = 16
 ENSEMBLE_CHAIN_STEPS = 400
+# A z̃ of the ensemble K counts as a fall (the fall mask of eq. 5's P_fall) if more than this
+# share of its states fall there. Half, not "any": with any, one tail state of the 16 marks
+# nearly the whole grid, the predicted P_fall is ~0.8 and the answer ~μ (tuning seeds
+# 1000-1029, shipped objective: hard +4.2 % falls vs baseline with any, -8.6 % with half;
+# default -17 % both, mean max|φ| -1.5 % vs -0.5 %).
+ENSEMBLE_FALL_SHARE = 0.5
 
 # Plan-aware state answer: candidate offsets [m] and error nodes per candidate.
 PLAN_CANDIDATES = (0.0, 0.006, 0.012, 0.018, 0.024, 0.030)
@@ -646,13 +652,14 @@ class Solver:
 
     def solve_from_state(self, mu: float, sigma: float, walking=None,
                          state: RobotState | None = None, now: float | None = None,
-                         max_age: float | None = None) -> Solution:
+                         max_age: float | None = None, distribution=None) -> Solution:
         """Eq. 5 on K simulated from ``state`` (source 'state'). Worker thread only.
 
         The runs walk a flat plan (K depends on z̃ alone, as eq. 5 assumes; the
         state's footholds' plans, if any, are used by ``solve_from_state_plan``).
         A missing, stale or implausible state gets ``solve``'s periodic answer, with
         the reason in ``Solution.state_rejected`` and counted in ``state_rejections``.
+        ``distribution``: p to plan with instead of the configured family for σ.
         """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
@@ -660,17 +667,19 @@ class Solver:
         if reason is not None:
             with self._lock:
                 self.state_rejections[reason] += 1
-            return dataclasses.replace(self.solve(mu, sigma, walking), state_rejected=reason)
+            return dataclasses.replace(self.solve(mu, sigma, walking, distribution=distribution),
+                                       state_rejected=reason)
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
-        half_width = self.half_width(sigma)
+        half_width = self.half_width(sigma, distribution)
         z = np.linspace(-half_width, half_width, self.grid_points)
         self.prepare()
         predictor = self.state_predictor(walking)
         numba.set_num_threads(self.num_threads)
         k, raw = predictor.cost(state, z, n_threads=self.num_threads)
         curve = KCurve(walking_key(walking), z, k, raw, predictor.reference)
-        return self._optimise(mu, sigma, curve, z.size, 'state', start)
+        return self._optimise(mu, sigma, curve, z.size, 'state', start,
+                              distribution=distribution)
 
     def solve_from_state_plan(self, mu: float, sigma: float, walking=None,
                               state: RobotState | None = None, candidates=PLAN_CANDIDATES,
@@ -713,7 +722,8 @@ class Solver:
         """K averaged over the states a σ sensor leaves the model in: (curve, simulated, source).
 
         The states: a chain of start-of-step states of the model walking flat ground,
-        planning with the periodic answer for the band's σ (``sample_start_states``),
+        planning with the periodic answer for the band's σ (on a curve simulated for it,
+        so that the ensemble is the same whatever was cached before; ``sample_start_states``),
         ``ENSEMBLE_STATES`` of them picked by φ strata; K is their mean.
         """
         band, centre, upper = self.ensemble_band(sigma)
@@ -723,7 +733,13 @@ class Solver:
         if cached is not None:
             return cached, 0, 'cache'
         predictor = self.state_predictor(walking)
-        offset = self.solve(0.0, centre, walking).offset
+        # The chain plans with the periodic answer for the band's centre, from a curve of
+        # its own (not whatever the cache holds): the ensemble does not depend on history.
+        centre_width = self.half_width(centre)
+        z = np.linspace(-centre_width, centre_width, self.grid_points)
+        periodic = self._simulate(self.scenario(walking), walking_key(walking), z)
+        offset = self._optimise(0.0, centre, periodic, z.size, 'simulated', time.perf_counter(),
+                                remember=False).offset
         chain = state_aware.sample_start_states(predictor, centre, offset, ENSEMBLE_CHAIN_STEPS,
                                                 n_sigma=self.config.solver.n_sigma)
         states = state_aware.representative_states(chain, ENSEMBLE_STATES)
@@ -733,18 +749,43 @@ class Solver:
         numba.set_num_threads(self.num_threads)
         k, raw = predictor.cost_many(states, z, n_threads=self.num_threads)
         mean_raw = {name: np.mean(v, axis=0) for name, v in raw.items()}
-        curve = KCurve(key[0], z, k.mean(axis=0), mean_raw, predictor.reference)
+        fell = np.mean(np.asarray(raw['fell']) > 0, axis=0) > ENSEMBLE_FALL_SHARE
+        curve = KCurve(key[0], z, k.mean(axis=0), mean_raw, predictor.reference, fell)
         self._remember(self._ensembles, key, curve)
         return curve, k.size, 'simulated'
 
-    def solve_ensemble(self, mu: float, sigma: float, walking=None) -> Solution:
-        """Eq. 5 on the ensemble K of σ's band (source 'ensemble'). Worker thread only."""
+    def solve_ensemble(self, mu: float, sigma: float, walking=None,
+                       distribution=None) -> Solution:
+        """Eq. 5 on the ensemble K of σ's band (source 'ensemble'). Worker thread only.
+
+        ``distribution``: p to plan with instead of the configured family for σ.
+        """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
         curve, simulated, _ = self.ensemble_curve(walking, sigma)
-        return self._optimise(mu, sigma, curve, simulated, 'ensemble', start)
+        return self._optimise(mu, sigma, curve, simulated, 'ensemble', start,
+                              distribution=distribution)
+
+    def solve_ensemble_cached(self, mu: float, sigma: float, walking=None,
+                              distribution=None) -> Solution | None:
+        """Answer from the cached ensemble K of σ's band (source 'ensemble'), or None.
+
+        None when the band's curve is not cached yet or does not cover p. Never
+        simulates; safe from any thread.
+        """
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        key = (walking_key(walking), self.further_steps, self.ensemble_band(sigma)[0])
+        with self._lock:
+            curve = self._ensembles.get(key)
+        half_width = self.half_width(sigma, distribution)
+        if curve is None or not curve.covers(half_width, self.spacing(half_width)):
+            return None
+        return self._optimise(mu, sigma, curve, 0, 'ensemble', start, distribution=distribution)
 
     def indicator_label(self) -> str:
         """Human-readable name of the configured K."""
