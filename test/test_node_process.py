@@ -253,9 +253,10 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
                 break
             except AssertionError:
                 continue
-        assert learned is not None, [
-            {kv.key: kv.value for kv in s.values if kv.key.startswith(('touchdown', 'rejected'))}
-            for s in client.statuses[-1:]]
+        last = {kv.key: kv.value for s in client.statuses[-1:] for kv in s.values}
+        assert learned is not None, {k: v for k, v in last.items() if v not in ('0', 'none') and (
+            k.startswith(('touchdown', 'rejected', 'sensor_model')) or k in (
+                'estimates', 'published', 'superseded', 'fallbacks'))}
         assert learned['sensor_model_in_use'] == 'bias_scale'
         assert abs(float(learned['sensor_model_bias_m']) - 0.004) < 0.003
         _stop_for_state(node)
