@@ -63,9 +63,16 @@ def _atomic_cas(typingctx, array, index, expected, new):
 
 
 @njit(**dyn.KERNEL)
-def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, order,
-                 sync, slot):
+def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, ground, changed, arm, n0, n1, dt,
+                 prm, state, acc, offsets, order, sync, slot):
     """Integrate chunks ``order[c]`` for the c this thread claims; return how many.
+
+    Chunk k covers lanes chunk_lo[k] .. chunk_hi[k] (at most CHUNK, all on one
+    pattern, ``tables[chunk_table[k]]``), so a chunk shares one pattern row per
+    sample and stays vectorised; lanes are independent, so each one is bit for bit
+    what ``simulate_lanes_serial`` computes on its own table. One table for the grid
+    of a curve (``LanePool.run``); one per swing-height candidate for the swing
+    surface (``model/swing.py``).
 
     ``sync[0]`` is the next unclaimed position in ``order``; ``sync[s]`` (s >= 1) the
     state of helper s. The caller (slot 0) claims until none are left, then closes
@@ -81,9 +88,9 @@ def shared_lanes(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offse
         c = _atomic_add(sync, 0, 1)
         if c >= order.size:
             break
-        lo = order[c] * dyn.CHUNK
-        dyn._simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets,
-                            lo, min(lo + dyn.CHUNK, offsets.size), no_trace)
+        k = order[c]
+        dyn._simulate_chunk(tables[chunk_table[k]], ground, changed, arm, n0, n1, dt, prm,
+                            state, acc, offsets, chunk_lo[k], chunk_hi[k], no_trace)
         done += 1
     _leave(sync, slot)
     return done
@@ -108,33 +115,6 @@ def _leave(sync, slot):
             if _atomic_cas(sync, s, IDLE, CLOSED) == JOINED:
                 while _atomic_add(sync, s, 0) != DONE:
                     pass                       # a helper finishing its last chunk
-
-
-@njit(**dyn.KERNEL)
-def shared_lanes_tables(tables, chunk_table, chunk_lo, chunk_hi, ground, changed, arm, n0, n1,
-                        dt, prm, state, acc, offsets, order, sync, slot):
-    """Run ``shared_lanes`` for lanes on different patterns: chunk c on tables[chunk_table[c]].
-
-    Chunk c covers lanes chunk_lo[c] .. chunk_hi[c] (at most CHUNK, all on one
-    pattern), so a chunk still shares one pattern row per sample and stays
-    vectorised; lanes are independent, so each one is bit for bit what
-    ``simulate_lanes_serial`` computes on its own table. Used by the swing-height
-    surface (``model/swing.py``): candidates × z̃ lanes in one batch.
-    """
-    if not _join(sync, slot):
-        return 0
-    no_trace = np.empty((0, dyn.N_TRACE))
-    done = 0
-    while True:
-        c = _atomic_add(sync, 0, 1)
-        if c >= order.size:
-            break
-        k = order[c]
-        dyn._simulate_chunk(tables[chunk_table[k]], ground, changed, arm, n0, n1, dt, prm,
-                            state, acc, offsets, chunk_lo[k], chunk_hi[k], no_trace)
-        done += 1
-    _leave(sync, slot)
-    return done
 
 
 @njit(**dyn.KERNEL)
@@ -225,11 +205,15 @@ class LanePool:
 
     def run(self, args: tuple, n_threads: int) -> None:
         """Integrate every lane of ``args`` (simulate_lanes_serial's arguments)."""
-        self._run(shared_lanes, args, chunk_order(args[-1].size), n_threads)
+        table, rest, lanes = args[0], args[1:], args[-1].size
+        lo = np.arange(0, lanes, dyn.CHUNK, dtype=np.int64)
+        hi = np.minimum(lo + dyn.CHUNK, lanes)
+        self._run(shared_lanes, (table[np.newaxis], np.zeros(lo.size, dtype=np.int64), lo, hi,
+                                 *rest), chunk_order(lanes), n_threads)
 
     def run_tables(self, args: tuple, order: np.ndarray, n_threads: int) -> None:
-        """Integrate the chunks of ``args`` (shared_lanes_tables' arguments) in ``order``."""
-        self._run(shared_lanes_tables, args, order, n_threads)
+        """Integrate the chunks of ``args`` (shared_lanes' arguments) in ``order``."""
+        self._run(shared_lanes, args, order, n_threads)
 
     def _run(self, kernel, args: tuple, order: np.ndarray, n_threads: int) -> None:
         with self._run_lock:                   # one batch at a time

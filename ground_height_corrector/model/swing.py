@@ -12,7 +12,7 @@ Scenario's gait everywhere, except that the swing onto foothold
 step keeps ``walking.swing_height`` h₀. Only that swing differs, so every
 candidate shares the flat walk up to its lift-off; from there each candidate's
 single lane walks to the plate switch (mid swing), and then all candidates' z̃
-lanes integrate together (``lanes.shared_lanes_tables``: one pattern per chunk).
+lanes integrate together (``lanes.shared_lanes``: one pattern per chunk).
 
 Which z̃ a candidate h ≠ h₀ simulates: only z̃ >= 0. Derivation: with z̃ < 0
 the changed plate is below the planned touchdown height, and the swing foot's
