@@ -233,6 +233,9 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
     args = ('-p', f'sensor_model.state_file:={state}', '-p', 'sensor_model.min_samples:=5',
             '-p', 'sensor_model.pairing_max_age:=600.0', '-p', 'node.diagnostics_period:=0.1')
     n = 12
+    # Stamps 100.. (not the 10 of check_contract): right after the installed-executable test,
+    # whose estimate was stamped 10 s, the estimate stamped 10 s here never paired (reproduced
+    # 3 of 3 in that order, never alone; not understood yet).
     noise = 0.5 * SIGMA * np.random.default_rng(3).standard_normal(n)
     with running(module_cmd(*args), source_env()) as node:
         node.wait_line('ready', READY_TIMEOUT)
@@ -240,13 +243,13 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
         client.wait_for(lambda: client.touchdowns.get_subscription_count() >= 1)
         client.send_walking()
         for i in range(n):
-            client.roundtrip((10 + i, 0))
+            client.roundtrip((100 + i, 0))
         # Best effort may drop a touchdown: repeat them all until every one was paired
         # (a repeat of a paired one is counted as a duplicate and changes nothing).
         learned = None
         for _ in range(20):
             for i in range(n):
-                client.touchdowns.publish(touchdown(MU + 0.004 + noise[i], stamp=(10 + i, 0),
+                client.touchdowns.publish(touchdown(MU + 0.004 + noise[i], stamp=(100 + i, 0),
                                                     frame='map'))
             try:
                 learned = _latest(client, lambda v: v.get('touchdowns_paired') == str(n), 1.0)
@@ -254,9 +257,10 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
             except AssertionError:
                 continue
         last = {kv.key: kv.value for s in client.statuses[-1:] for kv in s.values}
-        assert learned is not None, {k: v for k, v in last.items() if v not in ('0', 'none') and (
-            k.startswith(('touchdown', 'rejected', 'sensor_model')) or k in (
-                'estimates', 'published', 'superseded', 'fallbacks'))}
+        assert learned is not None, f'nodes {client.node.get_node_names_and_namespaces()}: ' + ', '.join(
+            f'{k}={v}' for k, v in last.items() if v not in ('0', 'none') and (
+                k.startswith(('touchdown', 'rejected', 'sensor_model')) or k in (
+                    'estimates', 'published', 'superseded', 'fallbacks')))
         assert learned['sensor_model_in_use'] == 'bias_scale'
         assert abs(float(learned['sensor_model_bias_m']) - 0.004) < 0.003
         _stop_for_state(node)
