@@ -257,7 +257,8 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
             except AssertionError:
                 continue
         last = {kv.key: kv.value for s in client.statuses[-1:] for kv in s.values}
-        assert learned is not None, f'nodes {client.node.get_node_names_and_namespaces()}: ' + ', '.join(
+        nodes = client.node.get_node_names_and_namespaces()
+        assert learned is not None, f'nodes {nodes}: ' + ', '.join(
             f'{k}={v}' for k, v in last.items() if v not in ('0', 'none') and (
                 k.startswith(('touchdown', 'rejected', 'sensor_model')) or k in (
                     'estimates', 'published', 'superseded', 'fallbacks')))
