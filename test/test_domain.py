@@ -43,6 +43,10 @@ def test_the_probe_finds_a_node_on_the_domain():
     cmd = module_cmd('-p', 'node.warm_up_sigma:=0.0', '-r', f'__node:={name}')
     with running(cmd, source_env()) as node:
         node.wait_line('ready', READY_TIMEOUT)
-        seen = [domain.foreign_nodes(current) for _ in range(3)]     # a loaded machine
-        assert any(f'/{name}' in nodes for nodes in seen), seen
+        seen = []
+        for _ in range(10):                          # discovery is slow on a loaded machine
+            seen.append(domain.foreign_nodes(current))
+            if f'/{name}' in seen[-1]:
+                break
+        assert f'/{name}' in seen[-1], seen
     assert domain.describe().startswith(f'{current} (')
