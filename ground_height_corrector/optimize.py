@@ -253,15 +253,6 @@ def _objective_at(objective, lo, step, values, slopes, nodes, weights, delta, ki
 
 
 @njit(**KERNEL)
-def expected_cost(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas):
-    """J(δ) = Σ_k w_k K(e_k − δ) for every δ in ``deltas`` (eq. 5)."""
-    out = np.empty(deltas.size)
-    for i in range(deltas.size):
-        out[i] = _cost_at(grid_lo, grid_step, k_values, slopes, nodes, weights, deltas[i])
-    return out
-
-
-@njit(**KERNEL)
 def _objective_grid(objective, lo, step, values, slopes, nodes, weights, deltas, kind, p0, p1,
                     fall_lo, fall_hi, fall_weight, k_max):
     out = np.empty(deltas.size)
