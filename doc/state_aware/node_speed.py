@@ -8,17 +8,25 @@ latency (estimate published -> corrected_surface received), the node's own
 ``solve_ms`` and the process CPU time per estimate (node, its lane-pool helper and
 the small probe), for ``periodic`` (cached curve) and ``state`` side by side.
 
-    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python doc/state_aware/node_speed.py --estimates 200
+    python doc/state_aware/node_speed.py --estimates 200
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import threading
 import time
 
-import numpy as np
+# ROS 2 isolation before rclpy is imported, as in the bench: loopback discovery only, on
+# this project's domain unless the caller chose one.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '57')
+for _name in ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER', 'ROS_LOCALHOST_ONLY'):
+    os.environ.pop(_name, None)
+
+import numpy as np  # noqa: E402 - after the ROS environment above
 
 
 def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
