@@ -220,7 +220,11 @@ def test_levels():
     assert diag.level_of(worker_ok=True, faults=1, deadline_misses=0, rejected=0,
                          fallbacks=1)[0] == 'ERROR'
     assert diag.level_of(worker_ok=False, faults=0, deadline_misses=0, rejected=0,
-                         fallbacks=0)[0] == 'ERROR'
+                         fallbacks=0) == ('ERROR', 'solver worker not running')
+    # A report between a fault and the restart names the fault too.
+    level, message = diag.level_of(worker_ok=False, faults=1, deadline_misses=0,
+                                   rejected=0, fallbacks=1)
+    assert level == 'ERROR' and 'not running' in message and '1 solver worker fault' in message
 
 
 def test_status_array_formats_values():

@@ -138,7 +138,10 @@ def level_of(*, worker_ok: bool, faults: int, deadline_misses: int, rejected: in
     with the walking parameters. OK otherwise.
     """
     if not worker_ok:
-        return 'ERROR', 'solver worker not running'
+        # A report that falls between a fault and the worker's restart still names
+        # the fault: the counts since the last report are not shown again.
+        after = f' after {faults} solver worker fault(s)' if faults else ''
+        return 'ERROR', 'solver worker not running' + after
     if faults:
         return 'ERROR', f'{faults} solver worker fault(s) since the last report'
     problems = []
