@@ -74,6 +74,7 @@ ground_height_corrector:
       num_threads: 0             # [-] numba threads for the batch, 0 = all cores
       table_file: ""             # K table from `ground-height-corrector table build`; "" = none
       table_required: true       # unusable table_file: true = refuse to start, false = warn
+      walked_file: ""            # walked offsets (`walked build`) for node.prediction "walked"; "" = none
       table_refine: repeated     # exact solve for the cache after a table answer: repeated (the gait was answered from the table before), always, never
       swing_heights: []          # [m] candidate swing heights of the step onto the estimated
       #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off
@@ -96,7 +97,7 @@ ground_height_corrector:
       touchdown_topic: "touchdown"  # geometry_msgs/PointStamped: measured foothold height, stamp of its estimate
       autostart: true            # configure and activate at start (false: wait for a lifecycle manager)
       robot_state_topic: "robot_state"  # std_msgs/Float64MultiArray, labelled: z, z_rate, phi, phi_rate, phase, ...
-      prediction: "periodic"     # K from: "periodic" (flat-ground gait), "state" (robot_state), "ensemble"
+      prediction: "periodic"     # K from: "periodic" (flat-ground gait), "state" (robot_state), "ensemble", "walked" (solver.walked_file)
       robot_state_max_age: 0.1   # [s] an older robot state gets the periodic answer (counted)
     sensor_model:
       # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).

@@ -1,6 +1,6 @@
 """Command line: ``ground-height-corrector SUBCOMMAND``.
 
-Subcommands: optimize, analyze, table, demo, evaluate, replay, validate, calibrate, bench.
+Subcommands: optimize, analyze, table, walked, demo, evaluate, replay, validate, calibrate, bench.
 Each checks its arguments like the node checks its inputs.
 """
 
@@ -180,6 +180,29 @@ def cmd_table_build(args) -> int:
     return 0
 
 
+def cmd_walked_build(args) -> int:
+    """Walk the model with every candidate offset for a range of σ; write the walked offsets."""
+    import time
+    from ground_height_corrector import analysis
+    from ground_height_corrector.model import walked
+    config = _config(args)
+    lo, hi, n = walked.parse_sigmas(args.sigmas)
+    sigmas = np.geomspace(lo, hi, n)
+    count = n * len(walked.OFFSETS_PER_SIGMA) * args.replicas * args.steps
+    progress = analysis.Progress(count, 'walked')
+    start = time.perf_counter()
+    table = walked.build(config, sigmas, args.replicas, args.steps, args.processes, progress)
+    table.save(args.out)
+    objective, penalty = config.indicator.objective, config.indicator.fall_penalty
+    print(json.dumps({'out': args.out, 'build_s': round(time.perf_counter() - start, 1),
+                      'walked_steps_per_candidate': table.replicas * table.steps,
+                      'offsets_m': {f'{s:.4f}': round(table.answer(s, objective, penalty)
+                                                      ['offset'], 5)
+                                    for s in table.sigmas},
+                      'fingerprint': table.fingerprint}))
+    return 0
+
+
 def cmd_demo(args) -> int:
     """Closed-loop demo over ROS topics."""
     from ground_height_corrector.sim import demo
@@ -287,6 +310,20 @@ def build_parser() -> argparse.ArgumentParser:
                          'spacing of the smallest (default 0.005:0.01:2)')
     tb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
     tb.set_defaults(func=cmd_table_build)
+
+    wk = sub.add_parser('walked', help='walked offsets: the offset rule the model walks best')
+    wk_sub = wk.add_subparsers(dest='walked_command', required=True)
+    wb = wk_sub.add_parser('build', help='walk the model with candidate offsets per σ into a '
+                                         'JSON file (solver.walked_file)')
+    wb.add_argument('--out', required=True, help='output file (.json)')
+    wb.add_argument('--sigmas', default='0.002:0.04:14', metavar='A:B:N',
+                    help='σ [m], N values spaced geometrically from A to B (default '
+                         '0.002:0.04:14)')
+    wb.add_argument('--replicas', type=int, default=6,
+                    help='walks per candidate offset (default 6)')
+    wb.add_argument('--steps', type=int, default=300, help='steps per walk (default 300)')
+    wb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
+    wb.set_defaults(func=cmd_walked_build)
 
     ana = sub.add_parser('analyze', help="the paper's Section IV study: CSV and figures")
     ana.add_argument('--step-lengths', default='0.25,0.3,0.35,0.4,0.45')

@@ -77,6 +77,7 @@ from std_srvs.srv import Trigger
 from ground_height_corrector import jit_cache
 from ground_height_corrector import table as ktable
 from ground_height_corrector.model import params
+from ground_height_corrector.model import walked
 from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import lifecycle
@@ -221,7 +222,10 @@ class GroundHeightCorrector(LifecycleNode):
             table = ktable.use_configured(self._config, self.get_logger().warning)
         except ktable.TableError as exc:
             raise StartupError(str(exc)) from None
-        solver = Solver(self._config, table=table)
+        try:
+            solver = Solver(self._config, table=table)
+        except walked.WalkedError as exc:      # solver.walked_file missing, corrupt, other model
+            raise StartupError(str(exc)) from None
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
                                      before_solve=faults if faults.active else None,

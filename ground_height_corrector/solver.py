@@ -37,6 +37,7 @@ from ground_height_corrector.model import lanes
 from ground_height_corrector.model import robot_state
 from ground_height_corrector.model import state_aware
 from ground_height_corrector.model import swing as swing_model
+from ground_height_corrector.model import walked
 from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import Scenario
@@ -194,8 +195,13 @@ class Solver:
     """Eq. 5 for a stream of estimates, with a K-curve cache per walking-parameter set."""
 
     def __init__(self, config, num_threads: int | None = None, warm_start: bool = True,
-                 table=None, table_cliffs: bool | None = None):
+                 table=None, table_cliffs: bool | None = None, walked_table=None):
         self.config = config
+        # Walked offsets (model/walked.py) for solve_walked: given, or solver.walked_file
+        # (a file that cannot be used raises WalkedError here, at start).
+        if walked_table is None and config.solver.walked_file:
+            walked_table = walked.load(config.solver.walked_file, config)
+        self.walked_table = walked_table
         # A KTable (table.py) built for this model, answering gaits inside it at once
         # (with table_cliffs, its fall cliffs interpolated as positions: KTable.curve).
         # Default: cliffs for the risk-aware objective, whose optimum the cliff positions
@@ -786,6 +792,34 @@ class Solver:
         if curve is None or not curve.covers(half_width, self.spacing(half_width)):
             return None
         return self._optimise(mu, sigma, curve, 0, 'ensemble', start, distribution=distribution)
+
+    # -- walked offsets --------------------------------------------------------------------
+    def solve_walked_cached(self, mu: float, sigma: float, walking=None) -> Solution | None:
+        """μ + the walked offset for σ (source 'walked'), or None: no table for this gait.
+
+        The offset that cost least when the model walked every step with it
+        (``model.walked``), interpolated in log σ; the risk fields are per step of that
+        walk. Never simulates; safe from any thread.
+        """
+        start = time.perf_counter()
+        walking = self.config.walking if walking is None else walking
+        if not (sigma >= self.config.solver.min_sigma):
+            return self._passthrough(mu, sigma, start)
+        table = self.walked_table
+        if table is None or isinstance(walking, dict) or not table.covers(walking):
+            return None
+        indicator = self.config.indicator
+        a = table.answer(sigma, indicator.objective, indicator.fall_penalty)
+        optimum = Optimum(mu + a['offset'], a['offset'], a['cost'], a['cost_at_mu'],
+                          np.empty(0), np.empty(0), a['fall_probability'],
+                          a['fall_probability_at_mu'], indicator.objective)
+        return Solution(mu, sigma, optimum.z_exp, optimum.offset, 'walked', 0,
+                        1e3 * (time.perf_counter() - start), None, optimum)
+
+    def solve_walked(self, mu: float, sigma: float, walking=None) -> Solution:
+        """``solve_walked_cached``, or the periodic answer (``solve``) for a gait it lacks."""
+        answer = self.solve_walked_cached(mu, sigma, walking)
+        return answer if answer is not None else self.solve(mu, sigma, walking)
 
     def indicator_label(self) -> str:
         """Human-readable name of the configured K."""

@@ -44,6 +44,26 @@ def test_contract_z_above_mu_and_fields_copied():
         assert d['last_source'] == 'cache'
 
 
+def test_walked_prediction_answers_from_the_offsets_at_once():
+    from ground_height_corrector.model import walked
+    path = walked.packaged_path()
+    with graph(overrides={'node.prediction': 'walked', 'solver.walked_file': path}) as g:
+        config = g.node.config
+        g.set_walking(step_length=config.walking.step_length,
+                      step_duration=config.walking.step_duration,
+                      swing_height=config.walking.swing_height)
+        out = g.probe.output_for(g.send(estimate(stamp=(7, 0))))
+        expected = walked.load(path, config).answer(SIGMA, config.indicator.objective,
+                                                    config.indicator.fall_penalty)
+        assert out.pose.pose.position.z == pytest.approx(MU + expected['offset'], abs=1e-12)
+        d = g.diag()
+        assert d['last_source'] == 'walked' and d['fallbacks'] == 0
+        # A gait the offsets were not walked for: the periodic answer, from the worker.
+        g.set_walking(step_length=config.walking.step_length + 0.05)
+        g.probe.output_for(g.send(estimate(stamp=(8, 0))))
+        assert g.diag()['last_source'] == 'simulated'
+
+
 def test_changed_walking_parameters_are_simulated_by_the_worker():
     with graph() as g:
         g.set_walking(step_length=0.3, step_duration=0.8, swing_height=0.03)
@@ -340,3 +360,15 @@ def test_an_unusable_table_stops_the_start_or_only_warns(tmp_path):
         g.set_walking(step_length=0.345)
         g.probe.output_for(g.send(estimate(stamp=(40, 0))))
         assert g.diag()['last_source'] == 'simulated'
+
+
+def test_unusable_walked_offsets_stop_the_start(tmp_path):
+    from ground_height_corrector.node import StartupError
+    bad = tmp_path / 'walked.json'
+    bad.write_text('{"format": "something else"}')
+    with pytest.raises(StartupError, match='walked offsets .*corrupt'):
+        with graph(overrides={'node.prediction': 'walked', 'solver.walked_file': str(bad)}):
+            pass
+    with pytest.raises(StartupError, match='walked_file'):
+        with graph(overrides={'node.prediction': 'walked'}):
+            pass

@@ -162,6 +162,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'once; empty: none'),
         'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
                                          '(false: warn, run without it)'),
+        'walked_file': Spec(str, doc='walked offsets (walked build) for node.prediction: '
+                                     'walked; empty: none'),
         'table_refine': Spec(str, doc='exact solve after a table answer, for the cache: '
                                       'repeated (a gait answered from the table before), '
                                       'always, never',
@@ -199,8 +201,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'prediction': Spec(str, doc='K curves from: periodic (the flat-ground gait, cached), '
                                     'state (the newest robot_state, simulated per estimate), '
                                     'ensemble (averaged over the states σ leaves the robot '
-                                    'in, cached)',
-                           choices=('periodic', 'state', 'ensemble')),
+                                    'in, cached); walked: no K, the offset that costs '
+                                    'least when the model walks with it (solver.walked_file)',
+                           choices=('periodic', 'state', 'ensemble', 'walked')),
         'robot_state_max_age': Spec(float, 0.001, 10.0, 's',
                                     'an older robot state gets the periodic answer'),
     },
@@ -460,6 +463,9 @@ def _check_consistency(config: Config) -> None:
     sol = config.solver
     if sol.min_half_width > sol.max_half_width:
         raise ConfigError('solver.min_half_width must not exceed solver.max_half_width')
+    if config.node.prediction == 'walked' and not sol.walked_file:
+        raise ConfigError('node.prediction: walked needs solver.walked_file (walked offsets '
+                          'built with `ground-height-corrector walked build`)')
     if len(sol.swing_heights) > MAX_SWING_HEIGHTS:
         raise ConfigError(f'solver.swing_heights: at most {MAX_SWING_HEIGHTS} candidates')
     for h in sol.swing_heights:

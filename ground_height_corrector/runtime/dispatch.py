@@ -45,7 +45,7 @@ from ground_height_corrector.solver import Solution, walking_key
 
 JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all calls together
 DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer granularity)
-PREDICTIONS = ('periodic', 'state', 'ensemble')     # node.prediction
+PREDICTIONS = ('periodic', 'state', 'ensemble', 'walked')     # node.prediction
 # Why a robot state is not predicted from (robot_state.validate's reasons), for the warning.
 STATE_WARNINGS = {
     'missing': 'no robot_state received yet',

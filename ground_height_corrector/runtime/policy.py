@@ -135,7 +135,9 @@ class AnswerPolicy:
 
         The K table has no learned p: a corrected ``distribution`` is answered from the
         cache or solved. With prediction 'ensemble' the cache is the ensemble K's
-        (``solver.solve_ensemble_cached``), the periodic table is not used.
+        (``solver.solve_ensemble_cached``), the periodic table is not used. With 'walked'
+        the walked offsets answer a gait they hold (``solver.solve_walked_cached``); other
+        gaits, and a learned p, get the periodic answer.
         """
         falls = self.known_falls(walking)
         if falls is not None:
@@ -144,6 +146,11 @@ class AnswerPolicy:
             solution = self.solver.solve_ensemble_cached(mu, sigma, walking,
                                                          distribution=distribution)
             return None if solution is None else self.from_solution(mu, walking, solution)
+        if self.prediction == 'walked' and distribution is None:
+            # The walked offsets for the gait, at once; a gait they lack: periodic below.
+            solution = self.solver.solve_walked_cached(mu, sigma, walking)
+            if solution is not None:
+                return self.from_solution(mu, walking, solution)
         solution = self.solver.solve_cached(mu, sigma, walking, distribution=distribution)
         if solution is None and distribution is None:
             solution = self.solver.solve_table(mu, sigma, walking)

@@ -44,10 +44,12 @@ def add_arguments(parser) -> None:
     parser.add_argument('--no-feedback', action='store_true',
                         help='the robot reports no touchdowns: the corrector plans with the '
                              'claimed (μ, σ)')
-    parser.add_argument('--prediction', default=None, choices=('periodic', 'state', 'ensemble'),
+    parser.add_argument('--prediction', default=None,
+                        choices=('periodic', 'state', 'ensemble', 'walked'),
                         help="the corrector's K curves (node.prediction; default: the "
                              "configuration's): periodic, state (the robot publishes its "
-                             'state on robot_state) or ensemble')
+                             'state on robot_state), ensemble, or walked (the walked '
+                             'offsets: solver.walked_file, else the packaged ones)')
 
 
 @dataclasses.dataclass
@@ -126,8 +128,10 @@ class DemoGraph:
                      or config.solver.swing_heights else [])
         if getattr(args, 'prediction', None):
             from rclpy.parameter import Parameter
-            overrides = [p for p in overrides if p.name != 'node.prediction'] + [
-                Parameter('node.prediction', value=args.prediction)]
+            names = ('node.prediction', 'solver.walked_file')
+            overrides = [p for p in overrides if p.name not in names] + [
+                Parameter('node.prediction', value=args.prediction),
+                Parameter('solver.walked_file', value=config.solver.walked_file)]
         self.corrector = GroundHeightCorrector(context=self.context,
                                                parameter_overrides=overrides)
         self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
@@ -337,7 +341,12 @@ def main(args) -> int:
     seeds = parse_seeds(args.seed)
     settings = settings_from_args(args)
     if args.prediction is not None:
-        config = config.replace(node={'prediction': args.prediction})
+        walked_file = config.solver.walked_file
+        if args.prediction == 'walked' and not walked_file:
+            from ground_height_corrector.model.walked import packaged_path
+            walked_file = packaged_path()          # the offsets of the packaged model
+        config = config.replace(node={'prediction': args.prediction},
+                                solver={'walked_file': walked_file})
     print(f'ground_height_corrector demo: {len(settings)} setting(s) × {len(seeds)} seed(s) × '
           f'{args.steps} footsteps, baseline (plan at μ) vs corrected (plan at z_exp,opt'
           f'{"" if args.no_feedback else " with touchdown feedback"}, '

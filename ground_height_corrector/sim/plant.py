@@ -1,31 +1,17 @@
-"""The demo's walking robot: the three-mass model walking a terrain footstep by footstep.
+"""The demo's walking robot: the three-mass model (``model.walker``) with a ``Mismatch``.
 
-Each step k (stance on foothold k, the other foot swinging from k−1 to k+1) is
-simulated with the same kernel as the corrector's batch, on a pattern planned
-with the heights the robot's planner was given. Before a step starts the robot
-re-anchors its plan on the real height of the stance foot (it knows where the
-foot it stands on is — leg kinematics after touchdown); the relabelling shifts
-the planned heights of the two footholds it stands on by Δ = z_real − z_planned
-and z_FoR by −Δ cos φ, which leaves every mass where it is. The next foothold is
-planned at the height received for it in the world frame, so each touchdown
-meets an error z̃ = z_real − z_planned of its own, the quantity K(z̃) is about.
-
-After a fall the robot is counted as fallen and restarts, standing correctly,
-from the periodic state at the next step.
+The plant is the corrector's model walking the terrain footstep by footstep on the plans
+it is given (see ``model/walker.py``), with masses, contact stiffness and integrator step
+that differ from the model's by a ``Mismatch``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
-import numpy as np
-
-from ground_height_corrector.model import dynamics as dyn
-from ground_height_corrector.model.params import ConfigError, GRAVITY
-from ground_height_corrector.model.pattern import Gait, _samples, build_pattern, pattern_table
-from ground_height_corrector.model.robot_state import FEET, RobotState
-from ground_height_corrector.model.scenario import integer_step_dt, periodic_state
+from ground_height_corrector.model.params import ConfigError
+# The plant walks like the model (model/walker.py); here: how it differs from the model.
+from ground_height_corrector.model.walker import StepRecord, WalkingPlant  # noqa: F401
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,143 +57,3 @@ class Mismatch:
         if (self.mass, self.stiffness, self.dt) == (1.0, 1.0, 1.0):
             return 'none (plant = internal model)'
         return f'masses ×{self.mass:g}, contact stiffness ×{self.stiffness:g}, dt ×{self.dt:g}'
-
-
-@dataclasses.dataclass(frozen=True)
-class StepRecord:
-    """What one footstep did."""
-
-    index: int              # step k (touchdown onto foothold k + 1 at its end)
-    foothold: int           # k + 1
-    planned: float          # height the planner used for foothold k + 1 [m]
-    real: float             # real height of foothold k + 1 [m]
-    phi_max: float
-    phi_min: float
-    abs_phi_max: float
-    t_sat: float
-    fell: bool
-    fall_reason: str
-    swing_height: float = math.nan   # apex of the swing onto foothold k + 1 [m]
-
-
-class WalkingPlant:
-    """Walks ``real_heights`` (index j + 1 for foothold j >= −1) one footstep at a time."""
-
-    def __init__(self, config, real_heights: np.ndarray, keep_trace_every: int = 0):
-        self.config = config
-        self.gait = Gait.from_config(config)
-        self.dt = integer_step_dt(config.simulation.dt, self.gait.step_duration)
-        self.samples = int(round(self.gait.step_duration / self.dt))
-        self.prm = dyn.parameter_vector(config)
-        r = config.robot
-        self.masses = np.array([r.body_mass, r.foot_mass, r.foot_mass])
-        self.real = np.asarray(real_heights, dtype=float)
-        if np.any(self.real[:2] != self.real[0]):
-            raise ValueError('the robot starts standing on two footholds of one height')
-        flat = build_pattern(self.gait, r, self.dt, self.gait.step_duration + self.dt)
-        self.periodic, _ = periodic_state(flat, self.prm, self.dt, self.samples,
-                                          config.simulation.periodic_tolerance,
-                                          config.simulation.periodic_max_iterations)
-        self.state = self.periodic.copy()
-        self.planned = self.real.copy()     # footholds −1, 0: the robot stands where it is
-        self.planned[2:] = np.nan
-        self.step = 0
-        self.falls = 0
-        self.records: list[StepRecord] = []
-        self.keep_trace_every = keep_trace_every
-        self.trace_chunks: list[np.ndarray] = []
-
-    @property
-    def next_foothold(self) -> int:
-        """The foothold whose height the planner needs before the next step starts."""
-        return self.step + 1
-
-    def foothold_x(self, foothold: int) -> float:
-        """World x of a foothold [m]."""
-        return foothold * self.gait.step_length
-
-    def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
-        """(foothold, planned, real) [m] of the two footholds the robot stands on now.
-
-        Before step k these are footholds k − 1 (the foot about to swing) and k
-        (the stance foot); ``planned`` is the height the pattern used for them,
-        before the re-anchoring at the start of the step.
-        """
-        k = self.step
-        return tuple((j, float(self.planned[j + 1]), float(self.real[j + 1]))
-                     for j in (k - 1, k))
-
-    def _anchor_delta(self) -> float:
-        """Δ the next step re-anchors the plan by: real − planned height of the stance foothold."""
-        k = self.step
-        return self.real[k + 1] - self.planned[k + 1]
-
-    def robot_state(self) -> RobotState:
-        """Return the state the robot reports before the next step: phase 0, re-anchored plan.
-
-        What ``walk`` starts from: z_FoR after the re-anchoring on the stance foot
-        (which then stands at its planned height), and the rear foothold's real height
-        relative to its re-anchored plan, and both footholds' plans in the world frame.
-        Stance foot: foothold k's (even: left).
-        """
-        k = self.step
-        delta = self._anchor_delta()
-        z, zd, ph, phd = (float(v) for v in self.state)
-        rear_plan = float(self.planned[k] + delta)
-        return RobotState(z - delta * np.cos(ph), zd, ph, phd, 0.0, FEET[k % 2], 0.0,
-                          float(self.real[k]) - rear_plan, float(self.real[k + 1]), rear_plan)
-
-    def walk(self, planned_next: float, swing_height: float | None = None) -> StepRecord:
-        """Simulate step k with foothold k + 1 planned at ``planned_next`` [m].
-
-        ``swing_height``: apex of this step's swing (onto foothold k + 1) [m]; None or
-        NaN: the configured walking.swing_height.
-        """
-        k = self.step
-        if k + 4 > self.real.size:
-            raise IndexError('the terrain ends here')
-        if not np.isfinite(planned_next):
-            raise ValueError('planned height must be finite')
-        # Re-anchor on the stance foot (see the module docstring).
-        delta = self._anchor_delta()
-        self.planned[k] += delta
-        self.planned[k + 1] += delta
-        self.state[0] -= delta * np.cos(self.state[2])
-        self.planned[k + 2] = planned_next
-        heights = np.nan_to_num(self.planned[:k + 4], nan=planned_next)
-        s = self.samples
-        # One sample before the step too, to see a plate switch at its first sample.
-        half = np.arange(2 * k * s - 2, 2 * (k + 1) * s + 1)
-        gait = self.gait
-        if swing_height is not None and math.isfinite(swing_height):
-            if not 0.0 < swing_height <= 0.5:
-                raise ValueError('swing height must be in (0, 0.5] m')
-            gait = dataclasses.replace(gait, swing_height=float(swing_height))
-        bodies, plate = _samples(gait, self.dt, half, heights, GRAVITY)
-        table = pattern_table(bodies[2:], self.masses, self.config.robot.body_pitch_inertia)
-        ground = np.ascontiguousarray(self.real[plate[1:] + 1])
-        changed = np.ones_like(ground)
-        arm = np.ascontiguousarray((plate[1:] != plate[:-1]).astype(np.float64))
-        acc = dyn.new_accumulators(1)
-        trace = np.empty((s, dyn.N_TRACE))
-        rows = dyn.simulate_trace(table, ground, changed, arm, 0, s, self.dt, self.prm,
-                                  self.state, acc, 0.0, trace)
-        fell = bool(acc[dyn.A_FELL, 0])
-        if self.keep_trace_every:
-            chunk = trace[:rows:self.keep_trace_every].copy()
-            chunk[:, dyn.TR_T] += k * self.gait.step_duration
-            self.trace_chunks.append(chunk)
-        record = StepRecord(k, k + 1, float(planned_next), float(self.real[k + 2]),
-                            float(acc[dyn.A_PHI_MAX, 0]), float(acc[dyn.A_PHI_MIN, 0]),
-                            float(max(acc[dyn.A_PHI_MAX, 0], -acc[dyn.A_PHI_MIN, 0])),
-                            float(acc[dyn.A_TSAT, 0]), fell,
-                            dyn.FALL_REASONS[int(acc[dyn.A_REASON, 0])], gait.swing_height)
-        if fell:
-            # Count the fall; stand the robot up correctly for the next step.
-            self.falls += 1
-            self.state = self.periodic.copy()
-            self.planned[k + 1] = self.real[k + 1]
-            self.planned[k + 2] = self.real[k + 2]
-        self.records.append(record)
-        self.step += 1
-        return record

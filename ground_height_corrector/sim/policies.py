@@ -188,6 +188,17 @@ class CorrectedEnsemble(Corrected):
         return self.last.z_exp
 
 
+class CorrectedWalked(Corrected):
+    """The corrector's walked offset (``Solver.solve_walked``, ``node.prediction: walked``)."""
+
+    name = 'corrected_walked'
+
+    def plan(self, request):
+        """μ + the offset that cost least when the model walked every step with it."""
+        self.last = self.solver.solve_walked(request.mu, request.sigma, request.walking)
+        return self.last.z_exp
+
+
 TOUCHDOWN_NOISE = 0.001     # [m] sd of the measured touchdown height (the demo robot's too)
 FRAME = 'map'
 
@@ -225,10 +236,10 @@ class CorrectedFeedback(Corrected):
 
 
 KINDS = ('baseline', 'corrected', 'corrected_feedback', 'corrected_swing',
-         'corrected_state', 'corrected_ensemble', 'fixed')
+         'corrected_state', 'corrected_ensemble', 'corrected_walked', 'fixed')
 # Policies the Solver answers without further options, by kind.
 _SOLVER_POLICIES = {'corrected': Corrected, 'corrected_state': CorrectedState,
-                    'corrected_ensemble': CorrectedEnsemble}
+                    'corrected_ensemble': CorrectedEnsemble, 'corrected_walked': CorrectedWalked}
 
 # Candidates of corrected_swing when the configuration names none (solver.swing_heights).
 DEFAULT_SWING_HEIGHTS = (0.03, 0.04, 0.05, 0.06)
@@ -260,6 +271,9 @@ class PolicySpec:
             return FixedOffset(self.offset)
         from ground_height_corrector.solver import Solver
         corrector = self.corrector_config(config)
+        if self.kind == 'corrected_walked' and not corrector.solver.walked_file:
+            from ground_height_corrector.model.walked import packaged_path
+            corrector = corrector.replace(solver={'walked_file': packaged_path()})
         solver = Solver(corrector, num_threads=num_threads)
         if self.kind in _SOLVER_POLICIES:
             return _SOLVER_POLICIES[self.kind](solver)
@@ -311,6 +325,17 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
                 raise ConfigError(f'--policies: fixed offset {offset} must be within ±0.1 m')
             specs.append(PolicySpec('fixed', 'fixed' if not sep else f'fixed{offset * 1e3:+g}mm',
                                     offset))
+        elif kind == 'corrected_walked':
+            # corrected_walked=FILE: those walked offsets; alone: the configuration's
+            # solver.walked_file, else the packaged ones.
+            path = value.strip() if sep else ''
+            label = f'corrected_walked:{os.path.splitext(os.path.basename(path))[0]}' \
+                if path else 'corrected_walked'
+            spec = PolicySpec(kind, label, overrides=(('solver', (('walked_file', path),)),)
+                              if path else ())
+            if config is not None:
+                spec.corrector_config(config)
+            specs.append(spec)
         elif kind == 'corrected_swing' and not sep:
             specs.append(PolicySpec('corrected_swing', 'corrected_swing'))
         elif kind in ('corrected_feedback', 'corrected_state', 'corrected_ensemble'):

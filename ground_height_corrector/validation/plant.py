@@ -28,7 +28,7 @@ from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model.params import uncalibrated
 from ground_height_corrector.model.pattern import Gait, bodies_at
 from ground_height_corrector.model.scenario import integer_step_dt
-from ground_height_corrector.sim.plant import StepRecord
+from ground_height_corrector.model.walker import StepRecord
 from ground_height_corrector.validation.controller import joint_reference, planned_support
 from ground_height_corrector.validation.multibody import CompiledBiped, load_multibody_config
 from ground_height_corrector.validation.run import FlatGaitFailed, Simulation, indicators_of
