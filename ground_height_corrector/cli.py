@@ -187,11 +187,16 @@ def cmd_walked_build(args) -> int:
     from ground_height_corrector.model import walked
     config = _config(args)
     lo, hi, n = walked.parse_sigmas(args.sigmas)
+    if not (1 <= args.replicas <= 10_000 and 1 <= args.steps <= 100_000):
+        raise ConfigError('--replicas must be in [1, 10000] and --steps in [1, 100000]')
+    if not (0.0 <= args.terrain_step <= 0.1):
+        raise ConfigError('--terrain-step must be in [0, 0.1] m')
     sigmas = np.geomspace(lo, hi, n)
     count = n * len(walked.OFFSETS_PER_SIGMA) * args.replicas * args.steps
     progress = analysis.Progress(count, 'walked')
     start = time.perf_counter()
-    table = walked.build(config, sigmas, args.replicas, args.steps, args.processes, progress)
+    table = walked.build(config, sigmas, args.replicas, args.steps, args.processes, progress,
+                         args.terrain_step)
     table.save(args.out)
     objective, penalty = config.indicator.objective, config.indicator.fall_penalty
     print(json.dumps({'out': args.out, 'build_s': round(time.perf_counter() - start, 1),
@@ -322,6 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
     wb.add_argument('--replicas', type=int, default=6,
                     help='walks per candidate offset (default 6)')
     wb.add_argument('--steps', type=int, default=300, help='steps per walk (default 300)')
+    wb.add_argument('--terrain-step', type=float, default=0.03,
+                    help='largest height step between footholds of the terrain walked [m] '
+                         '(default 0.03)')
     wb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
     wb.set_defaults(func=cmd_walked_build)
 

@@ -12,6 +12,8 @@ estimate (the state changes every step, so it is never cached); an invalid or
 missing state gets the periodic answer, with the reason counted. Without a state,
 ``solve_ensemble`` uses K averaged over start-of-step states the model is in when
 walking with a sensor of that σ, cached per walking-parameter set and σ band.
+``solve_walked`` needs no K: the walked offsets (``model.walked``, built offline)
+give μ + the offset that cost least when the model walked every step with it.
 
 Threading: ``solve`` simulates on the calling thread plus the lane pool's
 helpers (one batch at a time; a second caller waits for the first), so the node
@@ -137,7 +139,7 @@ class Solution:
     z_exp: float
     offset: float
     source: str            # 'simulated', 'extended', 'cache', 'table', 'last_offset', 'mu',
-    #                        'state', 'ensemble'
+    #                        'state', 'ensemble', 'walked'
     simulated: int         # z̃ points simulated for this answer
     compute_ms: float      # wall time of this answer (simulation + optimisation)
     curve: KCurve | None = None

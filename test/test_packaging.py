@@ -115,6 +115,7 @@ def test_setup_py_data_files(setup_info):
         'resource/' + PACKAGE_NAME]
     assert data_files['share/' + PACKAGE_NAME] == ['package.xml']
     assert 'config/' + CONFIG_FILE in data_files['share/' + PACKAGE_NAME + '/config']
+    assert 'config/walked_offsets.json' in data_files['share/' + PACKAGE_NAME + '/config']
     for files in data_files.values():
         for name in files:
             assert (REPO_ROOT / name).is_file(), name
@@ -210,8 +211,9 @@ def test_colcon_install_layout(colcon_install):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / PACKAGE_NAME).is_file()
     assert (share / 'package.xml').read_bytes() == (REPO_ROOT / 'package.xml').read_bytes()
-    installed_config = share / 'config' / CONFIG_FILE
-    assert installed_config.read_bytes() == (REPO_ROOT / 'config' / CONFIG_FILE).read_bytes()
+    for name in (CONFIG_FILE, 'walked_offsets.json'):     # the packaged walked offsets too
+        installed = share / 'config' / name
+        assert installed.read_bytes() == (REPO_ROOT / 'config' / name).read_bytes(), name
     site_packages = list(prefix.glob('lib/python3*/site-packages'))
     assert len(site_packages) == 1, site_packages
     assert (site_packages[0] / PACKAGE_NAME / '__init__.py').is_file()

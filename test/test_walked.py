@@ -191,3 +191,16 @@ def test_prediction_walked_needs_a_file_and_policies_parse(config):
     spec, = parse_policies(f'corrected_walked={walked.packaged_path()}', 0.0, config)
     assert spec.label == 'corrected_walked:walked_offsets'
     assert spec.corrector_config(config).solver.walked_file == walked.packaged_path()
+
+
+def test_cli_build_writes_offsets_and_checks_its_arguments(tmp_path, capsys):
+    from ground_height_corrector.cli import main as cli_main
+    out = str(tmp_path / 'cli.json')
+    assert cli_main(['walked', 'build', '--out', out, '--sigmas', '0.01:0.02:2',
+                     '--replicas', '1', '--steps', '2', '--processes', '1']) == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed['out'] == out and len(printed['offsets_m']) == 2
+    assert walked.load(out, load_config()).terrain_step == 0.03
+    assert cli_main(['walked', 'build', '--out', out, '--sigmas', '0.02:0.01:2']) == 2
+    assert '--sigmas' in capsys.readouterr().err
+    assert cli_main(['walked', 'build', '--out', out, '--replicas', '0']) == 2

@@ -270,6 +270,7 @@ class WalkedTable:
                 json.dump(doc, f, indent=1)
                 f.flush()
                 os.fsync(f.fileno())
+            os.chmod(tmp, 0o644)                # mkstemp's 0600 would hide it from others
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):

@@ -15,7 +15,9 @@ Prediction (``node.prediction``): 'periodic' is the above; with 'state' an estim
 with a valid robot state always goes to the worker, which simulates K from that
 state (no cache can hold these curves; deadlines and fallbacks as above), and one
 without gets the periodic answer, the reason counted (``state_fallback.<reason>``)
-and warned; with 'ensemble' the cached curves are the ensemble K of σ's band.
+and warned; with 'ensemble' the cached curves are the ensemble K of σ's band; with
+'walked' the policy answers a gait of the solver's walked offsets at once (no K, no
+worker) and any other gait, or a learned p, as 'periodic'.
 
 K table: an estimate the policy answers from the table (source ``table``, a gait
 inside the solver's table and not cached) may also be queued as a refinement, if the

@@ -13,7 +13,9 @@ Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant),
 every touchdown, as the node does), ``corrected_state`` (K simulated from the plant's
 reported ``RobotState`` for every step, the node's ``node.prediction: state``; a plant
 without a state gets the periodic answer) and ``corrected_ensemble`` (K averaged over
-the states a sensor of that σ leaves the model in, ``node.prediction: ensemble``).
+the states a sensor of that σ leaves the model in, ``node.prediction: ensemble``) and
+``corrected_walked`` (μ + the offset that cost least when the model walked every step
+with it, ``node.prediction: walked``, from the walked-offsets file).
 A ``PolicySpec`` describes one picklably, so evaluation workers build their own.
 """
 
