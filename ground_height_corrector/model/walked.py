@@ -8,10 +8,13 @@ both favour a higher plan: a late contact leaves a milder state than an early on
 and a higher plan lifts the swing over the real ground. This module measures the
 offset rule itself with the corrector's own model: for each σ and each candidate δ,
 ``replicas`` walks of ``steps`` footsteps of ``model.walker.WalkingPlant`` (the
-model, no mismatch) over flat ground, every foothold perceived as its height +
-e_k, e_k ~ N(0, σ²) truncated to ±n_sigma σ, and planned at μ_k + δ. All candidates
-see the same errors (common random numbers), so their differences are not sampling
-noise of the errors. A fall counts and the walk stands up again (as the plant does).
+model, no mismatch) over a terrain stepping by up to ±``terrain_step`` between
+footholds (default ±30 mm, the demo's; a deployment chooses its own), every foothold
+perceived as its height + e_k, e_k ~ N(0, σ²) truncated to ±n_sigma σ, and planned at
+μ_k + δ. All candidates see the same errors and terrain (common random numbers), so
+their differences are not sampling noise. A fall counts and the walk stands up again
+(as the plant does). The terrain roughness is stored in the file, not fingerprinted:
+it describes where the robot walks, not the model.
 
 Per (σ, δ): the fall rate per step and the mean K over the steps that stood (K the
 configured cost of the step's indicators); J(δ) of the configured objective from
