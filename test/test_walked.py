@@ -204,3 +204,18 @@ def test_cli_build_writes_offsets_and_checks_its_arguments(tmp_path, capsys):
     assert cli_main(['walked', 'build', '--out', out, '--sigmas', '0.02:0.01:2']) == 2
     assert '--sigmas' in capsys.readouterr().err
     assert cli_main(['walked', 'build', '--out', out, '--replicas', '0']) == 2
+
+
+def test_feedback_policy_answers_from_the_walked_offsets_like_the_node(config):
+    from ground_height_corrector.sim.policies import PolicySpec, StepRequest
+    walked_config = config.replace(node={'prediction': 'walked'},
+                                   solver={'walked_file': walked.packaged_path()})
+    policy = PolicySpec('corrected_feedback', 'corrected_feedback').build(walked_config)
+    planned = policy.plan(StepRequest(1, 0.1, 0.02, walked_config.walking, None))
+    assert policy.last.source == 'walked'
+    table = walked.load(walked.packaged_path(), config)
+    offset = table.answer(0.02, config.indicator.objective, config.indicator.fall_penalty)
+    assert planned == pytest.approx(0.1 + offset['offset'], abs=1e-12)   # nothing learned yet
+    periodic = PolicySpec('corrected_feedback', 'corrected_feedback').build(config)
+    periodic.plan(StepRequest(1, 0.1, 0.02, config.walking, None))
+    assert periodic.last.source != 'walked'

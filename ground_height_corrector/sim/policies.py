@@ -208,6 +208,9 @@ FRAME = 'map'
 class CorrectedFeedback(Corrected):
     """The corrector with touchdown feedback: plans with the learned sensor model's p.
 
+    With ``node.prediction: walked`` in its configuration it answers from the walked
+    offsets, as the node does; otherwise (any other prediction) from the periodic K.
+
     Every estimate is recorded (keyed by its foothold, the stamp of the node's contract);
     after each step that did not fall the real foothold height + N(0, ``TOUCHDOWN_NOISE``)
     is the touchdown (a fallen robot reports none).
@@ -226,8 +229,13 @@ class CorrectedFeedback(Corrected):
             return super().plan(request)
         self.model.record_estimate(FRAME, request.foothold, request.mu, request.sigma)
         p = self.model.corrected(request.mu, request.sigma, FRAME)
-        self.last = self.solver.solve(p.mu, p.sigma, request.walking,
-                                      distribution=p.distribution)
+        if self.solver.config.node.prediction == 'walked' and p.distribution is None:
+            # As the node: the walked offsets for the corrected (μ, σ); a learned shape
+            # of p has no walked answer and gets the periodic one.
+            self.last = self.solver.solve_walked(p.mu, p.sigma, request.walking)
+        else:
+            self.last = self.solver.solve(p.mu, p.sigma, request.walking,
+                                          distribution=p.distribution)
         return self.last.z_exp
 
     def observe(self, record):
