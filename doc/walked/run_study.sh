@@ -36,3 +36,13 @@ report|all)
         --policies baseline,corrected,corrected_walked --json $OUT/report_other.json
     ;;
 esac
+case "${1:-all}" in
+feedback|all)
+    # Touchdown feedback with the walked offsets (corrected_feedback under walked prediction)
+    step $CLI --config doc/walked/feedback.yaml evaluate --setting bias+5,bias-5,noise2 \
+        --seed 2000:2030 --steps 300 --policies baseline,corrected_walked,corrected_feedback \
+        --json $OUT/report_feedback.json
+    step $CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 \
+        --policies baseline,corrected,corrected_walked --json $OUT/report_mujoco.json
+    ;;
+esac
