@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python doc/walked/speed.py [N]
 
-Both answer the same N estimates (σ uniform in 2–30 mm, interleaved in one loop, so load
+Both answer the same N estimates (σ uniform in 15–30 mm, interleaved in one loop, so load
 from elsewhere hits both alike) for the packaged gait: ``solve_walked_cached`` from the
 packaged walked offsets, ``solve_cached`` from the periodic K curve cached by a first solve.
 Prints the median, p99 and CPU time per answer of each, and their ratio.
@@ -23,9 +23,11 @@ def main(n: int = 2000) -> None:
     config = config.replace(solver={'walked_file': packaged_path()})
     solver = Solver(config, num_threads=1)
     solver.warm_up()
-    solver.solve(0.1, 0.03)                 # caches the periodic curve wide enough for all σ
+    # The periodic curve solved for the largest σ answers every σ down to half of it from
+    # the cache (a finer p needs a finer grid: a new solve, not what is timed here).
+    solver.solve(0.1, 0.03)
     rng = np.random.default_rng(0)
-    sigmas = rng.uniform(0.002, 0.03, n)
+    sigmas = rng.uniform(0.015, 0.03, n)
     times = {'walked': [], 'periodic (cached K)': []}
     cpu = dict.fromkeys(times, 0.0)
     calls = {'walked': solver.solve_walked_cached, 'periodic (cached K)': solver.solve_cached}
