@@ -808,7 +808,7 @@ class Solver:
         if not (sigma >= self.config.solver.min_sigma):
             return self._passthrough(mu, sigma, start)
         table = self.walked_table
-        if table is None or isinstance(walking, dict) or not table.covers(walking):
+        if table is None or not table.covers(dict(zip(WALKING_FIELDS, walking_key(walking)))):
             return None
         indicator = self.config.indicator
         a = table.answer(sigma, indicator.objective, indicator.fall_penalty)

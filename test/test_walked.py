@@ -1,5 +1,6 @@
 """Walked offsets (model/walked.py): the offset rule measured by walking the model."""
 
+import dataclasses
 import json
 import math
 
@@ -177,7 +178,7 @@ def test_solver_answers_only_the_gait_of_the_table(config):
 def test_the_packaged_offsets_belong_to_the_packaged_configuration(config):
     """A change to the packaged model, cost or gait needs `walked build` again."""
     table = walked.load(walked.packaged_path(), config)
-    assert table.covers(config.walking) and table.sigmas[0] <= 0.002
+    assert table.covers(dataclasses.asdict(config.walking)) and table.sigmas[0] <= 0.002
     offsets = [table.answer(s, config.indicator.objective,
                             config.indicator.fall_penalty)['offset'] for s in table.sigmas]
     assert all(-0.25 * s <= o <= 1.5 * s for o, s in zip(offsets, table.sigmas))

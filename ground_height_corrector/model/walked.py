@@ -216,19 +216,22 @@ class WalkedTable:
     replicas: int
     steps: int
     terrain_step: float = 0.0   # [m] roughness of the terrain walked
+    # Per (objective, fall penalty): each study's best offset and its risk (``_parts``).
+    _memo: dict = dataclasses.field(default_factory=dict, init=False, repr=False,
+                                    compare=False)
 
     @property
     def sigmas(self) -> np.ndarray:
         """σ of the studies [m]."""
         return np.array([s.sigma for s in self.studies])
 
-    def covers(self, walking) -> bool:
-        """Whether ``walking`` (a WalkingParams) is answered by this table's gait."""
+    def covers(self, walking: dict) -> bool:
+        """Whether ``walking`` (walking field -> value) is answered by this table's gait."""
         w = self.walking
-        return (abs(walking.step_length - w['step_length']) <= GAIT_RANGE[0]
-                and abs(walking.step_duration - w['step_duration']) <= GAIT_RANGE[1]
-                and abs(walking.swing_height - w['swing_height']) <= 1e-9
-                and abs(walking.double_support_ratio - w['double_support_ratio']) <= 1e-9)
+        return (abs(walking['step_length'] - w['step_length']) <= GAIT_RANGE[0]
+                and abs(walking['step_duration'] - w['step_duration']) <= GAIT_RANGE[1]
+                and abs(walking['swing_height'] - w['swing_height']) <= 1e-9
+                and abs(walking['double_support_ratio'] - w['double_support_ratio']) <= 1e-9)
 
     def answer(self, sigma: float, objective: str, fall_penalty: float) -> dict:
         """Offset and its risk at σ: the two bracketing studies blended linearly in log σ.
@@ -236,19 +239,11 @@ class WalkedTable:
         Returns offset [m], cost and cost_at_mu (J at δ and at 0), fall_probability and
         fall_probability_at_mu (per step). Outside the σ range the nearest study's.
         """
-        sigmas = self.sigmas
+        sigmas, logs, all_parts = self._parts(objective, fall_penalty)
         x = math.log(min(max(sigma, sigmas[0]), sigmas[-1]))
-        logs = np.log(sigmas)
-        j = int(min(max(np.searchsorted(logs, x) - 1, 0), len(sigmas) - 2)) \
-            if len(sigmas) > 1 else 0
-        parts = []
-        for study in self.studies[j:j + 2]:
-            cost = study.objective(objective, fall_penalty)
-            best = best_offset(study.offsets, cost)
-            parts.append(np.array([best, np.interp(best, study.offsets, cost),
-                                   np.interp(0.0, study.offsets, cost),
-                                   np.interp(best, study.offsets, study.fall_rate),
-                                   np.interp(0.0, study.offsets, study.fall_rate)]))
+        j = int(min(max(np.searchsorted(logs, x) - 1, 0), len(logs) - 2)) \
+            if len(logs) > 1 else 0
+        parts = all_parts[j:j + 2]
         if len(parts) == 1:
             blend = parts[0]
         else:
@@ -256,6 +251,27 @@ class WalkedTable:
             blend = (1.0 - w) * parts[0] + w * parts[1]
         keys = ('offset', 'cost', 'cost_at_mu', 'fall_probability', 'fall_probability_at_mu')
         return {k: float(v) for k, v in zip(keys, blend)}
+
+    def _parts(self, objective: str, fall_penalty: float) -> tuple:
+        """(σ, log σ, per study [best δ, J(δ), J(0), P_fall(δ), P_fall(0)]), once per cost.
+
+        The fits depend on the cost only, not on the estimate: an answer then blends two
+        rows instead of fitting two parabolas.
+        """
+        key = (objective, float(fall_penalty))
+        memo = self._memo.get(key)
+        if memo is None:
+            rows = []
+            for study in self.studies:
+                cost = study.objective(objective, fall_penalty)
+                best = best_offset(study.offsets, cost)
+                rows.append([best, np.interp(best, study.offsets, cost),
+                             np.interp(0.0, study.offsets, cost),
+                             np.interp(best, study.offsets, study.fall_rate),
+                             np.interp(0.0, study.offsets, study.fall_rate)])
+            sigmas = self.sigmas
+            memo = self._memo[key] = (sigmas, np.log(sigmas), np.array(rows))
+        return memo
 
     def save(self, path: str) -> None:
         """Write the table as JSON, atomically (a temporary file renamed over ``path``)."""
@@ -319,13 +335,22 @@ def load(path: str, config=None) -> WalkedTable:
 
 
 # -- building -------------------------------------------------------------------------
-def _build_one(job: tuple) -> tuple:
-    config_dict, sigma, offset, replicas, steps, seed, terrain_step = job
-    config = from_dict(config_dict)
+_BUILD: dict = {}
+
+
+def _build_init(values: dict) -> None:
+    """Worker set-up, once per process: the config and the cost's reference run."""
+    config = from_dict(values)
     scenario = Scenario(config)
-    half_sole = float(scenario.prm[dyn.P_HALF_SOLE])
-    return (sigma, offset) + walk_offset(config, sigma, offset, scenario.reference, half_sole,
-                                         replicas, steps, seed, terrain_step)
+    _BUILD.update(config=config, reference=scenario.reference,
+                  half_sole=float(scenario.prm[dyn.P_HALF_SOLE]))
+
+
+def _build_one(job: tuple) -> tuple:
+    sigma, offset, replicas, steps, seed, terrain_step = job
+    return (sigma, offset) + walk_offset(_BUILD['config'], sigma, offset, _BUILD['reference'],
+                                         _BUILD['half_sole'], replicas, steps, seed,
+                                         terrain_step)
 
 
 def build(config, sigmas, replicas: int = DEFAULT_REPLICAS, steps: int = DEFAULT_STEPS,
@@ -333,23 +358,25 @@ def build(config, sigmas, replicas: int = DEFAULT_REPLICAS, steps: int = DEFAULT
           ) -> WalkedTable:
     """Walk every (σ, δ) of the studies, on ``processes`` worker processes (0: all cores)."""
     sigmas = [float(s) for s in sigmas]
-    jobs = [(config.as_dict(), s, float(d), replicas, steps, i, float(terrain_step))
+    jobs = [(s, float(d), replicas, steps, i, float(terrain_step))
             for i, s in enumerate(sigmas) for d in study_offsets(s)]
     processes = processes or os.cpu_count() or 1
     results = {}
-    if processes <= 1:
-        for job in jobs:
-            r = _build_one(job)
+
+    def collect(outcomes):
+        for r in outcomes:
             results[r[:2]] = r[2:]
             if progress is not None:
-                progress.advance(replicas * steps, f'σ {job[1] * 1e3:.1f} mm')
+                progress.advance(replicas * steps, f'σ {r[0] * 1e3:.1f} mm')
+    if processes <= 1:
+        _build_init(config.as_dict())
+        collect(map(_build_one, jobs))
     else:
         context = multiprocessing.get_context('spawn')
-        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=context) as pool:
-            for r in pool.map(_build_one, jobs):
-                results[r[:2]] = r[2:]
-                if progress is not None:
-                    progress.advance(replicas * steps, f'σ {r[0] * 1e3:.1f} mm')
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=context,
+                                                    initializer=_build_init,
+                                                    initargs=(config.as_dict(),)) as pool:
+            collect(pool.map(_build_one, jobs))
     studies = []
     for s in sigmas:
         offsets = study_offsets(s)
