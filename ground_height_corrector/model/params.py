@@ -84,6 +84,9 @@ class Spec:
 
 
 # The schema. Group -> field -> Spec. Field order is the dataclass field order.
+# Where K comes from (node.prediction); the node, the dispatcher and the demo share it.
+PREDICTIONS = ('periodic', 'state', 'ensemble', 'walked')
+
 SCHEMA: dict[str, dict[str, Spec]] = {
     'robot': {
         'body_mass': Spec(float, 0.0, 1000.0, 'kg', 'upper-body point mass m_b', low_open=True),
@@ -203,7 +206,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'ensemble (averaged over the states σ leaves the robot '
                                     'in, cached); walked: no K, the offset that costs '
                                     'least when the model walks with it (solver.walked_file)',
-                           choices=('periodic', 'state', 'ensemble', 'walked')),
+                           choices=PREDICTIONS),
         'robot_state_max_age': Spec(float, 0.001, 10.0, 's',
                                     'an older robot state gets the periodic answer'),
     },

@@ -40,6 +40,7 @@ import threading
 import time
 from typing import Callable
 
+from ground_height_corrector.model.params import PREDICTIONS
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.policy import Answer, AnswerPolicy
 from ground_height_corrector.runtime.stats import Stats
@@ -47,7 +48,6 @@ from ground_height_corrector.solver import Solution, walking_key
 
 JOIN_TIMEOUT = 1.5          # [s] longest wait for the worker in close(), all calls together
 DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer granularity)
-PREDICTIONS = ('periodic', 'state', 'ensemble', 'walked')     # node.prediction
 # Why a robot state is not predicted from (robot_state.validate's reasons), for the warning.
 STATE_WARNINGS = {
     'missing': 'no robot_state received yet',

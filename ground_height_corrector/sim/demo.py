@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from ground_height_corrector.analysis import Progress
-from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.model.params import ConfigError, load_config, PREDICTIONS
 from ground_height_corrector.sim import stats
 from ground_height_corrector.sim.evaluate import add_setting_arguments, command_line, \
     make_plant, parse_seeds, plant_config, seed_world, settings_from_args, write_json
@@ -45,7 +45,7 @@ def add_arguments(parser) -> None:
                         help='the robot reports no touchdowns: the corrector plans with the '
                              'claimed (μ, σ)')
     parser.add_argument('--prediction', default=None,
-                        choices=('periodic', 'state', 'ensemble', 'walked'),
+                        choices=PREDICTIONS,
                         help="the corrector's K curves (node.prediction; default: the "
                              "configuration's): periodic, state (the robot publishes its "
                              'state on robot_state), ensemble, or walked (the walked '
