@@ -69,6 +69,14 @@ def packaged_path() -> str:
     return os.path.join(os.path.dirname(default_config_path()), PACKAGED_FILE)
 
 
+def file_or_packaged(path: str) -> str:
+    """Return ``path``, or the packaged walked offsets' path when it is empty.
+
+    The demo's and the evaluation's default for walked answers.
+    """
+    return path or packaged_path()
+
+
 class WalkedError(ConfigError):
     """A walked-offsets file that cannot be used: missing, corrupt or for another model."""
 

@@ -342,9 +342,9 @@ def main(args) -> int:
     settings = settings_from_args(args)
     if args.prediction is not None:
         walked_file = config.solver.walked_file
-        if args.prediction == 'walked' and not walked_file:
-            from ground_height_corrector.model.walked import packaged_path
-            walked_file = packaged_path()          # the offsets of the packaged model
+        if args.prediction == 'walked':
+            from ground_height_corrector.model.walked import file_or_packaged
+            walked_file = file_or_packaged(walked_file)
         config = config.replace(node={'prediction': args.prediction},
                                 solver={'walked_file': walked_file})
     print(f'ground_height_corrector demo: {len(settings)} setting(s) × {len(seeds)} seed(s) × '

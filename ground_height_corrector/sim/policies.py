@@ -281,9 +281,10 @@ class PolicySpec:
             return FixedOffset(self.offset)
         from ground_height_corrector.solver import Solver
         corrector = self.corrector_config(config)
-        if self.kind == 'corrected_walked' and not corrector.solver.walked_file:
-            from ground_height_corrector.model.walked import packaged_path
-            corrector = corrector.replace(solver={'walked_file': packaged_path()})
+        if self.kind == 'corrected_walked':
+            from ground_height_corrector.model.walked import file_or_packaged
+            corrector = corrector.replace(
+                solver={'walked_file': file_or_packaged(corrector.solver.walked_file)})
         solver = Solver(corrector, num_threads=num_threads)
         if self.kind in _SOLVER_POLICIES:
             return _SOLVER_POLICIES[self.kind](solver)
