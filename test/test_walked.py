@@ -66,6 +66,19 @@ def test_objectives_price_falls_as_configured():
     np.testing.assert_allclose(s.objective('expected_cost', 30.0), [3.0 + 0.27, 0.5])
 
 
+def test_terrain_leaves_its_bound_at_once_like_the_demos():
+    """The walk saturates at the bound; clipping the running sum would stick there."""
+    from ground_height_corrector.model.walker import stepped_terrain
+    from ground_height_corrector.sim.terrain import Terrain
+    np.testing.assert_allclose(stepped_terrain(np.array([0.1, -0.01, -0.01]), 0.05),
+                               [0.05, 0.04, 0.03])
+    # The walked terrain and the demo's are one law: on a long walk both leave the bound
+    # (level footholds only where a step is clipped), unlike a clipped running sum.
+    for heights in (walked.terrain(400, (3, 0, 1), 0.03),
+                    Terrain.generate(400, 0, 0.03).heights):
+        assert np.mean(np.diff(heights[3:]) == 0.0) < 0.2
+
+
 def test_terrain_starts_level_and_keeps_its_bounds():
     h = walked.terrain(400, (1, 2), 0.03)
     assert np.all(h[:3] == 0.0)

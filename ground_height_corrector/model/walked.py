@@ -42,7 +42,7 @@ from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model.params import ConfigError, from_dict
 from ground_height_corrector.model.scenario import Scenario
-from ground_height_corrector.model.walker import WalkingPlant
+from ground_height_corrector.model.walker import WalkingPlant, stepped_terrain
 
 FORMAT = 'ground_height_corrector walked offsets'
 VERSION = 1
@@ -150,11 +150,12 @@ def terrain(count: int, seed, max_step: float, max_height: float = MAX_TERRAIN_H
             ) -> np.ndarray:
     """Foothold heights (index j + 1 from foothold −1): steps uniform in ±max_step, bounded.
 
-    The first three footholds are level, so a walk starts in the periodic gait.
+    The demo's terrain law (``stepped_terrain``, as ``sim.terrain.Terrain``); the first
+    three footholds are level, so a walk starts in the periodic gait.
     """
     steps = np.random.default_rng(seed).uniform(-max_step, max_step, count)
     steps[:3] = 0.0
-    return np.clip(np.cumsum(steps), -max_height, max_height)
+    return stepped_terrain(steps, max_height)
 
 
 def walk_offset(config, sigma: float, offset: float, reference: dict, half_sole: float,

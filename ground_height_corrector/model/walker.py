@@ -32,6 +32,21 @@ from ground_height_corrector.model.robot_state import FEET, RobotState
 from ground_height_corrector.model.scenario import integer_step_dt, periodic_state
 
 
+def stepped_terrain(steps: np.ndarray, max_height: float) -> np.ndarray:
+    """Foothold heights from the height steps between them: a walk saturated at ±max_height.
+
+    A step that would leave the band stops at its edge, and the next one moves from
+    there (the terrain leaves the edge again at once, rather than staying at it until
+    the running sum comes back).
+    """
+    heights = np.empty(np.size(steps))
+    level = 0.0
+    for i, step in enumerate(steps):
+        level = float(np.clip(level + step, -max_height, max_height))
+        heights[i] = level
+    return heights
+
+
 @dataclasses.dataclass(frozen=True)
 class StepRecord:
     """What one footstep did."""

@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 
+from ground_height_corrector.model.walker import stepped_terrain
+
 
 @dataclasses.dataclass(frozen=True)
 class Terrain:
@@ -24,12 +26,7 @@ class Terrain:
         rng = np.random.default_rng([seed, 0])
         steps = rng.uniform(-max_step, max_step, n_footholds + 1)
         steps[:flat_start] = 0.0
-        heights = np.empty(n_footholds + 1)
-        level = 0.0
-        for i, step in enumerate(steps):
-            level = float(np.clip(level + step, -max_height, max_height))
-            heights[i] = level
-        return cls(heights)
+        return cls(stepped_terrain(steps, max_height))
 
 
 @dataclasses.dataclass(frozen=True)
