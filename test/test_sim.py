@@ -1,9 +1,12 @@
 """Demo simulation pieces without ROS: mismatch, terrain, sensor, the walking plant."""
 
+import math
+
 import numpy as np
 import pytest
 
-from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.model.params import ConfigError, GRAVITY, load_config
+from ground_height_corrector.model.pattern import _samples
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
 from ground_height_corrector.sim.terrain import Sensor, Terrain
@@ -67,6 +70,59 @@ def test_plant_reproduces_the_scenario_for_one_early_contact(config):
         Scenario(config).run(0.01).indicators['phi_min'], abs=1e-9)
     # Re-anchored on the real stance foot, the robot walks on normally afterwards.
     assert plant.records[-1].phi_min == pytest.approx(plant.records[0].phi_min, abs=2e-4)
+
+
+def test_plant_walks_alike_on_a_platform_and_on_the_floor(config):
+    """The same footsteps, shifted up or down as a whole, tip the robot the same way.
+
+    The pitch pivot follows the stance foot (model/walker.py); with it left at the
+    height where the walk began, a 10 cm platform changed max|φ| by over 2e-3 rad.
+    """
+    rng = np.random.default_rng(5)
+    steps = np.r_[0.0, 0.0, 0.0, rng.uniform(-0.03, 0.03, 40)]
+    heights = np.cumsum(steps)
+    errors = rng.normal(0.0, 0.022, 36)
+    runs = []
+    for lift in (0.0, 0.1, -0.1):
+        plant = WalkingPlant(config, heights + lift)
+        for e in errors:
+            plant.walk(float(plant.real[plant.step + 2] + e))
+        runs.append(plant.records)
+    assert sum(r.fell for r in runs[0]) >= 1
+    for other in runs[1:]:
+        assert [r.fell for r in other] == [r.fell for r in runs[0]]
+        np.testing.assert_allclose([r.abs_phi_max for r in other],
+                                   [r.abs_phi_max for r in runs[0]], atol=1e-9)
+
+
+def _world(plant, state, pivot, shift, heights, sample):
+    """World X, Z and Ż of the three masses at ``sample`` of the pattern of ``heights``."""
+    bodies, _ = _samples(plant.gait, plant.dt, np.array([2 * sample]), heights - pivot, GRAVITY)
+    x, z = bodies[0, :, 0] + shift, bodies[0, :, 1]
+    xd, zd = bodies[0, :, 2], bodies[0, :, 3]
+    c, s = math.cos(state[2]), math.sin(state[2])
+    big_x = x * c + z * s
+    return np.r_[big_x, pivot + state[0] - x * s + z * c, state[1] - xd * s + zd * c
+                 - big_x * state[3]]
+
+
+def test_moving_the_pivot_onto_the_stance_foot_keeps_every_mass_in_place(config):
+    """Positions and vertical velocities before and after the re-pivoting agree (signs too)."""
+    heights = np.r_[0.0, 0.0, 0.04, 0.08, 0.05, 0.05, 0.05, 0.05]
+    plant = WalkingPlant(config, heights)
+    plant.walk(0.04)
+    plant.walk(0.08)                         # planned right: the re-anchoring moves nothing
+    plant.state[2:] = (0.08, -0.6)           # a tilted, turning robot
+    old = plant.state.copy()
+    state, d_pivot, d_shift = plant._start_of_step(plant._anchor_delta())
+    assert d_pivot == pytest.approx(0.04)    # the stance foot stands 4 cm above the old pivot
+    assert d_shift > 0 and state[0] > old[0]
+    plan = np.nan_to_num(plant.planned[:plant.step + 4], nan=0.05)
+    sample = plant.step * plant.samples
+    before = _world(plant, old, plant.pivot, plant.pivot_shift, plan, sample)
+    after = _world(plant, state, plant.pivot + d_pivot, plant.pivot_shift + d_shift, plan,
+                   sample)
+    np.testing.assert_allclose(after, before, atol=1e-12)
 
 
 def test_plant_counts_a_fall_and_stands_up_again(config):

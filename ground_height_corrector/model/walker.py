@@ -13,6 +13,27 @@ and z_FoR by −Δ cos φ, which leaves every mass where it is. The next foothol
 planned at the height received for it in the world frame, so each touchdown
 meets an error z̃ = z_real − z_planned of its own, the quantity K(z̃) is about.
 
+The pitch pivot follows the robot. The model's passive pitch φ turns the frame of
+reference about its origin P, and the pattern's heights are measured from P's
+ground point (dynamics.py). The paper's runs leave that point where the walk
+started, a z̃ away from the ground at most; a walk over a terrain would leave it
+at the height where it began, decimetres below the feet, and the same step would
+then tip the robot differently on a platform than on the floor (the pitch
+inertia about P, Σ m (x² + z²) + Θ, grows with the squared height). So at the
+start of every step the plant moves P's height onto the stance foot's plan,
+dR = plan_stance − pivot, keeping every mass where it is and how fast it moves
+vertically. With c = cos φ, s = sin φ, a mass at pattern place (x, z_p) sits at
+X = x c + z_p s, Z = pivot + z + (−x s + z_p c); lowering every pattern height
+by dR and raising the pivot by dR keeps X if the pattern shifts by
+dξ = dR s / c horizontally, and keeps Z if z_FoR grows by dR (1/c − 1):
+    X' = (x + dξ) c + (z_p − dR) s = X,
+    Z' = pivot + dR + z + dR (1/c − 1) − (x + dξ) s + (z_p − dR) c = Z.
+The vertical velocities Ż = ż + (−ẋ s + ż_p c) − X φ̇ do not change; every
+horizontal one changes by the same −dR φ̇ / c (the pivot moves at the prescribed
+walking speed, so a turning frame carries the masses differently about it), which
+no state of the model holds. ξ stays in the pattern from then on (a sum of
+millimetres; the plates switch by time, not by x).
+
 After a fall the robot is counted as fallen and restarts, standing correctly,
 from the periodic state at the next step.
 """
@@ -83,6 +104,8 @@ class WalkingPlant:
                                           config.simulation.periodic_tolerance,
                                           config.simulation.periodic_max_iterations)
         self.state = self.periodic.copy()
+        self.pivot = float(self.real[1])    # world height of P's ground point (module doc)
+        self.pivot_shift = 0.0              # ξ: horizontal pattern shift of the re-pivoting
         self.planned = self.real.copy()     # footholds −1, 0: the robot stands where it is
         self.planned[2:] = np.nan
         self.step = 0
@@ -127,10 +150,19 @@ class WalkingPlant:
         """
         k = self.step
         delta = self._anchor_delta()
-        z, zd, ph, phd = (float(v) for v in self.state)
+        (z, zd, ph, phd), _, _ = self._start_of_step(delta)
         rear_plan = float(self.planned[k] + delta)
-        return RobotState(z - delta * np.cos(ph), zd, ph, phd, 0.0, FEET[k % 2], 0.0,
+        return RobotState(z, zd, ph, phd, 0.0, FEET[k % 2], 0.0,
                           float(self.real[k]) - rear_plan, float(self.real[k + 1]), rear_plan)
+
+    def _start_of_step(self, delta: float) -> tuple[np.ndarray, float, float]:
+        """(state, dR, dξ) after re-anchoring by ``delta`` and re-pivoting (module doc)."""
+        state = self.state.copy()
+        c, s = math.cos(state[2]), math.sin(state[2])
+        state[0] -= delta * c                       # re-anchoring: the plan moves by Δ
+        d_pivot = float(self.planned[self.step + 1] + delta) - self.pivot
+        state[0] += d_pivot * (1.0 / c - 1.0)       # re-pivoting: Z kept
+        return state, d_pivot, d_pivot * s / c      # dξ keeps X
 
     def walk(self, planned_next: float, swing_height: float | None = None) -> StepRecord:
         """Simulate step k with foothold k + 1 planned at ``planned_next`` [m].
@@ -143,13 +175,15 @@ class WalkingPlant:
             raise IndexError('the terrain ends here')
         if not np.isfinite(planned_next):
             raise ValueError('planned height must be finite')
-        # Re-anchor on the stance foot (see the module docstring).
+        # Re-anchor on the stance foot and move the pivot onto it (see the module docstring).
         delta = self._anchor_delta()
+        self.state, d_pivot, d_shift = self._start_of_step(delta)
         self.planned[k] += delta
         self.planned[k + 1] += delta
-        self.state[0] -= delta * np.cos(self.state[2])
+        self.pivot += d_pivot
+        self.pivot_shift += d_shift
         self.planned[k + 2] = planned_next
-        heights = np.nan_to_num(self.planned[:k + 4], nan=planned_next)
+        heights = np.nan_to_num(self.planned[:k + 4], nan=planned_next) - self.pivot
         s = self.samples
         # One sample before the step too, to see a plate switch at its first sample.
         half = np.arange(2 * k * s - 2, 2 * (k + 1) * s + 1)
@@ -159,8 +193,9 @@ class WalkingPlant:
                 raise ValueError('swing height must be in (0, 0.5] m')
             gait = dataclasses.replace(gait, swing_height=float(swing_height))
         bodies, plate = _samples(gait, self.dt, half, heights, GRAVITY)
+        bodies[:, :, 0] += self.pivot_shift
         table = pattern_table(bodies[2:], self.masses, self.config.robot.body_pitch_inertia)
-        ground = np.ascontiguousarray(self.real[plate[1:] + 1])
+        ground = np.ascontiguousarray(self.real[plate[1:] + 1] - self.pivot)
         changed = np.ones_like(ground)
         arm = np.ascontiguousarray((plate[1:] != plate[:-1]).astype(np.float64))
         acc = dyn.new_accumulators(1)
@@ -185,6 +220,7 @@ class WalkingPlant:
             self.state = self.periodic.copy()
             self.planned[k + 1] = self.real[k + 1]
             self.planned[k + 2] = self.real[k + 2]
+            self.pivot, self.pivot_shift = float(self.real[k + 2]), 0.0   # on the next stance
         self.records.append(record)
         self.step += 1
         return record
