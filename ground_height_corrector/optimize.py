@@ -501,6 +501,25 @@ def objective_at(distribution: Distribution, prepared: PreparedCurve, delta: flo
     return float(cost), float(p_fall)
 
 
+def quantile_nodes(distribution: Distribution, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` nodes of equal probability: p's quantiles at (i + ½)/count, weights 1/count.
+
+    For a few costly evaluations of an integrand with steps (a fall or not), equal
+    mass per node weighs every part of p alike; a Simpson rule on as few nodes
+    alternates weights 4 : 2, so a fall cliff between two nodes counts double or half
+    depending on where it lies. The quantiles come from p's own fine quadrature (the
+    midpoint CDF, interpolated). Empirical p: its own samples and weights.
+    """
+    if count < 1:
+        raise ValueError('count must be >= 1')
+    if isinstance(distribution, Empirical):
+        return distribution.quadrature(0.0)
+    nodes, weights = distribution.quadrature(distribution.width / 2000)
+    cdf = np.cumsum(weights) - 0.5 * weights
+    levels = (np.arange(count) + 0.5) / count
+    return np.interp(levels, cdf, nodes), np.full(count, 1.0 / count)
+
+
 def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:
     """Make the configured distribution family for a perceived σ."""
     if kind == 'truncated_gaussian':

@@ -44,7 +44,8 @@ from ground_height_corrector.model.params import WALKING_FIELDS
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import (Optimum, PreparedCurve, make_distribution,
-                                              objective_at, optimal_height, prepare_curve)
+                                              objective_at, optimal_height, prepare_curve,
+                                              quantile_nodes)
 
 # A known gait warm-starts the periodic-state Newton of a new one if every walking field
 # is within this distance (same order as WALKING_FIELDS): close enough for 1-2 Newton steps.
@@ -695,8 +696,10 @@ class Solver:
                               max_age: float | None = None) -> Solution:
         """Best of ``candidates`` offsets [m], each walking its own plan (source 'state_plan').
 
-        For a state that carries its footholds' plans: J(δ) by quadrature over about
-        ``nodes`` error nodes, one batch per candidate (``StatePredictor.expected_costs``).
+        For a state that carries its footholds' plans: J(δ) over ``nodes`` error nodes of
+        equal probability (``quantile_nodes``; a Simpson rule on as few nodes weighs a fall
+        cliff 4 : 2 by where it falls), one batch per candidate
+        (``StatePredictor.expected_costs``).
         Otherwise, or for an invalid state, ``solve_from_state``.
         """
         start = time.perf_counter()
@@ -706,7 +709,7 @@ class Solver:
                 or self.validate_state(state, walking, now, max_age) is not None):
             return self.solve_from_state(mu, sigma, walking, state, now, max_age)
         distribution = self.distribution(sigma)
-        e, w = distribution.quadrature(distribution.width / max(2, nodes))
+        e, w = quantile_nodes(distribution, max(2, nodes))
         predictor = self.state_predictor(walking)
         self.prepare()
         numba.set_num_threads(self.num_threads)

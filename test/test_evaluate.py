@@ -94,6 +94,26 @@ def test_state_and_ensemble_policies_call_their_solver_entries(config):
     assert state_policy.rejections['missing'] == 1
 
 
+def test_state_plan_policy_calls_the_look_ahead(config):
+    from ground_height_corrector.sim.policies import PlantView, StepRequest
+    from ground_height_corrector.solver import PLAN_CANDIDATES, PLAN_NODES, Solver
+    (spec,) = parse_policies('corrected_state_plan', 0.008, config)
+    assert spec.kind == spec.label == 'corrected_state_plan'
+    with pytest.raises(ConfigError):
+        parse_policies('corrected_state_plan=1', 0.008, config)
+    policy = spec.build(config, num_threads=1)
+    plant = WalkingPlant(config, np.zeros(20))
+    plant.walk(0.004)
+    request = StepRequest(plant.next_foothold, 0.0, 0.02, config.walking, PlantView(plant))
+    z = policy.plan(request)
+    assert policy.last.source == 'state_plan'
+    # One lane per candidate and equal-probability error node.
+    assert policy.last.simulated == len(PLAN_CANDIDATES) * PLAN_NODES
+    reference = Solver(config, num_threads=1)
+    assert z == reference.solve_from_state_plan(0.0, 0.02, config.walking,
+                                                plant.robot_state()).z_exp
+
+
 class Recorder(Policy):
     """Plans at μ + 1 mm and keeps what it was shown."""
 

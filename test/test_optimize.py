@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from ground_height_corrector.optimize import (Empirical, TruncatedGaussian, Uniform,
-                                              make_distribution, optimal_height)
+                                              make_distribution, optimal_height,
+                                              quantile_nodes)
 
 
 def _grid(half, n=161):
@@ -239,3 +240,19 @@ def test_a_prepared_curve_answers_exactly_as_the_curve_itself(objective):
         prepared.values[0] = 1.0
     with pytest.raises(ValueError):
         prepared.slopes[0] = 1.0
+
+
+def test_quantile_nodes_split_p_into_equal_masses():
+    from scipy.stats import truncnorm
+    levels = (np.arange(8) + 0.5) / 8
+    nodes, weights = quantile_nodes(TruncatedGaussian(0.01, 3.0), 8)
+    np.testing.assert_allclose(nodes, truncnorm.ppf(levels, -3, 3, scale=0.01), atol=1e-6)
+    np.testing.assert_allclose(weights, np.full(8, 0.125))
+    nodes, _ = quantile_nodes(Uniform(-0.02, 0.01), 3)       # equal thirds: their midpoints
+    np.testing.assert_allclose(nodes, [-0.015, -0.005, 0.005], atol=1e-6)
+    samples = Empirical((0.0, 0.01), (1.0, 3.0))
+    nodes, weights = quantile_nodes(samples, 8)               # its own samples, as weighted
+    np.testing.assert_allclose(nodes, [0.0, 0.01])
+    np.testing.assert_allclose(weights, [0.25, 0.75])
+    with pytest.raises(ValueError):
+        quantile_nodes(Uniform(-0.02, 0.01), 0)

@@ -333,7 +333,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--policies', default='baseline,corrected,fixed',
                         help='comma separated: baseline, corrected, corrected_feedback (with '
                              'the sensor model learned from touchdowns), corrected_state (K '
-                             'from the plant\'s reported state), corrected_ensemble (K '
+                             'from the plant\'s reported state), corrected_state_plan (each '
+                             'candidate offset walked from that state on its own plan), '
+                             'corrected_ensemble (K '
                              'averaged over the states σ leaves it in), fixed, fixed=M [m], '
                              'corrected=FILE (a corrector whose params file FILE is merged '
                              'over the configuration; label corrected:<stem>), '

@@ -12,7 +12,9 @@ Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant),
 ``corrected_feedback`` (the same, planned with the p of a ``SensorModel`` fed from
 every touchdown, as the node does), ``corrected_state`` (K simulated from the plant's
 reported ``RobotState`` for every step, the node's ``node.prediction: state``; a plant
-without a state gets the periodic answer) and ``corrected_ensemble`` (K averaged over
+without a state gets the periodic answer), ``corrected_state_plan`` (from the same
+state, the candidate offset of least expected cost, each walking its own plan) and
+``corrected_ensemble`` (K averaged over
 the states a sensor of that σ leaves the model in, ``node.prediction: ensemble``) and
 ``corrected_walked`` (μ + the offset that cost least when the model walked every step
 with it, ``node.prediction: walked``, from the walked-offsets file).
@@ -179,6 +181,28 @@ class CorrectedState(Corrected):
         return self.solver.state_rejections
 
 
+class CorrectedStatePlan(Corrected):
+    """The corrector's look-ahead from the plant's state (``Solver.solve_from_state_plan``).
+
+    Each candidate offset walks its own plan from the reported state against error
+    nodes of equal probability; a plant without a state gets the periodic answer.
+    """
+
+    name = 'corrected_state_plan'
+
+    def plan(self, request):
+        """μ + the candidate offset of least expected cost from the plant's state."""
+        self.last = self.solver.solve_from_state_plan(request.mu, request.sigma,
+                                                      request.walking,
+                                                      request.plant.robot_state())
+        return self.last.z_exp
+
+    @property
+    def rejections(self):
+        """Why states were not used (``robot_state.validate`` reasons), counted."""
+        return self.solver.state_rejections
+
+
 class CorrectedEnsemble(Corrected):
     """The corrector on the ensemble K of σ's band (``Solver.solve_ensemble``)."""
 
@@ -246,9 +270,11 @@ class CorrectedFeedback(Corrected):
 
 
 KINDS = ('baseline', 'corrected', 'corrected_feedback', 'corrected_swing',
-         'corrected_state', 'corrected_ensemble', 'corrected_walked', 'fixed')
+         'corrected_state', 'corrected_state_plan', 'corrected_ensemble', 'corrected_walked',
+         'fixed')
 # Policies the Solver answers without further options, by kind.
 _SOLVER_POLICIES = {'corrected': Corrected, 'corrected_state': CorrectedState,
+                    'corrected_state_plan': CorrectedStatePlan,
                     'corrected_ensemble': CorrectedEnsemble, 'corrected_walked': CorrectedWalked}
 
 # Candidates of corrected_swing when the configuration names none (solver.swing_heights).
@@ -349,7 +375,8 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
             specs.append(spec)
         elif kind == 'corrected_swing' and not sep:
             specs.append(PolicySpec('corrected_swing', 'corrected_swing'))
-        elif kind in ('corrected_feedback', 'corrected_state', 'corrected_ensemble'):
+        elif kind in ('corrected_feedback', 'corrected_state', 'corrected_state_plan',
+                      'corrected_ensemble'):
             if sep:
                 raise ConfigError(f'--policies: {kind} takes no value (its parameters come '
                                   'from --config)')
