@@ -56,6 +56,7 @@ entities and hands every callback to one of them.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import traceback
@@ -283,7 +284,7 @@ class GroundHeightCorrector(LifecycleNode):
                                  _qos_in(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
-        if node.prediction == 'state':    # otherwise unused: no subscription, no cost
+        if node.prediction in params.STATE_PREDICTIONS:    # otherwise no subscription, no cost
             self.create_subscription(Float64MultiArray, node.robot_state_topic,
                                      self._on_robot_state, _qos_in(node.input_qos_depth),
                                      callback_group=MutuallyExclusiveCallbackGroup(),
@@ -312,9 +313,12 @@ class GroundHeightCorrector(LifecycleNode):
         if sigma > 0.0:
             solver.solve(0.0, sigma, walking)
             prediction = self._config.node.prediction
-            if prediction == 'state':      # the predictor of the gait; its kernels
+            if prediction in params.STATE_PREDICTIONS:    # the predictor of the gait; kernels
                 state = solver.state_predictor(walking).orbit_state(0.0)
                 solver.solve_from_state(0.0, sigma, walking, state)
+                if prediction == 'state_plan':             # and the tables of its plans
+                    solver.solve_from_state_plan(0.0, sigma, walking, dataclasses.replace(
+                        state, stance_plan=0.0, other_plan=0.0))
             elif prediction == 'ensemble':
                 solver.solve_ensemble(0.0, sigma, walking)
 

@@ -693,22 +693,24 @@ class Solver:
     def solve_from_state_plan(self, mu: float, sigma: float, walking=None,
                               state: RobotState | None = None, candidates=PLAN_CANDIDATES,
                               nodes: int = PLAN_NODES, now: float | None = None,
-                              max_age: float | None = None) -> Solution:
+                              max_age: float | None = None, distribution=None) -> Solution:
         """Best of ``candidates`` offsets [m], each walking its own plan (source 'state_plan').
 
         For a state that carries its footholds' plans: J(δ) over ``nodes`` error nodes of
         equal probability (``quantile_nodes``; a Simpson rule on as few nodes weighs a fall
         cliff 4 : 2 by where it falls), one batch per candidate
         (``StatePredictor.expected_costs``).
-        Otherwise, or for an invalid state, ``solve_from_state``.
+        Otherwise, or for an invalid state, ``solve_from_state``. ``distribution``: p to
+        plan with instead of the configured family for σ.
         """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
         if (state is None or state.stance_plan is None or not (
                 sigma >= self.config.solver.min_sigma)
                 or self.validate_state(state, walking, now, max_age) is not None):
-            return self.solve_from_state(mu, sigma, walking, state, now, max_age)
-        distribution = self.distribution(sigma)
+            return self.solve_from_state(mu, sigma, walking, state, now, max_age,
+                                         distribution=distribution)
+        distribution = self.distribution(sigma) if distribution is None else distribution
         e, w = quantile_nodes(distribution, max(2, nodes))
         predictor = self.state_predictor(walking)
         self.prepare()

@@ -66,6 +66,22 @@ def test_a_valid_state_changes_the_answer_to_the_one_from_that_state():
         assert abs(z - periodic_answer(g)) > 1e-4         # not the periodic answer
 
 
+def test_state_plan_answers_with_the_look_ahead_from_a_state_with_its_plan():
+    with graph(overrides={'node.prediction': 'state_plan',
+                          'node.robot_state_max_age': 5.0}) as g:
+        assert g.node.count_subscribers('robot_state') == 1
+        g.set_walking(**GAIT)
+        state = dataclasses.replace(off_gait(g), stance_plan=MU - 0.01, other_plan=MU - 0.02)
+        send_state(g, state, stamp=now_s(g))
+        z = answer(g, (10, 0))
+        d = g.diag()
+        assert d['prediction'] == 'state_plan' and d['answers.state_plan'] == 1
+        expected = Solver(g.node.config).solve_from_state_plan(MU, SIGMA,
+                                                               g.node.config.walking, state)
+        assert expected.source == 'state_plan'
+        assert z == pytest.approx(expected.z_exp, abs=1e-9)
+
+
 def test_stale_implausible_missing_or_unreadable_states_get_the_periodic_answer():
     with graph(overrides={'node.prediction': 'state', 'node.robot_state_max_age': 2.0}) as g:
         g.set_walking(**GAIT)

@@ -85,7 +85,9 @@ class Spec:
 
 # The schema. Group -> field -> Spec. Field order is the dataclass field order.
 # Where K comes from (node.prediction); the node, the dispatcher and the demo share it.
-PREDICTIONS = ('periodic', 'state', 'ensemble', 'walked')
+PREDICTIONS = ('periodic', 'state', 'state_plan', 'ensemble', 'walked')
+# The predictions that read the robot_state topic.
+STATE_PREDICTIONS = ('state', 'state_plan')
 
 SCHEMA: dict[str, dict[str, Spec]] = {
     'robot': {
@@ -200,9 +202,12 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'touchdown_topic': Spec(str, doc='touchdown (measured foothold height) input topic'),
         'autostart': Spec(bool, doc='configure and activate at start (false: unconfigured '
                                     'until a lifecycle manager configures it)'),
-        'robot_state_topic': Spec(str, doc='robot state input topic (for prediction: state)'),
+        'robot_state_topic': Spec(str, doc='robot state input topic (for prediction: state, '
+                                           'state_plan)'),
         'prediction': Spec(str, doc='K curves from: periodic (the flat-ground gait, cached), '
                                     'state (the newest robot_state, simulated per estimate), '
+                                    'state_plan (from that state, the candidate offset of '
+                                    'least cost, each walking its own plan), '
                                     'ensemble (averaged over the states σ leaves the robot '
                                     'in, cached); walked: no K, the offset that costs '
                                     'least when the model walks with it (solver.walked_file)',

@@ -40,7 +40,7 @@ import threading
 import time
 from typing import Callable
 
-from ground_height_corrector.model.params import PREDICTIONS
+from ground_height_corrector.model.params import PREDICTIONS, STATE_PREDICTIONS
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.policy import Answer, AnswerPolicy
 from ground_height_corrector.runtime.stats import Stats
@@ -247,7 +247,7 @@ class Dispatcher:
                 request.perceived = mu
                 request.mu, request.sigma = correction.mu, correction.sigma
                 request.distribution = correction.distribution
-        if self.prediction == 'state':
+        if self.prediction in STATE_PREDICTIONS:
             request.robot_state = self._usable_state(robot_state, request, arrival)
         try:
             answer = None if request.robot_state is not None else self.policy.immediate(
@@ -405,7 +405,11 @@ class Dispatcher:
         if self.policy.gait_falls(request.walking) is not None:    # builds the Scenario
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
-        if request.robot_state is not None:
+        if request.robot_state is not None and self.prediction == 'state_plan':
+            solution = self.solver.solve_from_state_plan(request.mu, request.sigma,
+                                                         request.walking, request.robot_state,
+                                                         distribution=request.distribution)
+        elif request.robot_state is not None:
             solution = self.solver.solve_from_state(request.mu, request.sigma, request.walking,
                                                     request.robot_state,
                                                     distribution=request.distribution)

@@ -21,7 +21,8 @@ import time
 import numpy as np
 
 from ground_height_corrector.analysis import Progress
-from ground_height_corrector.model.params import ConfigError, load_config, PREDICTIONS
+from ground_height_corrector.model.params import (ConfigError, load_config, PREDICTIONS,
+                                                  STATE_PREDICTIONS)
 from ground_height_corrector.sim import stats
 from ground_height_corrector.sim.evaluate import add_setting_arguments, command_line, \
     make_plant, parse_seeds, plant_config, seed_world, settings_from_args, write_json
@@ -187,8 +188,8 @@ class DemoGraph:
             self.reset_sensor_model()
         perception = TerrainPerceptionSim(mu, sigma, plant.gait.step_length,
                                           context=self.context)
-        publish_state = (mode == 'corrected'
-                         and self.corrector.config.node.prediction == 'state')
+        publish_state = (mode == 'corrected' and self.corrector.config.node.prediction
+                         in STATE_PREDICTIONS)
         robot = WalkingRobotSim(plant, steps, mode, context=self.context,
                                 swing=bool(self.corrector.config.solver.swing_heights),
                                 on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'),
