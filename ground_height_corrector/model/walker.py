@@ -144,7 +144,8 @@ class WalkingPlant:
         """Return the state the robot reports before the next step: phase 0, re-anchored plan.
 
         What ``walk`` starts from: z_FoR after the re-anchoring on the stance foot
-        (which then stands at its planned height), and the rear foothold's real height
+        (which then stands at its planned height) and the pivot's move onto it (the
+        frame the corrector's prediction starts from), and the rear foothold's real height
         relative to its re-anchored plan, and both footholds' plans in the world frame.
         Stance foot: foothold k's (even: left).
         """
