@@ -12,8 +12,8 @@ step() { echo "\$ $*"; "$@"; }
 case "${1:-all}" in
 build|all)
     # The packaged offsets (config/walked_offsets.json): the packaged model walking a
-    # ±30 mm terrain, 14 σ from 2 to 40 mm, 15 offsets each, 24 walks × 300 steps.
-    step $CLI walked build --out config/walked_offsets.json --replicas 24
+    # ±30 mm terrain, 14 σ from 2 to 40 mm, 15 offsets each, 6 walks × 300 steps.
+    step $CLI walked build --out config/walked_offsets.json --replicas 6
     ;;
 esac
 case "${1:-all}" in
