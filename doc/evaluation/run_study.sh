@@ -24,7 +24,8 @@ tune|all)
         --search-fixed 0:0.02:11 --quiet --json $OUT/tuning_fixed.json
     ;;
 esac
-# The best fixed offsets of step 2 (fewest falls on the tuning seeds): default +4 mm, hard +20 mm.
+# The best fixed offsets of step 2 (fewest falls on the tuning seeds): default +4 mm, hard +20 mm
+# on the plant before its pitch-pivot fix (kept in the report); +16 mm hard after it (step 5).
 FIXED="fixed=0.004,fixed=0.02"
 case "${1:-all}" in
 report|all)
@@ -33,6 +34,9 @@ report|all)
     step $CLI evaluate --setting default,hard,bias+5,bias-5,noise2,mismatch --seed 2000:2030 \
         --steps 300 --policies "baseline,corrected,corrected=$V/paper.yaml,$FIXED" --quiet \
         --json $OUT/report.json
+    # 5. the best fixed offset of the tuning seeds on the fixed plant (hard: +16 mm)
+    step $CLI evaluate --setting hard,default,noise2,mismatch,bias+5,bias-5 --seed 2000:2030 \
+        --steps 300 --policies baseline,fixed=0.016 --quiet --json $OUT/report_fixed16.json
     # 4. the MuJoCo plant (about 0.3 s per step): 10 seeds x 100 steps, no fixed offset
     step $CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 \
         --policies "baseline,corrected,corrected=$V/paper.yaml" --quiet \
