@@ -33,10 +33,9 @@ from scipy.stats import norm
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model.params import load_config
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
-from ground_height_corrector.sim.terrain import Sensor, Terrain
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from measure import bootstrap, parse_seeds, SETTINGS  # noqa: E402  (the study's own helpers)
+from measure import bootstrap, parse_seeds, walk_seed  # noqa: E402  (the study's helpers)
 
 OFFSETS = np.arange(6) * 0.006                    # δ candidates [m]
 QUANTILES = norm.ppf((np.arange(8) + 0.5) / 8)    # error nodes, equal weights
@@ -78,25 +77,15 @@ def run_one(task):
     """Walk one (setting, seed, policy); return its summary."""
     setting, seed, policy, steps, mismatch, dynamics = task
     base = load_config()
-    spec = SETTINGS[setting]
-    terrain = Terrain.generate(steps + 8, seed, max_step=spec['max_step'])
-    mu, sigma = Sensor(spec['sigma_range']).estimates(terrain, seed)
-    plant = WalkingPlant(Mismatch().apply(base) if mismatch == 'default' else base,
-                         terrain.heights)
     model = (dyn.parameter_vector(base), base) if dynamics == 'model' else (None, None)
-    offsets = []
-    for _ in range(steps):
-        j = plant.next_foothold
-        m, s = float(mu[j + 1]), float(sigma[j + 1])
-        if policy == 'baseline':
-            z = m
-        elif policy.startswith('fixed'):
-            z = m + 1e-3 * float(policy[5:])
-        else:
-            costs = expected_costs(plant, m, s, *model)
-            z = m + float(OFFSETS[int(np.argmin(costs))])   # ties: the smallest δ
-        offsets.append(z - m)
-        plant.walk(z)
+
+    def look_ahead(plant, m, s):
+        costs = expected_costs(plant, m, s, *model)
+        return m + float(OFFSETS[int(np.argmin(costs))])   # ties: the smallest δ
+
+    plant, offsets = walk_seed(setting, seed, steps,
+                               Mismatch().apply(base) if mismatch == 'default' else base,
+                               look_ahead if policy == 'brute' else policy)
     recs = plant.records
     return {'setting': setting, 'seed': seed, 'policy': policy, 'steps': len(recs),
             'falls': sum(r.fell for r in recs),

@@ -43,46 +43,64 @@ def _solvers(fall_penalty, further_steps):
     return _SOLVERS[key]
 
 
+def walk_seed(setting, seed, steps, plant_config, plan):
+    """Walk a seeded terrain and sensor; ``plan(plant, μ, σ)`` gives each height [m].
+
+    Policies ``baseline`` and ``fixedN`` (μ + N mm) need no ``plan``: pass the policy
+    name instead. Returns (the plant, the planned offsets [m]).
+    """
+    from ground_height_corrector.sim.plant import WalkingPlant
+    from ground_height_corrector.sim.terrain import Sensor, Terrain
+    if isinstance(plan, str):
+        policy = plan
+        plan = (lambda plant, m, s: m) if policy == 'baseline' else (
+            lambda plant, m, s: m + 1e-3 * float(policy[5:]))
+    spec = SETTINGS[setting]
+    terrain = Terrain.generate(steps + 8, seed, max_step=spec['max_step'])
+    mu, sigma = Sensor(spec['sigma_range']).estimates(terrain, seed)
+    plant = WalkingPlant(plant_config, terrain.heights)
+    offsets = []
+    for _ in range(steps):
+        j = plant.next_foothold
+        m, s = float(mu[j + 1]), float(sigma[j + 1])
+        z = plan(plant, m, s)
+        offsets.append(z - m)
+        plant.walk(z)
+    return plant, offsets
+
+
 def run_one(task):
     """Walk one (setting, seed, policy); return its summary."""
     setting, seed, policy, steps, fall_penalty, further_steps = task
     from ground_height_corrector.model.params import load_config
-    from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
-    from ground_height_corrector.sim.terrain import Sensor, Terrain
+    from ground_height_corrector.sim.plant import Mismatch
     shipped, risky = _solvers(fall_penalty, further_steps)
-    spec = SETTINGS[setting]
-    terrain = Terrain.generate(steps + 8, seed, max_step=spec['max_step'])
-    mu, sigma = Sensor(spec['sigma_range']).estimates(terrain, seed)
-    plant = WalkingPlant(Mismatch().apply(load_config()), terrain.heights)
-    offsets, solve_ms, solve_cpu_ms = [], [], []
-    for _ in range(steps):
-        j = plant.next_foothold
-        m, s = float(mu[j + 1]), float(sigma[j + 1])
-        if policy == 'baseline':
-            z = m
-        elif policy.startswith('fixed'):
-            z = m + 1e-3 * float(policy[5:])
+    solve_ms, solve_cpu_ms = [], []
+
+    def plan(plant, m, s):
+        wall, cpu = time.perf_counter(), time.thread_time()
+        if policy == 'periodic_shipped':
+            z = shipped.solve(m, s).z_exp
+        elif policy == 'periodic':
+            z = risky.solve(m, s).z_exp
+        elif policy == 'state':
+            z = risky.solve_from_state(m, s, state=plant.robot_state()).z_exp
+        elif policy == 'state_flat':
+            st = dataclasses.replace(plant.robot_state(), stance_plan=None, other_plan=None)
+            z = risky.solve_from_state(m, s, state=st).z_exp
+        elif policy == 'state_plan':
+            z = risky.solve_from_state_plan(m, s, state=plant.robot_state()).z_exp
+        elif policy == 'ensemble':
+            z = risky.solve_ensemble(m, s).z_exp
         else:
-            wall, cpu = time.perf_counter(), time.thread_time()
-            if policy == 'periodic_shipped':
-                z = shipped.solve(m, s).z_exp
-            elif policy == 'periodic':
-                z = risky.solve(m, s).z_exp
-            elif policy == 'state':
-                z = risky.solve_from_state(m, s, state=plant.robot_state()).z_exp
-            elif policy == 'state_flat':
-                st = dataclasses.replace(plant.robot_state(), stance_plan=None, other_plan=None)
-                z = risky.solve_from_state(m, s, state=st).z_exp
-            elif policy == 'state_plan':
-                z = risky.solve_from_state_plan(m, s, state=plant.robot_state()).z_exp
-            elif policy == 'ensemble':
-                z = risky.solve_ensemble(m, s).z_exp
-            else:
-                raise ValueError(policy)
-            solve_ms.append(1e3 * (time.perf_counter() - wall))
-            solve_cpu_ms.append(1e3 * (time.thread_time() - cpu))
-        offsets.append(z - m)
-        plant.walk(z)
+            raise ValueError(policy)
+        solve_ms.append(1e3 * (time.perf_counter() - wall))
+        solve_cpu_ms.append(1e3 * (time.thread_time() - cpu))
+        return z
+
+    simple = policy == 'baseline' or policy.startswith('fixed')
+    plant, offsets = walk_seed(setting, seed, steps, Mismatch().apply(load_config()),
+                               policy if simple else plan)
     recs = plant.records
     ok = [r.abs_phi_max for r in recs if not r.fell]
     reasons = {}
