@@ -17,8 +17,9 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
   labelled like ``walking_parameters`` (``z``, ``z_rate``, ``phi``, ``phi_rate``,
   ``phase``; optional ``stance_foot``, ``stance_height``, ``other_height``,
   ``stance_plan``, ``other_plan``, ``stamp``; ``ros/inputs.parse_robot_state``).
-  Subscribed with ``node.prediction: state`` only: K is simulated from the newest valid state
-  for each estimate; missing, older than ``node.robot_state_max_age`` or
+  Subscribed with ``node.prediction: state`` or ``state_plan`` only: K is simulated from the
+  newest valid state for each estimate (``state_plan``: the candidate offsets, each walking
+  its own plan); missing, older than ``node.robot_state_max_age`` or
   implausible -> the periodic answer, counted as ``state_fallback.<reason>``.
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
   ``node.diagnostics_period``, and at once after a reset of the sensor model).
