@@ -314,12 +314,13 @@ class GroundHeightCorrector(LifecycleNode):
         if sigma > 0.0:
             solver.solve(0.0, sigma, walking)
             prediction = self._config.node.prediction
-            if prediction in params.STATE_PREDICTIONS:    # the predictor of the gait; kernels
+            if prediction == 'state':      # the predictor of the gait; its kernels
                 state = solver.state_predictor(walking).orbit_state(0.0)
                 solver.solve_from_state(0.0, sigma, walking, state)
-                if prediction == 'state_plan':             # and the tables of its plans
-                    solver.solve_from_state_plan(0.0, sigma, walking, dataclasses.replace(
-                        state, stance_plan=0.0, other_plan=0.0))
+            elif prediction == 'state_plan':    # the same kernels, through the plan's path
+                state = solver.state_predictor(walking).orbit_state(0.0)
+                solver.solve_from_state_plan(0.0, sigma, walking, dataclasses.replace(
+                    state, stance_plan=0.0, other_plan=0.0))
             elif prediction == 'ensemble':
                 solver.solve_ensemble(0.0, sigma, walking)
 

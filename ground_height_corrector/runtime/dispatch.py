@@ -405,14 +405,11 @@ class Dispatcher:
         if self.policy.gait_falls(request.walking) is not None:    # builds the Scenario
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
-        if request.robot_state is not None and self.prediction == 'state_plan':
-            solution = self.solver.solve_from_state_plan(request.mu, request.sigma,
-                                                         request.walking, request.robot_state,
-                                                         distribution=request.distribution)
-        elif request.robot_state is not None:
-            solution = self.solver.solve_from_state(request.mu, request.sigma, request.walking,
-                                                    request.robot_state,
-                                                    distribution=request.distribution)
+        if request.robot_state is not None:
+            from_state = (self.solver.solve_from_state_plan if self.prediction == 'state_plan'
+                          else self.solver.solve_from_state)
+            solution = from_state(request.mu, request.sigma, request.walking,
+                                  request.robot_state, distribution=request.distribution)
         elif self.prediction == 'ensemble':
             solution = self.solver.solve_ensemble(request.mu, request.sigma, request.walking,
                                                   distribution=request.distribution)

@@ -7,8 +7,9 @@ The robot (plant) differs from the corrector's internal model by ``--mismatch``.
 In the corrected run the robot reports every touchdown (``touchdown`` topic), so the
 corrector learns the sensor's real error as it walks (``--no-feedback``: it does not);
 the sensor model is reset before each corrected run, so that runs stay independent.
-``--prediction`` sets the corrector's ``node.prediction``; with ``state`` the robot
-publishes its state (``robot_state`` topic) before every footstep request.
+``--prediction`` sets the corrector's ``node.prediction``; with ``state`` or
+``state_plan`` the robot publishes its state (``robot_state`` topic) before every
+footstep request.
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ def add_arguments(parser) -> None:
                         choices=PREDICTIONS,
                         help="the corrector's K curves (node.prediction; default: the "
                              "configuration's): periodic, state (the robot publishes its "
-                             'state on robot_state), ensemble, or walked (the walked '
+                             'state on robot_state), state_plan (the same state, the '
+                             'look-ahead on its plan), ensemble, or walked (the walked '
                              'offsets: solver.walked_file, else the packaged ones)')
 
 

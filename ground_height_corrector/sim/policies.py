@@ -13,9 +13,9 @@ Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant),
 every touchdown, as the node does), ``corrected_state`` (K simulated from the plant's
 reported ``RobotState`` for every step, the node's ``node.prediction: state``; a plant
 without a state gets the periodic answer), ``corrected_state_plan`` (from the same
-state, the candidate offset of least expected cost, each walking its own plan) and
-``corrected_ensemble`` (K averaged over
-the states a sensor of that σ leaves the model in, ``node.prediction: ensemble``) and
+state, the candidate offset of least expected cost, each walking its own plan,
+``node.prediction: state_plan``), ``corrected_ensemble`` (K averaged over the states a
+sensor of that σ leaves the model in, ``node.prediction: ensemble``) and
 ``corrected_walked`` (μ + the offset that cost least when the model walked every step
 with it, ``node.prediction: walked``, from the walked-offsets file).
 A ``PolicySpec`` describes one picklably, so evaluation workers build their own.
@@ -181,7 +181,7 @@ class CorrectedState(Corrected):
         return self.solver.state_rejections
 
 
-class CorrectedStatePlan(Corrected):
+class CorrectedStatePlan(CorrectedState):
     """The corrector's look-ahead from the plant's state (``Solver.solve_from_state_plan``).
 
     Each candidate offset walks its own plan from the reported state against error
@@ -196,11 +196,6 @@ class CorrectedStatePlan(Corrected):
                                                       request.walking,
                                                       request.plant.robot_state())
         return self.last.z_exp
-
-    @property
-    def rejections(self):
-        """Why states were not used (``robot_state.validate`` reasons), counted."""
-        return self.solver.state_rejections
 
 
 class CorrectedEnsemble(Corrected):
