@@ -82,8 +82,10 @@ def test_state_plan_answers_with_the_look_ahead_from_a_state_with_its_plan():
         assert z == pytest.approx(expected.z_exp, abs=1e-9)
 
 
-def test_stale_implausible_missing_or_unreadable_states_get_the_periodic_answer():
-    with graph(overrides={'node.prediction': 'state', 'node.robot_state_max_age': 2.0}) as g:
+@pytest.mark.parametrize('prediction', ['state', 'state_plan'])
+def test_stale_implausible_missing_or_unreadable_states_get_the_periodic_answer(prediction):
+    with graph(overrides={'node.prediction': prediction,
+                          'node.robot_state_max_age': 2.0}) as g:
         g.set_walking(**GAIT)
         periodic = periodic_answer(g)
         assert answer(g, (10, 0)) == pytest.approx(periodic, abs=1e-12)    # none sent yet
@@ -108,7 +110,7 @@ def test_stale_implausible_missing_or_unreadable_states_get_the_periodic_answer(
         assert answer(g, (14, 0)) == pytest.approx(periodic, abs=1e-12)
         d = g.diag()
         assert d['state_fallback.phase_out_of_range'] == 2
-        assert d['answers.cache'] == 5 and d.get('answers.state', 0) == 0
+        assert d['answers.cache'] == 5 and d.get(f'answers.{prediction}', 0) == 0
         assert d['worker_alive'] and d['callback_errors'] == 0
 
 
