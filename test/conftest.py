@@ -51,6 +51,26 @@ def _tail(path, max_chars=20000):
     return text[-max_chars:]
 
 
+@pytest.fixture
+def harness():
+    """Make ``test_runtime.Harness`` dispatchers; each is released and closed afterwards.
+
+    Shared by the dispatcher tests of every module, so that no worker thread outlives
+    its test (the lifecycle tests count the threads left).
+    """
+    from test_runtime import Harness
+    made = []
+
+    def make(**kwargs):
+        made.append(Harness(**kwargs))
+        return made[-1]
+    yield make
+    for h in made:
+        for _ in range(4):
+            h.solver.release.release()
+        assert h.dispatcher.close(), 'worker did not stop'
+
+
 @pytest.fixture(scope='session')
 def colcon_install(tmp_path_factory):
     """Build this repository with `colcon build` and return the package's install prefix.

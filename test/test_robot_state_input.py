@@ -127,8 +127,8 @@ def submit(h, mu, state):
                                robot_state=state)
 
 
-def test_a_valid_state_is_solved_by_the_worker_even_when_the_periodic_curve_is_cached():
-    h = Harness(StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+def test_a_valid_state_is_solved_by_the_worker_even_when_the_periodic_curve_is_cached(harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
     state = dataclasses.replace(STATE, stamp=h.clock() - 0.05)
     submit(h, 0.1, state)
     assert h.solver.started.acquire(timeout=5.0)
@@ -147,8 +147,8 @@ def test_a_valid_state_is_solved_by_the_worker_even_when_the_periodic_curve_is_c
     (dataclasses.replace(STATE, z_rate=math.inf), 'non_finite'),
     (dataclasses.replace(STATE, phase=0.8), 'phase_out_of_range'),
 ])
-def test_an_unusable_state_gets_the_periodic_answer_counted_and_warned(state, reason):
-    h = Harness(StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+def test_an_unusable_state_gets_the_periodic_answer_counted_and_warned(state, reason, harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
     submit(h, 0.1, state)
     assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')]     # at once, from the periodic curve
     assert h.solver.from_state == []
@@ -156,15 +156,15 @@ def test_an_unusable_state_gets_the_periodic_answer_counted_and_warned(state, re
     assert any('periodic gait' in w for w in h.warnings), h.warnings
 
 
-def test_periodic_prediction_ignores_a_state():
-    h = Harness(StateSolver(cached=[WALK]))
+def test_periodic_prediction_ignores_a_state(harness):
+    h = harness(solver=StateSolver(cached=[WALK]))
     submit(h, 0.1, dataclasses.replace(STATE, stamp=h.clock()))
     assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')] and h.solver.from_state == []
     assert not any(k.startswith('state_fallback.') for k in h.stats.snapshot())
 
 
-def test_ensemble_prediction_is_cached_per_band_and_never_uses_the_periodic_curve():
-    h = Harness(StateSolver(cached=[WALK]), prediction='ensemble')
+def test_ensemble_prediction_is_cached_per_band_and_never_uses_the_periodic_curve(harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='ensemble')
     submit(h, 0.1, None)
     assert h.solver.started.acquire(timeout=5.0)
     h.solver.release.release()
@@ -173,8 +173,8 @@ def test_ensemble_prediction_is_cached_per_band_and_never_uses_the_periodic_curv
     assert h.emitted[1] == (0.2, pytest.approx(0.207), 'ensemble')
 
 
-def test_a_state_deadline_miss_gets_the_periodic_fallback():
-    h = Harness(StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+def test_a_state_deadline_miss_gets_the_periodic_fallback(harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
     submit(h, 0.1, dataclasses.replace(STATE, stamp=h.clock()))
     assert h.solver.started.acquire(timeout=5.0)
     h.clock.now += 0.5

@@ -142,20 +142,6 @@ class Harness:
         return self.stats.snapshot()
 
 
-@pytest.fixture
-def harness():
-    made = []
-
-    def make(**kwargs):
-        made.append(Harness(**kwargs))
-        return made[-1]
-    yield make
-    for h in made:
-        for _ in range(4):
-            h.solver.release.release()
-        assert h.dispatcher.close(), 'worker did not stop'
-
-
 # -- answer policy ----------------------------------------------------------------------------
 def test_policy_order_cached_then_falls_then_worker():
     solver = FakeSolver(cached=[WALK], falls=[OTHER])
