@@ -12,6 +12,7 @@ import pathlib
 import shutil
 import signal
 import subprocess
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
@@ -233,9 +234,11 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
     args = ('-p', f'sensor_model.state_file:={state}', '-p', 'sensor_model.min_samples:=5',
             '-p', 'sensor_model.pairing_max_age:=600.0', '-p', 'node.diagnostics_period:=0.1')
     n = 12
-    # Stamps 100.. (not the 10 of check_contract): right after the installed-executable test,
-    # whose estimate was stamped 10 s, the estimate stamped 10 s here never paired (reproduced
-    # 3 of 3 in that order, never alone; not understood yet).
+    # The node's touchdown subscription is best effort, keep last node.input_qos_depth (10).
+    # Twelve touchdowns published back to back overflow it whenever the executor is busy with
+    # the first: the second was overwritten in every repeat (seen in the node's counters:
+    # 11 paired, the rest duplicates, none unpaired). A robot sends one per step, so they are
+    # paced here, still 50 times faster than a gait.
     noise = 0.5 * SIGMA * np.random.default_rng(3).standard_normal(n)
     with running(module_cmd(*args), source_env()) as node:
         node.wait_line('ready', READY_TIMEOUT)
@@ -251,6 +254,7 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
             for i in range(n):
                 client.touchdowns.publish(touchdown(MU + 0.004 + noise[i], stamp=(100 + i, 0),
                                                     frame='map'))
+                time.sleep(0.02)
             try:
                 learned = _latest(client, lambda v: v.get('touchdowns_paired') == str(n), 1.0)
                 break
@@ -258,7 +262,7 @@ def test_restart_with_a_state_file_resumes_the_learned_bias_and_scale(client, tm
                 continue
         last = {kv.key: kv.value for s in client.statuses[-1:] for kv in s.values}
         nodes = client.node.get_node_names_and_namespaces()
-        assert learned is not None, f'nodes {nodes}: ' + ', '.join(
+        assert learned is not None, f'nodes {nodes}; log {node.text[-3000:]}: ' + ', '.join(
             f'{k}={v}' for k, v in last.items() if v not in ('0', 'none') and (
                 k.startswith(('touchdown', 'rejected', 'sensor_model')) or k in (
                     'estimates', 'published', 'superseded', 'fallbacks')))

@@ -383,6 +383,9 @@ class Client(SpinningNode, Probe):
         msg.data = [step_length, step_duration, swing_height]
         request = GetParameters.Request(names=['walking.step_length', 'walking.step_duration',
                                                'walking.swing_height'])
+        # A request sent before the service is discovered is lost; wait for it first.
+        if not self.parameters.wait_for_service(timeout_sec=TIMEOUT):
+            raise AssertionError('the node\'s get_parameters service was not discovered')
         end = time.monotonic() + TIMEOUT
         while time.monotonic() < end:
             self.walking.publish(msg)
