@@ -1,11 +1,14 @@
 """Walking pattern: LIPM consistency, periodicity, smooth swing, plate schedule."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from ground_height_corrector.model.params import GRAVITY, load_config
-from ground_height_corrector.model.pattern import (Gait, body_x, bodies_at, build_pattern,
-                                                   bump, quintic)
+from ground_height_corrector.model.pattern import (SZ, Gait, PlanSampler, _samples, body_x,
+                                                   bodies_at, build_pattern, bump,
+                                                   pattern_table, quintic)
 from ground_height_corrector.model.scenario import integer_step_dt
 
 
@@ -131,3 +134,45 @@ def test_planned_heights_move_feet_and_body(gait):
     foot = 3 % 2
     assert p.bodies[i, 1 + foot, 1] == pytest.approx(0.02, abs=1e-9)
     assert p.bodies[-1, 0, 1] == pytest.approx(gait.body_height + 0.02, abs=1e-9)
+
+
+def _reference_rows(gait, dt, n_half, heights, start):
+    """Return the array version: bodies at the half-sample times, then their sums."""
+    config = load_config()
+    r = config.robot
+    bodies, _ = _samples(gait, dt, np.arange(start, n_half), heights, GRAVITY)
+    return pattern_table(bodies, np.array([r.body_mass, r.foot_mass, r.foot_mass]),
+                         r.body_pitch_inertia)
+
+
+@pytest.mark.parametrize('swing_height', [0.03, 0.05])
+def test_plan_sampler_matches_the_array_pattern_for_steps_up_and_down(gait, swing_height):
+    """The fused kernel against the naive arrays, stepping up, down and level (|Δz| both ways)."""
+    g = dataclasses.replace(gait, swing_height=swing_height)
+    r = load_config().robot
+    dt, n_half = 0.8 / 533, 2 * 4 * 533 + 1
+    sampler = PlanSampler(g, dt, n_half, np.array([r.body_mass, r.foot_mass, r.foot_mass]),
+                          r.body_pitch_inertia)
+    rng = np.random.default_rng(4)
+    plans = [np.zeros(9), np.r_[0.0, 0.0, np.full(7, 0.03)], np.r_[0.0, 0.0, np.full(7, -0.03)],
+             rng.normal(0.0, 0.02, 9)]
+    for heights in plans:
+        for start in (0, 2 * 177, 2 * 533, n_half - 1):
+            got = sampler.table(heights, start)
+            want = _reference_rows(g, dt, n_half, heights, start)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+    # A height moved by 1 cm moves every z column of the rows it reaches, with the sign
+    # of the move (body z follows the stance foothold up).
+    up = sampler.table(plans[1])[-1]
+    level = sampler.table(plans[0])[-1]
+    assert up[SZ] - level[SZ] == pytest.approx(0.03 * (r.body_mass + 2 * r.foot_mass))
+
+
+def test_plan_sampler_refuses_rows_or_heights_it_does_not_cover(gait):
+    sampler = PlanSampler(gait, 0.8 / 533, 2 * 533 + 1, np.ones(3), 1.0)
+    with pytest.raises(ValueError, match='start'):
+        sampler.table(np.zeros(9), sampler.n_half)
+    with pytest.raises(ValueError, match='heights'):
+        sampler.table(np.zeros(2))
+    with pytest.raises(ValueError, match='out must be'):
+        sampler.fill(np.empty((3, 18)), np.zeros(9))

@@ -42,6 +42,7 @@ import functools
 from typing import Callable
 
 import numpy as np
+from numba import njit
 
 from ground_height_corrector.model.params import GRAVITY
 
@@ -183,26 +184,69 @@ class Pattern:
         return int(hits[0])
 
 
-def _feet(gait: Gait, t: np.ndarray, planned: np.ndarray, foot):
-    """Kinematics of a foot relative to the FoR and its plate index.
+@dataclasses.dataclass(frozen=True)
+class _Timing:
+    """What the trajectories at times t owe to the clock alone, not to the footholds' heights.
 
-    ``foot`` (0 or 1) may be an array broadcasting against ``t``.
+    The horizontal motion and the swing/blend profiles do not depend on the planned heights;
+    the heights enter only the vertical motion, through ``_vertical``. A look-ahead that
+    tries several plans over the same times keeps one ``_Timing`` (``PlanSampler``).
+    Every field has the times along its last axis (feet: (2, len(t)), row f = foot f).
     """
+
+    body_x: tuple            # body x, ẋ, ẍ
+    body_k: np.ndarray       # step k holding t (the body blends from foothold k to k + 1)
+    body_q: tuple            # Q, Q', Q'' of the blend
+    foot_j: np.ndarray       # latest foothold j of each foot whose swing has started
+    swinging: np.ndarray
+    foot_q: tuple            # Q, Q', Q'' of the swing (x and Δz)
+    foot_b: tuple            # B, B', B'' of the swing (apex bump)
+    foot_x: tuple            # foot x, ẋ, ẍ relative to the FoR
+    plate: np.ndarray        # (2, len(t)) foothold index under each foot
+
+    def since(self, start: int) -> '_Timing':
+        """Return the same for the times from index ``start`` on (elementwise: bit for bit)."""
+        def cut(v):
+            return tuple(a[..., start:] for a in v) if isinstance(v, tuple) else v[..., start:]
+        return _Timing(**{f.name: cut(getattr(self, f.name)) for f in dataclasses.fields(self)})
+
+
+def _timing(gait: Gait, t: np.ndarray, gravity: float) -> _Timing:
+    """Return the height-free part of the trajectories at the times ``t`` (1-D)."""
     T, tss = gait.step_duration, gait.t_ss
     s, v = gait.step_length, gait.speed
+    k = np.floor(t / T + 1e-12).astype(np.int64)
+    body_q = quintic(np.clip(t / T - k, 0.0, 1.0))
+    # Both feet in one vectorised evaluation (row f of the (2, len(t)) arrays is foot f).
+    tf = np.broadcast_to(t, (2, t.size))
+    foot = np.arange(2)[:, None]
     # Latest foothold j of this foot whose swing has started: (j-1)T <= t, j = foot mod 2.
-    j = np.floor(t / T + 1.0 + 1e-12).astype(np.int64)
+    j = np.floor(tf / T + 1.0 + 1e-12).astype(np.int64)
     j -= (j - foot) % 2
     start = (j - 1) * T
-    swinging = (t - start) < tss
-    q = np.clip((t - start) / tss, 0.0, 1.0)
+    swinging = (tf - start) < tss
+    q = np.clip((tf - start) / tss, 0.0, 1.0)
     qx, qx1, qx2 = quintic(q)
-    bz, bz1, bz2 = bump(q)
-    z_from, z_to = planned[np.maximum(j - 1, 0)], planned[j + 1]
-    origin = v * t - 0.5 * v * tss
+    origin = v * tf - 0.5 * v * tss
     x_abs = np.where(swinging, (j - 2) * s + 2.0 * s * qx, j * s)
     xd_abs = np.where(swinging, 2.0 * s * qx1 / tss, 0.0)
     xdd = np.where(swinging, 2.0 * s * qx2 / tss**2, 0.0)
+    plate = np.where(swinging & (q < 0.5), j - 2, j)
+    return _Timing(body_x(gait, t, gravity), k, body_q, j, swinging, (qx, qx1, qx2), bump(q),
+                   (x_abs - origin, xd_abs - v, xdd), plate)
+
+
+def _vertical(gait: Gait, timing: _Timing, planned: np.ndarray):
+    """(body z, ż, z̈), (feet z, ż, z̈) of the planned heights ``planned[j + 1]``."""
+    T, tss = gait.step_duration, gait.t_ss
+    # Body height over the stance foothold, blended over a step when it changes.
+    q, q1, q2 = timing.body_q
+    z0, z1 = planned[timing.body_k + 1], planned[timing.body_k + 2]
+    body = (gait.body_height + z0 + (z1 - z0) * q, (z1 - z0) * q1 / T, (z1 - z0) * q2 / T**2)
+    j, swinging = timing.foot_j, timing.swinging
+    qx, qx1, qx2 = timing.foot_q
+    bz, bz1, bz2 = timing.foot_b
+    z_from, z_to = planned[np.maximum(j - 1, 0)], planned[j + 1]
     dz = z_to - z_from
     # Bump height h + |Δz|/2: at mid swing (over the plate edge) the foot is h above
     # the higher of the two footholds; on flat ground this is the plain h bump.
@@ -210,17 +254,136 @@ def _feet(gait: Gait, t: np.ndarray, planned: np.ndarray, foot):
     z = np.where(swinging, z_from + dz * qx + h * bz, z_to)
     zd = np.where(swinging, (dz * qx1 + h * bz1) / tss, 0.0)
     zdd = np.where(swinging, (dz * qx2 + h * bz2) / tss**2, 0.0)
-    plate = np.where(swinging & (q < 0.5), j - 2, j)
-    return np.stack([x_abs - origin, z, xd_abs - v, zd, xdd, zdd], axis=-1), plate
+    return body, (z, zd, zdd)
 
 
-def _body_z(gait: Gait, t: np.ndarray, planned: np.ndarray):
-    """Body height over the stance foothold, blended over a step when it changes."""
-    T = gait.step_duration
-    k = np.floor(t / T + 1e-12).astype(np.int64)
-    q, q1, q2 = quintic(np.clip(t / T - k, 0.0, 1.0))
-    z0, z1 = planned[k + 1], planned[k + 2]
-    return (gait.body_height + z0 + (z1 - z0) * q, (z1 - z0) * q1 / T, (z1 - z0) * q2 / T**2)
+def _assemble(gait: Gait, timing: _Timing, planned: np.ndarray):
+    """Bodies (len(t), 3, 6) and plates (len(t), 2) of one plan over ``timing``'s times."""
+    n = timing.body_k.size
+    bodies = np.empty((n, 3, 6))
+    (bx, bxd, bxdd), (fx, fxd, fxdd) = timing.body_x, timing.foot_x
+    (bz, bzd, bzdd), (fz, fzd, fzdd) = _vertical(gait, timing, planned)
+    # Column by column: the same values as stacking, without its strided temporaries.
+    for col, v in enumerate((bx, bz, bxd, bzd, bxdd, bzdd)):
+        bodies[:, 0, col] = v
+    for col, v in enumerate((fx, fz, fxd, fzd, fxdd, fzdd)):
+        bodies[:, 1:, col] = v.T
+    return bodies, timing.plate.T
+
+
+class PlanSampler:
+    """Pattern tables of many plans over the same half-sample rows, sharing the timing.
+
+    ``table(heights, start)`` equals ``pattern_table`` of ``_samples(gait, dt,
+    arange(start, n_half), heights)`` (the naive reference; to rounding, tested): the
+    clock-dependent part (LIPM body, swing profiles) is computed once, and one fused
+    kernel (``_plan_rows``) evaluates the vertical motion and the mass-weighted sums
+    row by row, without the temporaries of the array version.
+    """
+
+    def __init__(self, gait: Gait, dt: float, n_half: int, masses: np.ndarray,
+                 inertia: float, gravity: float = GRAVITY):
+        self.gait, self.inertia = gait, float(inertia)
+        self.masses = np.ascontiguousarray(masses, dtype=np.float64)
+        timing = _timing(gait, np.arange(n_half) * (0.5 * dt), gravity)
+        self.plate = timing.plate.T
+        self._body = np.ascontiguousarray(np.stack([*timing.body_x, *timing.body_q], axis=1))
+        self._body_k = np.ascontiguousarray(timing.body_k)
+        self._feet = np.ascontiguousarray(
+            np.stack([*timing.foot_q, *timing.foot_b, *timing.foot_x], axis=-1))
+        self._foot_j = np.ascontiguousarray(timing.foot_j)
+        self._swinging = np.ascontiguousarray(timing.swinging)
+
+    @property
+    def n_half(self) -> int:
+        """Number of half-sample rows covered."""
+        return self._body_k.size
+
+    def table(self, heights: np.ndarray, start: int = 0) -> np.ndarray:
+        """Pattern table rows ``start`` … n_half − 1 of the plan ``heights[j + 1]``."""
+        out = np.empty((self.n_half, N_COLUMNS))
+        self.fill(out, heights, start)
+        return out[start:]
+
+    def fill(self, out: np.ndarray, heights: np.ndarray, start: int = 0) -> None:
+        """Write rows ``start`` … n_half − 1 of the plan's table into ``out`` (n_half rows)."""
+        heights = np.ascontiguousarray(heights, dtype=np.float64)
+        need = max(int(self._body_k.max()) + 2, int(self._foot_j.max()) + 1)
+        if not 0 <= start < self.n_half or heights.size <= need:
+            raise ValueError(f'start {start} outside [0, {self.n_half}) or fewer than '
+                             f'{need + 1} heights')
+        if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
+            raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
+        g = self.gait
+        _plan_rows(out, start, self._body, self._body_k, self._feet, self._foot_j,
+                   self._swinging, heights, self.masses, self.inertia, g.swing_height,
+                   g.body_height, g.step_duration, g.step_duration**2, g.t_ss, g.t_ss**2)
+
+
+@njit(nogil=True, cache=True, error_model='numpy')
+def _plan_rows(out, start, body, body_k, feet, foot_j, swinging, heights, masses, inertia,
+               swing_height, body_height, T, T2, tss, tss2):
+    """Fill rows ``start``… of ``out``: ``_vertical`` and ``pattern_table`` fused, per row.
+
+    The same formulas as the array versions, per row: body z blended with Q between
+    footholds k and k + 1; a swinging foot at z_from + Δz Q + (h + |Δz|/2) B.
+    """
+    m0, m1, m2 = masses[0], masses[1], masses[2]
+    x = np.empty(3)
+    z = np.empty(3)
+    xd = np.empty(3)
+    zd = np.empty(3)
+    xdd = np.empty(3)
+    zdd = np.empty(3)
+    for i in range(start, body.shape[0]):
+        k = body_k[i]
+        z0 = heights[k + 1]
+        d = heights[k + 2] - z0
+        x[0], xd[0], xdd[0] = body[i, 0], body[i, 1], body[i, 2]
+        z[0] = body_height + z0 + d * body[i, 3]
+        zd[0] = d * body[i, 4] / T
+        zdd[0] = d * body[i, 5] / T2
+        for f in range(2):
+            j = foot_j[f, i]
+            row = feet[f, i]
+            x[1 + f], xd[1 + f], xdd[1 + f] = row[6], row[7], row[8]
+            z_from = heights[max(j - 1, 0)]
+            z_to = heights[j + 1]
+            if swinging[f, i]:
+                dz = z_to - z_from
+                h = swing_height + 0.5 * abs(dz)
+                z[1 + f] = z_from + dz * row[0] + h * row[3]
+                zd[1 + f] = (dz * row[1] + h * row[4]) / tss
+                zdd[1 + f] = (dz * row[2] + h * row[5]) / tss2
+            else:
+                z[1 + f], zd[1 + f], zdd[1 + f] = z_to, 0.0, 0.0
+        r = i
+        out[r, SX] = m0 * x[0] + m1 * x[1] + m2 * x[2]
+        out[r, SZ] = m0 * z[0] + m1 * z[1] + m2 * z[2]
+        out[r, SVX] = m0 * xd[0] + m1 * xd[1] + m2 * xd[2]
+        out[r, SVZ] = m0 * zd[0] + m1 * zd[1] + m2 * zd[2]
+        out[r, SAX] = m0 * xdd[0] + m1 * xdd[1] + m2 * xdd[2]
+        out[r, SAZ] = m0 * zdd[0] + m1 * zdd[1] + m2 * zdd[2]
+        s_in = 0.0
+        s_xv = 0.0
+        s_h = 0.0
+        s_l = 0.0
+        for b in range(3):
+            m = masses[b]
+            s_in += m * (x[b] * x[b] + z[b] * z[b])
+            s_xv += m * (x[b] * xd[b] + z[b] * zd[b])
+            s_h += m * (z[b] * xdd[b] - x[b] * zdd[b])
+            s_l += m * (z[b] * xd[b] - x[b] * zd[b])
+        out[r, INERTIA] = s_in + inertia
+        out[r, SXV] = s_xv
+        out[r, SH] = s_h
+        out[r, SL] = s_l
+        for f in range(2):
+            col = F0X if f == 0 else F1X
+            out[r, col] = x[1 + f]
+            out[r, col + 1] = z[1 + f]
+            out[r, col + 2] = xd[1 + f]
+            out[r, col + 3] = zd[1 + f]
 
 
 def bodies_at(gait: Gait, t, planned: np.ndarray | None = None, gravity: float = GRAVITY):
@@ -300,16 +463,7 @@ def _tile_steps(one_table, one_plate, n_rows, n_plates):
 
 def _at_times(gait, t, heights, gravity):
     """Bodies (len(t), 3, 6) and plates (len(t), 2) at the times ``t`` (1-D)."""
-    bodies = np.empty((t.size, 3, 6))
-    bx, bxd, bxdd = body_x(gait, t, gravity)
-    bz, bzd, bzdd = _body_z(gait, t, heights)
-    bodies[:, 0] = np.stack([bx, bz, bxd, bzd, bxdd, bzdd], axis=-1)
-    # Both feet in one vectorised evaluation (row f of the (2, len(t)) arrays is foot f):
-    # the same element-wise operations as one foot at a time, at half the call overhead.
-    feet, plates = _feet(gait, np.broadcast_to(t, (2, t.size)), heights,
-                         np.arange(2)[:, None])
-    bodies[:, 1:] = feet.transpose(1, 0, 2)
-    return bodies, plates.T
+    return _assemble(gait, _timing(gait, t, gravity), heights)
 
 
 def _samples(gait, dt, half_index, heights, gravity):

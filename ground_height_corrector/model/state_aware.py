@@ -38,8 +38,7 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
-from ground_height_corrector.model.params import GRAVITY
-from ground_height_corrector.model.pattern import _samples, build_pattern, pattern_table
+from ground_height_corrector.model.pattern import PlanSampler, build_pattern
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import ground_schedule
 
@@ -79,6 +78,10 @@ class StatePredictor:
         self.touchdown_sample = self.gait.t_ss / self.dt
         robot = self.config.robot
         self.masses = np.array([robot.body_mass, robot.foot_mass, robot.foot_mass])
+        # Planned (non-flat) tables: the look-ahead builds one per candidate plan over the
+        # same rows, so the clock-dependent part of the pattern is computed once here.
+        self._plan_tables = PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
+                                        robot.body_pitch_inertia)
         # Accumulators of normal walking: one step of the periodic orbit, t_sat from now on.
         flat = np.zeros((s + 1, 2))
         orbit = self.periodic.reshape(4, 1).copy()
@@ -129,9 +132,7 @@ class StatePredictor:
         if plans is None or not np.any(plans):
             return self.table
         table = np.empty_like(self.table)
-        half = np.arange(2 * n0, table.shape[0])
-        bodies, _ = _samples(self.gait, self.dt, half, plans, GRAVITY)
-        table[2 * n0:] = pattern_table(bodies, self.masses, self.config.robot.body_pitch_inertia)
+        self._plan_tables.fill(table, plans, 2 * n0)
         return table
 
     def prefix(self, state: RobotState, next_plan: float | None = None):
