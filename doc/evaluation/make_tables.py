@@ -44,8 +44,11 @@ def table(document):
 
 
 def by_setting(documents, labels):
-    """Markdown: one row per setting; the baseline's figures, then each policy's paired
-    differences (falls, mean max|φ|) with their intervals. ``labels``: mode -> column name."""
+    """Markdown: one row per setting, the baseline's figures and each policy's differences.
+
+    The differences are paired (falls, mean max|φ|), with their intervals.
+    ``labels``: mode -> column name.
+    """
     head = '| setting | steps | baseline falls/1000, mean max\\|φ\\| | ' + ' | '.join(
         f'{name}: falls | {name}: mean max\\|φ\\|' for name in labels.values()) + ' |'
     lines = [head, '|---|---|---|' + '---|---|' * len(labels)]
@@ -60,7 +63,8 @@ def by_setting(documents, labels):
                     cells += ['—', '—']
                     continue
                 p = s['policies'][mode]
-                cells += [f'{p["falls_per_1000"]:.1f} ({_pct(c["falls_rel_pct"], c["falls_rel_pct_ci"])})',
+                falls = _pct(c['falls_rel_pct'], c['falls_rel_pct_ci'])
+                cells += [f'{p["falls_per_1000"]:.1f} ({falls})',
                           _pct(c['mean_abs_phi_rel_pct'], c['mean_abs_phi_rel_pct_ci'])]
             lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
@@ -83,8 +87,9 @@ def search(document):
     """Markdown: the fixed-offset search."""
     lines = []
     for found in document.get('search', []):
-        lines.append(f'{found["setting"]}: best {found["best_offset_m"] * 1e3:+g} mm; ' + ', '.join(
-            f'{c["offset_m"] * 1e3:+g} mm {c["falls"]}' for c in found['candidates']))
+        tried = ', '.join(f'{c["offset_m"] * 1e3:+g} mm {c["falls"]}'
+                          for c in found['candidates'])
+        lines.append(f'{found["setting"]}: best {found["best_offset_m"] * 1e3:+g} mm; {tried}')
     return '\n'.join(lines)
 
 

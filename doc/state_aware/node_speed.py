@@ -1,12 +1,14 @@
-"""The node end to end with ``node.prediction: state``: robot state + estimate in, answer out.
+"""The node end to end with a state-aware ``node.prediction``: state + estimate in, answer out.
 
 One process: the node under test in its own executor, a probe node in another, real
 DDS on loopback. Before every estimate the probe publishes a robot state (the
 periodic gait's at phase 0, pitched by N(0, 0.03) rad, pitch rate N(0, 0.2) rad/s),
-so every answer is a state-aware solve of 161 points. Reports the end-to-end
+so every answer is a state-aware solve (``state``: 161 points; ``state_plan``: the
+state carries level plans, six candidates x eight error nodes). Reports the end-to-end
 latency (estimate published -> corrected_surface received), the node's own
 ``solve_ms`` and the process CPU time per estimate (node, its lane-pool helper and
-the small probe), for ``periodic`` (cached curve) and ``state`` side by side.
+the small probe), for ``periodic`` (cached curve), ``state`` and ``state_plan``, side by
+side.
 
     python doc/state_aware/node_speed.py --estimates 200
 """
@@ -62,10 +64,14 @@ def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
     spinners = [threading.Thread(target=e.spin, daemon=True) for e in executors]
     for t in spinners:
         t.start()
-    while estimates_pub.get_subscription_count() < 1 or states.get_subscription_count() < 1:
+    # A periodic node has no robot_state subscription (it would not use it).
+    wanted = 0 if prediction == 'periodic' else 1
+    while estimates_pub.get_subscription_count() < 1 or states.get_subscription_count() < wanted:
         time.sleep(0.01)
     time.sleep(0.5)
     orbit = node.dispatcher.solver.state_predictor(node.config.walking).orbit_state(0.0)
+    if prediction == 'state_plan':         # the look-ahead needs the footholds' plans
+        orbit = dataclasses.replace(orbit, stance_plan=0.0, other_plan=0.0)
     rng = np.random.default_rng(0)
     latency, cpu = [], []
     warm = 5
@@ -121,7 +127,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     print(f'{"prediction":10} {"e2e p50":>8} {"e2e p99":>8} {"solve p50":>9} {"solve p99":>9} '
           f'{"CPU/est":>8}  [ms]')
-    for prediction in ('periodic', 'state'):
+    for prediction in ('periodic', 'state', 'state_plan'):
         r = run(prediction, args.estimates, args.threads, args.period)
         print(f'{r["prediction"]:10} {r["latency_p50"]:8.2f} {r["latency_p99"]:8.2f} '
               f'{r["solve_p50"]:9.2f} {r["solve_p99"]:9.2f} {r["cpu_p50"]:8.2f}  '
