@@ -64,10 +64,6 @@ ENSEMBLE_CHAIN_STEPS = 400
 # default -17 % both, mean max|φ| -1.5 % vs -0.5 %).
 ENSEMBLE_FALL_SHARE = 0.5
 
-# Plan-aware state answer: candidate offsets [m] and error nodes per candidate.
-PLAN_CANDIDATES = (0.0, 0.006, 0.012, 0.018, 0.024, 0.030)
-PLAN_NODES = 8
-
 
 def walking_key(walking) -> tuple:
     """Hashable identity of a walking-parameter set (a WalkingParams or a mapping)."""
@@ -691,11 +687,12 @@ class Solver:
                               distribution=distribution)
 
     def solve_from_state_plan(self, mu: float, sigma: float, walking=None,
-                              state: RobotState | None = None, candidates=PLAN_CANDIDATES,
-                              nodes: int = PLAN_NODES, now: float | None = None,
+                              state: RobotState | None = None, candidates=None,
+                              nodes: int | None = None, now: float | None = None,
                               max_age: float | None = None, distribution=None) -> Solution:
         """Best of ``candidates`` offsets [m], each walking its own plan (source 'state_plan').
 
+        ``candidates``, ``nodes``: default ``solver.plan_offsets``, ``solver.plan_nodes``.
         For a state that carries its footholds' plans: J(δ) over ``nodes`` error nodes of
         equal probability (``quantile_nodes``; a Simpson rule on as few nodes weighs a fall
         cliff 4 : 2 by where it falls), one batch per candidate
@@ -710,6 +707,9 @@ class Solver:
                 or self.validate_state(state, walking, now, max_age) is not None):
             return self.solve_from_state(mu, sigma, walking, state, now, max_age,
                                          distribution=distribution)
+        sol = self.config.solver
+        candidates = sol.plan_offsets if candidates is None else candidates
+        nodes = sol.plan_nodes if nodes is None else nodes
         distribution = self.distribution(sigma) if distribution is None else distribution
         e, w = quantile_nodes(distribution, max(2, nodes))
         predictor = self.state_predictor(walking)

@@ -96,7 +96,7 @@ def test_state_and_ensemble_policies_call_their_solver_entries(config):
 
 def test_state_plan_policy_calls_the_look_ahead(config):
     from ground_height_corrector.sim.policies import PlantView, StepRequest
-    from ground_height_corrector.solver import PLAN_CANDIDATES, PLAN_NODES, Solver
+    from ground_height_corrector.solver import Solver
     (spec,) = parse_policies('corrected_state_plan', 0.008, config)
     assert spec.kind == spec.label == 'corrected_state_plan'
     with pytest.raises(ConfigError):
@@ -108,7 +108,8 @@ def test_state_plan_policy_calls_the_look_ahead(config):
     z = policy.plan(request)
     assert policy.last.source == 'state_plan'
     # One lane per candidate and equal-probability error node.
-    assert policy.last.simulated == len(PLAN_CANDIDATES) * PLAN_NODES
+    sol = config.solver
+    assert policy.last.simulated == len(sol.plan_offsets) * sol.plan_nodes
     reference = Solver(config, num_threads=1)
     assert z == reference.solve_from_state_plan(0.0, 0.02, config.walking,
                                                 plant.robot_state()).z_exp

@@ -52,6 +52,11 @@ def test_user_file_overrides_only_what_it_names(tmp_path):
     ('simulation: {horizon: 1.0}', 'needs at least'),
     ('indicator: {names: ["abs_phi_max"], weights: [1.0, 2.0], scales: [0.2]}', 'equally long'),
     ('indicator: {names: ["vibes"], weights: [1.0], scales: [0.2]}', 'unknown'),
+    ('solver: {plan_offsets: []}', '1 to 32 candidates'),
+    ('solver: {plan_offsets: [0.0, 0.5]}', 'solver.plan_offsets entry = 0.5 must be <= 0.1'),
+    ('solver: {plan_offsets: [0.0, .nan]}', 'must be finite'),
+    ('solver: {plan_offsets: [0.01, 0.01]}', 'each candidate once'),
+    ('solver: {plan_nodes: 1}', 'solver.plan_nodes = 1 must be >= 2'),
 ])
 def test_invalid_values_are_rejected_with_the_reason(tmp_path, text, message):
     path = _write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n    ' + text + '\n')

@@ -12,7 +12,7 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.model.state_aware import (
     StatePredictor, representative_states, sample_start_states)
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
-from ground_height_corrector.solver import PLAN_CANDIDATES, Solver
+from ground_height_corrector.solver import Solver
 
 pytestmark = pytest.mark.slow
 
@@ -213,8 +213,12 @@ def test_state_plan_and_ensemble_answers(config):
     answer = solver.solve_from_state_plan(0.05, 0.02, state=state)
     # Planning a foothold higher lifts the swing apex with it (the EC toe-stub cliff
     # moves along), so on its own plan the model favours a clear overestimate.
-    assert answer.source == 'state_plan' and answer.offset in PLAN_CANDIDATES
+    assert answer.source == 'state_plan' and answer.offset in config.solver.plan_offsets
     assert answer.offset > 0.005
+    # The candidates and nodes are the configuration's.
+    narrow = Solver(config.replace(solver={'plan_offsets': [0.0, 0.003], 'plan_nodes': 4}),
+                    num_threads=2).solve_from_state_plan(0.05, 0.02, state=state)
+    assert narrow.offset in (0.0, 0.003) and narrow.simulated == 2 * 4
     first = solver.solve_ensemble(0.05, 0.02)
     again = solver.solve_ensemble(0.07, 0.021)                 # same σ band: cached curve
     assert first.source == again.source == 'ensemble'

@@ -179,6 +179,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                   'joint: argmin over (ẑ, h)', choices=('plan', 'joint')),
         'swing_cost': Spec(float, 0.0, 1e6, '-', 'price in J per cm of swing height away '
                            'from walking.swing_height'),
+        'plan_offsets': Spec(list, unit='m', doc='candidate offsets δ of the look-ahead '
+                             '(node.prediction: state_plan), each walked on its own plan'),
+        'plan_nodes': Spec(int, 2, 64, '-', 'equal-probability error nodes per look-ahead '
+                           'candidate'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
@@ -444,6 +448,9 @@ def from_dict(values: Mapping[str, Mapping[str, Any]]) -> Config:
 # Each candidate of solver.swing_heights: the range of walking.swing_height.
 SWING_HEIGHT_SPEC = SCHEMA['walking']['swing_height']
 MAX_SWING_HEIGHTS = 16
+# Each candidate of solver.plan_offsets: within ±0.1 m of μ, like a fixed offset.
+PLAN_OFFSET_SPEC = Spec(float, -0.1, 0.1, 'm', 'look-ahead candidate offset')
+MAX_PLAN_OFFSETS = 32
 
 
 def _check_consistency(config: Config) -> None:
@@ -474,6 +481,13 @@ def _check_consistency(config: Config) -> None:
     if config.node.prediction == 'walked' and not sol.walked_file:
         raise ConfigError('node.prediction: walked needs solver.walked_file (walked offsets '
                           'built with `ground-height-corrector walked build`)')
+    offsets = sol.plan_offsets
+    if not 1 <= len(offsets) <= MAX_PLAN_OFFSETS:
+        raise ConfigError(f'solver.plan_offsets: 1 to {MAX_PLAN_OFFSETS} candidates')
+    for offset in offsets:
+        PLAN_OFFSET_SPEC.check('solver.plan_offsets entry', offset)
+    if len(set(offsets)) != len(offsets):
+        raise ConfigError('solver.plan_offsets: each candidate once')
     if len(sol.swing_heights) > MAX_SWING_HEIGHTS:
         raise ConfigError(f'solver.swing_heights: at most {MAX_SWING_HEIGHTS} candidates')
     for h in sol.swing_heights:
