@@ -99,8 +99,8 @@ def test_state_plan_policy_calls_the_look_ahead(config):
     from ground_height_corrector.solver import Solver
     (spec,) = parse_policies('corrected_state_plan', 0.008, config)
     assert spec.kind == spec.label == 'corrected_state_plan'
-    with pytest.raises(ConfigError):
-        parse_policies('corrected_state_plan=1', 0.008, config)
+    with pytest.raises(ConfigError, match='cannot read'):
+        parse_policies('corrected_state_plan=no_such_file.yaml', 0.008, config)
     policy = spec.build(config, num_threads=1)
     plant = WalkingPlant(config, np.zeros(20))
     plant.walk(0.004)
@@ -238,3 +238,16 @@ def test_fixed_search_reports_the_best_offset(tmp_path, capsys):
     assert [c['offset_m'] for c in found['candidates']] == [0.0, 0.01]
     best = min(found['candidates'], key=lambda c: (c['falls'], c['mean_abs_phi']))
     assert found['best_offset_m'] == best['offset_m']
+
+
+def test_a_state_plan_variant_file_sets_its_look_ahead(config, tmp_path):
+    variant = tmp_path / 'nodes5.yaml'
+    variant.write_text('ground_height_corrector:\n  ros__parameters:\n    solver:\n'
+                       '      plan_nodes: 5\n      plan_offsets: [0.0, 0.01]\n')
+    plain, tuned = parse_policies(f'corrected_state_plan,corrected_state_plan={variant}',
+                                  0.008, config)
+    assert (plain.label, tuned.label) == ('corrected_state_plan', 'corrected_state_plan:nodes5')
+    solver = tuned.build(config, num_threads=1).solver
+    assert solver.config.solver.plan_nodes == 5
+    assert solver.config.solver.plan_offsets == (0.0, 0.01)
+    assert plain.build(config, num_threads=1).solver.config.solver == config.solver

@@ -337,9 +337,9 @@ def add_arguments(parser) -> None:
                              'candidate offset walked from that state on its own plan), '
                              'corrected_ensemble (K '
                              'averaged over the states σ leaves it in), fixed, fixed=M [m], '
-                             'corrected=FILE (a corrector whose params file FILE is merged '
-                             'over the configuration; label corrected:<stem>), '
-                             'corrected_swing[=FILE] (ẑ and the swing height)')
+                             'corrected_swing (ẑ and the swing height); each corrected* '
+                             'policy also as KIND=FILE: that corrector with the params file '
+                             'FILE merged over the configuration, label KIND:<stem>')
     parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
                         help='candidate swing heights [m] of policy corrected_swing (default: '
                              'solver.swing_heights, else 0.03,0.04,0.05,0.06); the plant walks '

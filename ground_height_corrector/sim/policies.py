@@ -371,14 +371,10 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
         elif kind == 'corrected_swing' and not sep:
             specs.append(PolicySpec('corrected_swing', 'corrected_swing'))
         elif kind in ('corrected_feedback', 'corrected_state', 'corrected_state_plan',
-                      'corrected_ensemble'):
-            if sep:
-                raise ConfigError(f'--policies: {kind} takes no value (its parameters come '
-                                  'from --config)')
+                      'corrected_ensemble', 'corrected') and not sep:
             specs.append(PolicySpec(kind, kind))
-        elif not sep:
-            specs.append(PolicySpec('corrected', 'corrected'))
         else:
+            # kind=FILE: that corrector with FILE merged over the configuration.
             path = value.strip()
             groups = read_yaml(path)
             stem = os.path.splitext(os.path.basename(path))[0]
