@@ -80,9 +80,10 @@ ground_height_corrector:
       #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off
       swing_height_mode: "plan"  # plan: ẑ from eq. 5, then h; joint: argmin over (ẑ, h)
       swing_cost: 1.0            # [-] J per cm of swing height away from walking.swing_height
-      plan_offsets: [0.0, 0.006, 0.012, 0.018, 0.024, 0.030]  # [m] look-ahead candidates δ
-      #                            (node.prediction "state_plan"): plan at μ + δ, each walked
-      plan_nodes: 8              # [-] equal-probability error nodes per look-ahead candidate
+      # [m] look-ahead candidates δ (node.prediction "state_plan"): plan at μ + δ, each walked
+      plan_offsets: [0.0, 0.003, 0.006, 0.009, 0.012, 0.015, 0.018, 0.021, 0.024, 0.027, 0.030]
+      plan_nodes: 5              # [-] equal-probability error nodes per look-ahead candidate
+      #                            (5 and 3 mm steps: chosen in a closed-loop study, see README)
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -214,7 +214,10 @@ def test_state_plan_and_ensemble_answers(config):
     # Planning a foothold higher lifts the swing apex with it (the EC toe-stub cliff
     # moves along), so on its own plan the model favours a clear overestimate.
     assert answer.source == 'state_plan' and answer.offset in config.solver.plan_offsets
-    assert answer.offset > 0.005
+    assert answer.offset > 0.0
+    # Weighing the tails more (eight nodes reach ±1.5 σ, five ±1.3 σ) asks for more.
+    eight = Solver(config.replace(solver={'plan_nodes': 8}), num_threads=2)
+    assert eight.solve_from_state_plan(0.05, 0.02, state=state).offset > answer.offset
     # The candidates and nodes are the configuration's.
     narrow = Solver(config.replace(solver={'plan_offsets': [0.0, 0.003], 'plan_nodes': 4}),
                     num_threads=2).solve_from_state_plan(0.05, 0.02, state=state)

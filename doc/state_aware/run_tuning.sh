@@ -1,0 +1,39 @@
+#!/bin/sh
+# The look-ahead's candidate offsets and error nodes, chosen on the tuning seeds and
+# reported on disjoint ones, exactly as run for the README (doc/state_aware/README.md).
+# Tuning seeds 1000-1029, reporting seeds 2000-2029; three-mass plant, default mismatch.
+# Each command writes its JSON summary next to this script; the text goes to stdout.
+set -e
+cd "$(dirname "$0")/../.."
+CLI=${CLI:-.venv/bin/ground-height-corrector}
+V=doc/state_aware/variants
+OUT=doc/state_aware
+VARIANTS="baseline"
+for v in c6_n8 c6_n4 c6_n5 c6_n6 c6_n12 c6_n16 c11_n4 c11_n5 c11_n6 c11_n8 wide_n8 small_n5; do
+    VARIANTS="$VARIANTS,corrected_state_plan=$V/$v.yaml"
+done
+
+step() { echo "\$ $*"; "$@"; }
+
+case "${1:-all}" in
+tune|all)
+    # 1. every variant on the tuning seeds: hard and default setting, then flat terrain
+    step $CLI evaluate --setting hard,default --seed 1000:1030 --steps 300 \
+        --policies "$VARIANTS" --quiet --json $OUT/tuning_look_ahead.json
+    step $CLI evaluate --setting hard --max-step 0 --seed 1000:1030 --steps 300 \
+        --policies "$VARIANTS" --quiet --json $OUT/tuning_look_ahead_flat.json
+    ;;
+esac
+case "${1:-all}" in
+report|all)
+    # 2. the shipped look-ahead (c11_n5) on the reporting seeds, with the one it replaced
+    #    (c6_n8), the periodic answer and the best fixed offsets of the tuning seeds
+    POLICIES="baseline,corrected,corrected_state_plan,corrected_state_plan=$V/c6_n8.yaml"
+    step $CLI evaluate --setting hard,default --seed 2000:2030 --steps 300 \
+        --policies "$POLICIES,fixed=0.013,fixed=0.016,fixed=0.02" --quiet \
+        --json $OUT/report_state_plan.json
+    step $CLI evaluate --setting hard --max-step 0 --seed 2000:2030 --steps 300 \
+        --policies "$POLICIES,fixed=0.016,fixed=0.02" --quiet \
+        --json $OUT/report_state_plan_flat.json
+    ;;
+esac

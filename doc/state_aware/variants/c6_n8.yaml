@@ -1,0 +1,6 @@
+# Look-ahead variant of the tuning study (candidates every 6 mm from 0 to 30 mm, 8 error nodes), merged over the configuration.
+ground_height_corrector:
+  ros__parameters:
+    solver:
+      plan_offsets: [0.0, 0.006, 0.012, 0.018, 0.024, 0.030]
+      plan_nodes: 8
