@@ -4,7 +4,7 @@ One process: the node under test in its own executor, a probe node in another, r
 DDS on loopback. Before every estimate the probe publishes a robot state (the
 periodic gait's at phase 0, pitched by N(0, 0.03) rad, pitch rate N(0, 0.2) rad/s),
 so every answer is a state-aware solve (``state``: 161 points; ``state_plan``: the
-state carries level plans, six candidates x eight error nodes). Reports the end-to-end
+state carries level plans, plan_offsets x plan_nodes lanes). Reports the end-to-end
 latency (estimate published -> corrected_surface received), the node's own
 ``solve_ms`` and the process CPU time per estimate (node, its lane-pool helper and
 the small probe), for ``periodic`` (cached curve), ``state`` and ``state_plan``, side by

@@ -41,7 +41,7 @@ def main(argv=None):
         'periodic full solve (new walking)': lambda s: solver.solve(0.1, args.sigma,
                                                                     use_cache=False),
         'state-aware, 161 points': lambda s: solver.solve_from_state(0.1, args.sigma, state=s),
-        'state plan, 6 candidates x nodes': lambda s: solver.solve_from_state_plan(
+        'state plan, candidates x nodes': lambda s: solver.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
     }
     for fn in variants.values():        # compile / fill caches
