@@ -232,12 +232,48 @@ class StatePredictor:
         the real ground at μ + e_q (error nodes e_q, weights w_q, relative to μ).
         """
         nodes = np.asarray(nodes, dtype=np.float64)
+        raw = self.plan_batch(state, mu, candidates, nodes, parallel, n_threads)
+        indicator = self.config.indicator if indicator is None else indicator
         out = np.empty(len(candidates))
-        for i, delta in enumerate(candidates):
-            k, _ = self.cost(state, nodes - delta, indicator, parallel, n_threads,
-                             next_plan=mu + delta)
+        for i, block in enumerate(raw):
+            k = ind.cost(block, self.reference, indicator, self.half_sole)
             out[i] = float(np.dot(weights, k))
         return out
+
+    def plan_batch(self, state: RobotState, mu: float, candidates, nodes: np.ndarray,
+                   parallel: bool = True, n_threads: int | None = None) -> list[dict]:
+        """Raw indicators per candidate δ of the runs at z̃ = nodes − δ on the plan μ + δ.
+
+        All candidates' lanes run as one batch of the lane pool, each chunk on its own
+        candidate's pattern table and ground (``lanes.shared_lanes``): every lane is bit
+        for bit the run ``cost(state, nodes − δ, next_plan=μ + δ)`` makes, without one
+        small batch per candidate.
+        """
+        prefixes = [self.prefix(state, mu + delta) for delta in candidates]
+        c, split = prefixes[0][:2]
+        if any(p[0] != c or p[1] != split for p in prefixes):
+            raise ValueError('candidates of one state must share the batch start')
+        n, count = nodes.size, len(candidates)
+        offsets = np.ascontiguousarray(
+            np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
+        state_lanes = np.repeat(np.stack([p[3] for p in prefixes], axis=1), n, axis=1)
+        acc = np.repeat(np.stack([p[4] for p in prefixes], axis=1), n, axis=1)
+        chunk_table, chunk_lo, chunk_hi = [], [], []
+        for i in range(count):
+            for lo in range(i * n, (i + 1) * n, dyn.CHUNK):
+                chunk_table.append(i)
+                chunk_lo.append(lo)
+                chunk_hi.append(min(lo + dyn.CHUNK, (i + 1) * n))
+        args = (np.ascontiguousarray(np.stack([p[5] for p in prefixes])),
+                np.asarray(chunk_table, dtype=np.int64), np.asarray(chunk_lo, dtype=np.int64),
+                np.asarray(chunk_hi, dtype=np.int64),
+                np.ascontiguousarray(np.stack([p[2] for p in prefixes])), self.changed[c],
+                self.arm_from(c, split), split, self.end[c], self.dt, self.prm, state_lanes,
+                acc, offsets)
+        threads = (numba.get_num_threads() if n_threads is None else n_threads) \
+            if parallel else 1
+        lanes.pool().run_tables(args, np.arange(len(chunk_table), dtype=np.int64), threads)
+        return [ind.raw_indicators(acc[:, i * n:(i + 1) * n]) for i in range(count)]
 
     # -- states of the model itself ----------------------------------------------------------
     def orbit_state(self, phase: float = 0.0) -> RobotState:

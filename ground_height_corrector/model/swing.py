@@ -140,8 +140,8 @@ class SwingSurface:
         order = np.argsort(np.asarray(centre), kind='stable').astype(np.int64)
         args = (self.tables, np.asarray(chunk_table, dtype=np.int64),
                 np.asarray(chunk_lo, dtype=np.int64), np.asarray(chunk_hi, dtype=np.int64),
-                sc.ground, sc.changed, sc.arm, sc.split, sc.n_steps, sc.dt, sc.prm, state, acc,
-                offsets)
+                sc.ground[np.newaxis], sc.changed, sc.arm, sc.split, sc.n_steps, sc.dt, sc.prm,
+                state, acc, offsets)
         threads = numba.get_num_threads() if n_threads is None else n_threads
         lanes.pool().run_tables(args, order, threads if parallel else 1)
         out, lo = [], 0
