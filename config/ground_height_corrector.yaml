@@ -84,6 +84,8 @@ ground_height_corrector:
       plan_offsets: [0.0, 0.003, 0.006, 0.009, 0.012, 0.015, 0.018, 0.021, 0.024, 0.027, 0.030]
       plan_nodes: 5              # [-] equal-probability error nodes per look-ahead candidate
       #                            (5 and 3 mm steps: chosen in a closed-loop study, see README)
+      plan_further_steps: 1      # [steps] the look-ahead simulates after the touchdown (1 and 2
+      #                            give the same closed-loop results; 1 is faster)
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -635,16 +635,22 @@ class Solver:
             while len(cache) > self.cache_size:
                 cache.popitem(last=False)
 
-    def state_predictor(self, walking=None) -> state_aware.StatePredictor:
-        """Return the (cached) state-aware predictor of a walking-parameter set."""
+    def state_predictor(self, walking=None, further_steps: int | None = None
+                        ) -> state_aware.StatePredictor:
+        """Return the (cached) state-aware predictor of a walking-parameter set.
+
+        ``further_steps``: steps simulated after the touchdown (default: the state and
+        ensemble answers' own; the look-ahead passes ``solver.plan_further_steps``).
+        """
         walking = self.config.walking if walking is None else walking
-        key = (walking_key(walking), self.further_steps)
+        further = self.further_steps if further_steps is None else int(further_steps)
+        key = (walking_key(walking), further)
         with self._lock:
             predictor = self._predictors.get(key)
             if predictor is not None:
                 self._predictors.move_to_end(key)
                 return predictor
-        predictor = state_aware.StatePredictor(self.scenario(walking), self.further_steps)
+        predictor = state_aware.StatePredictor(self.scenario(walking), further)
         self._remember(self._predictors, key, predictor)
         return predictor
 
@@ -712,7 +718,7 @@ class Solver:
         nodes = sol.plan_nodes if nodes is None else nodes
         distribution = self.distribution(sigma) if distribution is None else distribution
         e, w = quantile_nodes(distribution, max(2, nodes))
-        predictor = self.state_predictor(walking)
+        predictor = self.state_predictor(walking, sol.plan_further_steps)
         self.prepare()
         numba.set_num_threads(self.num_threads)
         costs = predictor.expected_costs(state, mu, candidates, e, w,

@@ -222,6 +222,12 @@ def test_state_plan_and_ensemble_answers(config):
     narrow = Solver(config.replace(solver={'plan_offsets': [0.0, 0.003], 'plan_nodes': 4}),
                     num_threads=2).solve_from_state_plan(0.05, 0.02, state=state)
     assert narrow.offset in (0.0, 0.003) and narrow.simulated == 2 * 4
+    # The look-ahead's horizon is its own (solver.plan_further_steps), the state answer's not.
+    for further in (1, 3):
+        own = Solver(config.replace(solver={'plan_further_steps': further}), num_threads=2)
+        own.solve_from_state_plan(0.05, 0.02, state=state)
+        assert own.state_predictor(further_steps=further).further_steps == further
+        assert [key[1] for key in own._predictors] == [further]
     first = solver.solve_ensemble(0.05, 0.02)
     again = solver.solve_ensemble(0.07, 0.021)                 # same σ band: cached curve
     assert first.source == again.source == 'ensemble'

@@ -29,6 +29,8 @@ def main(argv=None):
     config = load_config().replace(indicator={'fall_penalty': 1000.0})
     solver = Solver(config, num_threads=args.threads)
     solver.warm_up()
+    # The look-ahead's horizon: the configured one (solver.plan_further_steps) and two steps.
+    two_steps = Solver(config.replace(solver={'plan_further_steps': 2}), num_threads=args.threads)
     predictor = solver.state_predictor()
     rng = np.random.default_rng(0)
 
@@ -42,6 +44,8 @@ def main(argv=None):
                                                                     use_cache=False),
         'state-aware, 161 points': lambda s: solver.solve_from_state(0.1, args.sigma, state=s),
         'state plan, candidates x nodes': lambda s: solver.solve_from_state_plan(
+            0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
+        'state plan, 2 steps after touchdown': lambda s: two_steps.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
     }
     for fn in variants.values():        # compile / fill caches

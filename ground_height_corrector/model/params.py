@@ -183,6 +183,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                              '(node.prediction: state_plan), each walked on its own plan'),
         'plan_nodes': Spec(int, 2, 64, '-', 'equal-probability error nodes per look-ahead '
                            'candidate'),
+        'plan_further_steps': Spec(int, 1, 4, 'steps', 'steps the look-ahead simulates after '
+                                   'the touchdown'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),

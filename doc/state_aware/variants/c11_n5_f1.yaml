@@ -1,0 +1,7 @@
+# Look-ahead variant of the tuning study (the shipped candidates and nodes, one step after the touchdown), merged over the configuration.
+ground_height_corrector:
+  ros__parameters:
+    solver:
+      plan_offsets: [0.0, 0.003, 0.006, 0.009, 0.012, 0.015, 0.018, 0.021, 0.024, 0.027, 0.030]
+      plan_nodes: 5
+      plan_further_steps: 1
