@@ -318,7 +318,10 @@ class GroundHeightCorrector(LifecycleNode):
                 state = solver.state_predictor(walking).orbit_state(0.0)
                 solver.solve_from_state(0.0, sigma, walking, state)
             elif prediction == 'state_plan':    # the same kernels, through the plan's path
-                state = solver.state_predictor(walking).orbit_state(0.0)
+                # The look-ahead's own predictor (its horizon), not a second one for state.
+                predictor = solver.state_predictor(
+                    walking, self._config.solver.plan_further_steps)
+                state = predictor.orbit_state(0.0)
                 solver.solve_from_state_plan(0.0, sigma, walking, dataclasses.replace(
                     state, stance_plan=0.0, other_plan=0.0))
             elif prediction == 'ensemble':

@@ -701,7 +701,7 @@ class Solver:
         ``candidates``, ``nodes``: default ``solver.plan_offsets``, ``solver.plan_nodes``.
         For a state that carries its footholds' plans: J(δ) over ``nodes`` error nodes of
         equal probability (``quantile_nodes``; a Simpson rule on as few nodes weighs a fall
-        cliff 4 : 2 by where it falls), one batch per candidate
+        cliff 4 : 2 by where it falls), all candidates in one batch
         (``StatePredictor.expected_costs``).
         Otherwise, or for an invalid state, ``solve_from_state``. ``distribution``: p to
         plan with instead of the configured family for σ.

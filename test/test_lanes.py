@@ -93,3 +93,12 @@ def test_one_wake_up_per_batch_however_often_it_is_prepared(scenario):
     np.testing.assert_array_equal(got[1], want[1])
     pool.prepare(2)                    # the next batch gets its own
     assert pool._wake == 2
+
+
+def test_block_chunks_cut_each_block_without_mixing_tables():
+    from ground_height_corrector.model import dynamics as dyn
+    from ground_height_corrector.model.lanes import block_chunks
+    table, lo, hi = block_chunks([2, 0], [dyn.CHUNK + 3, 2])
+    assert table.tolist() == [2, 2, 0]
+    assert lo.tolist() == [0, dyn.CHUNK, dyn.CHUNK + 3]
+    assert hi.tolist() == [dyn.CHUNK, dyn.CHUNK + 3, dyn.CHUNK + 5]

@@ -99,6 +99,25 @@ def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, grounds, changed, arm,
     return done
 
 
+def block_chunks(tables, sizes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(chunk_table, chunk_lo, chunk_hi) of ``shared_lanes`` for consecutive lane blocks.
+
+    Block b holds ``sizes[b]`` lanes on table ``tables[b]``, right after block b − 1;
+    each block is cut into chunks of at most CHUNK lanes (a chunk never mixes tables).
+    """
+    chunk_table, chunk_lo, chunk_hi = [], [], []
+    lo = 0
+    for table, size in zip(tables, sizes):
+        hi = lo + int(size)
+        for c in range(lo, hi, dyn.CHUNK):
+            chunk_table.append(table)
+            chunk_lo.append(c)
+            chunk_hi.append(min(c + dyn.CHUNK, hi))
+        lo = hi
+    return (np.asarray(chunk_table, dtype=np.int64), np.asarray(chunk_lo, dtype=np.int64),
+            np.asarray(chunk_hi, dtype=np.int64))
+
+
 @njit(**dyn.KERNEL)
 def _join(sync, slot):
     """Tell whether this thread takes part: the caller always, a helper if its slot is IDLE."""

@@ -293,6 +293,8 @@ class PlanSampler:
             np.stack([*timing.foot_q, *timing.foot_b, *timing.foot_x], axis=-1))
         self._foot_j = np.ascontiguousarray(timing.foot_j)
         self._swinging = np.ascontiguousarray(timing.swinging)
+        # Highest height index a row reads: body k + 1 (next foothold), foot j + 1.
+        self._need = max(int(self._body_k.max()) + 2, int(self._foot_j.max()) + 1)
 
     @property
     def n_half(self) -> int:
@@ -308,10 +310,9 @@ class PlanSampler:
     def fill(self, out: np.ndarray, heights: np.ndarray, start: int = 0) -> None:
         """Write rows ``start`` … n_half − 1 of the plan's table into ``out`` (n_half rows)."""
         heights = np.ascontiguousarray(heights, dtype=np.float64)
-        need = max(int(self._body_k.max()) + 2, int(self._foot_j.max()) + 1)
-        if not 0 <= start < self.n_half or heights.size <= need:
+        if not 0 <= start < self.n_half or heights.size <= self._need:
             raise ValueError(f'start {start} outside [0, {self.n_half}) or fewer than '
-                             f'{need + 1} heights')
+                             f'{self._need + 1} heights')
         if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
             raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
         g = self.gait

@@ -32,6 +32,8 @@ them for an ensemble-averaged K.
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
@@ -78,10 +80,6 @@ class StatePredictor:
         self.touchdown_sample = self.gait.t_ss / self.dt
         robot = self.config.robot
         self.masses = np.array([robot.body_mass, robot.foot_mass, robot.foot_mass])
-        # Planned (non-flat) tables: the look-ahead builds one per candidate plan over the
-        # same rows, so the clock-dependent part of the pattern is computed once here.
-        self._plan_tables = PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
-                                        robot.body_pitch_inertia)
         # Accumulators of normal walking: one step of the periodic orbit, t_sat from now on.
         flat = np.zeros((s + 1, 2))
         orbit = self.periodic.reshape(4, 1).copy()
@@ -126,6 +124,14 @@ class StatePredictor:
         if c == 2:
             heights[2] += state.other_height  # foothold 1: just landed on, double support
         return np.ascontiguousarray(heights[self.plate_index])
+
+    @functools.cached_property
+    def _plan_tables(self) -> PlanSampler:
+        # Planned (non-flat) tables: the look-ahead builds one per candidate plan over the
+        # same rows, so the clock-dependent part of the pattern is computed once, on the
+        # first planned table (the state and ensemble answers never need one).
+        return PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
+                           self.config.robot.body_pitch_inertia)
 
     def table_for(self, plans: np.ndarray | None, n0: int) -> np.ndarray:
         """Pattern table of the plan (rows from sample n0 on; the flat one if None)."""
@@ -258,21 +264,15 @@ class StatePredictor:
             np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
         state_lanes = np.repeat(np.stack([p[3] for p in prefixes], axis=1), n, axis=1)
         acc = np.repeat(np.stack([p[4] for p in prefixes], axis=1), n, axis=1)
-        chunk_table, chunk_lo, chunk_hi = [], [], []
-        for i in range(count):
-            for lo in range(i * n, (i + 1) * n, dyn.CHUNK):
-                chunk_table.append(i)
-                chunk_lo.append(lo)
-                chunk_hi.append(min(lo + dyn.CHUNK, (i + 1) * n))
-        args = (np.ascontiguousarray(np.stack([p[5] for p in prefixes])),
-                np.asarray(chunk_table, dtype=np.int64), np.asarray(chunk_lo, dtype=np.int64),
-                np.asarray(chunk_hi, dtype=np.int64),
+        chunk_table, chunk_lo, chunk_hi = lanes.block_chunks(range(count), [n] * count)
+        args = (np.ascontiguousarray(np.stack([p[5] for p in prefixes])), chunk_table,
+                chunk_lo, chunk_hi,
                 np.ascontiguousarray(np.stack([p[2] for p in prefixes])), self.changed[c],
                 self.arm_from(c, split), split, self.end[c], self.dt, self.prm, state_lanes,
                 acc, offsets)
         threads = (numba.get_num_threads() if n_threads is None else n_threads) \
             if parallel else 1
-        lanes.pool().run_tables(args, np.arange(len(chunk_table), dtype=np.int64), threads)
+        lanes.pool().run_tables(args, np.arange(chunk_table.size, dtype=np.int64), threads)
         return [ind.raw_indicators(acc[:, i * n:(i + 1) * n]) for i in range(count)]
 
     # -- states of the model itself ----------------------------------------------------------

@@ -124,22 +124,17 @@ class SwingSurface:
         offsets = np.ascontiguousarray(np.concatenate([b[1] for b in blocks]), dtype=np.float64)
         state = np.empty((4, offsets.size))
         acc = np.empty((dyn.N_ACC, offsets.size))
-        chunk_table, chunk_lo, chunk_hi, centre = [], [], [], []
         lo = 0
         for row, z in blocks:
-            hi = lo + len(z)
-            state[:, lo:hi] = self.prefix_states[row][:, None]
-            acc[:, lo:hi] = self.prefix_accs[row][:, None]
-            for c in range(lo, hi, dyn.CHUNK):
-                chunk_table.append(row)
-                chunk_lo.append(c)
-                chunk_hi.append(min(c + dyn.CHUNK, hi))
-                centre.append(abs(float(np.mean(offsets[c:min(c + dyn.CHUNK, hi)]))))
-            lo = hi
+            state[:, lo:lo + len(z)] = self.prefix_states[row][:, None]
+            acc[:, lo:lo + len(z)] = self.prefix_accs[row][:, None]
+            lo += len(z)
+        chunk_table, chunk_lo, chunk_hi = lanes.block_chunks([b[0] for b in blocks],
+                                                             [len(b[1]) for b in blocks])
+        centre = [abs(float(np.mean(offsets[a:b]))) for a, b in zip(chunk_lo, chunk_hi)]
         # Chunks near z̃ = 0 walk the whole horizon: claimed first (see lanes.chunk_order).
         order = np.argsort(np.asarray(centre), kind='stable').astype(np.int64)
-        args = (self.tables, np.asarray(chunk_table, dtype=np.int64),
-                np.asarray(chunk_lo, dtype=np.int64), np.asarray(chunk_hi, dtype=np.int64),
+        args = (self.tables, chunk_table, chunk_lo, chunk_hi,
                 sc.ground[np.newaxis], sc.changed, sc.arm, sc.split, sc.n_steps, sc.dt, sc.prm,
                 state, acc, offsets)
         threads = numba.get_num_threads() if n_threads is None else n_threads
