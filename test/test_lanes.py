@@ -102,3 +102,29 @@ def test_block_chunks_cut_each_block_without_mixing_tables():
     assert table.tolist() == [2, 2, 0]
     assert lo.tolist() == [0, dyn.CHUNK, dyn.CHUNK + 3]
     assert hi.tolist() == [dyn.CHUNK, dyn.CHUNK + 3, dyn.CHUNK + 5]
+
+
+def test_padded_width_rounds_a_remainder_up_to_a_whole_vector_within_a_chunk():
+    for lanes_ in range(1, dyn.CHUNK + 1):
+        width = dyn.padded_width(lanes_)
+        assert lanes_ <= width <= dyn.CHUNK
+        rest = lanes_ % dyn.VECTOR_LANES
+        if rest < dyn.PAD_FROM:
+            assert width == lanes_            # a lone scalar lane is cheaper than a vector
+        else:
+            assert width % dyn.VECTOR_LANES == 0 and width - lanes_ < dyn.VECTOR_LANES
+
+
+@pytest.mark.parametrize('n_lanes', range(1, 2 * dyn.CHUNK + 2))
+def test_every_chunk_width_gives_each_lane_what_it_gets_alone(scenario, n_lanes):
+    # Padding lanes are copies of a chunk's last one: they must not leak into any lane
+    # (of this chunk or the next), and the chunk must stop at the same sample (lanes
+    # that fall early and late mixed).
+    offsets = np.linspace(-0.05, 0.04, n_lanes)
+    got = _integrate(scenario, offsets, lambda a: dyn.simulate_lanes_serial(*a))
+    for j, offset in enumerate(offsets):
+        alone = _integrate(scenario, np.array([offset]), lambda a: dyn.simulate_lanes_serial(*a))
+        np.testing.assert_array_equal(got[0][:, j], alone[0][:, 0])
+        np.testing.assert_array_equal(got[1][:, j], alone[1][:, 0])
+    if n_lanes > 2:                    # the grid reaches both fall cliffs
+        assert 0 < np.count_nonzero(got[1][dyn.A_FELL]) < n_lanes

@@ -176,3 +176,16 @@ def test_plan_sampler_refuses_rows_or_heights_it_does_not_cover(gait):
         sampler.table(np.zeros(2))
     with pytest.raises(ValueError, match='out must be'):
         sampler.fill(np.empty((3, 18)), np.zeros(9))
+    with pytest.raises(ValueError, match='stop'):
+        sampler.fill(np.empty((sampler.n_half, 18)), np.zeros(9), 10, 10)
+    with pytest.raises(ValueError, match='stop'):
+        sampler.fill(np.empty((sampler.n_half, 18)), np.zeros(9), 0, sampler.n_half + 1)
+
+
+def test_plan_sampler_fills_only_the_rows_asked_for(gait):
+    sampler = PlanSampler(gait, 0.8 / 533, 2 * 533 + 1, np.array([40.0, 3.0, 3.0]), 1.0)
+    heights = np.array([0.0, 0.0, 0.02, -0.01, 0.03, 0.0, 0.0, 0.0, 0.0])
+    out = np.full((sampler.n_half, 18), -7.0)
+    sampler.fill(out, heights, 100, 700)
+    np.testing.assert_array_equal(out[100:700], sampler.table(heights)[100:700])
+    assert np.all(out[:100] == -7.0) and np.all(out[700:] == -7.0)

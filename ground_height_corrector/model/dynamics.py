@@ -132,6 +132,17 @@ N_SAMPLE = 15
 # Lanes integrated together by one thread; a compile-time constant so that the
 # chunk buffer's row stride is known and the lane loop needs no alias checks.
 CHUNK = 16
+# Lanes per iteration of the vectorised lane loop. LLVM vectorises ``_lanes_step``'s
+# loop 8 lanes at a time (4-wide vectors, unrolled twice, on the AVX2/AVX-512 machines
+# this is measured on) and runs the remainder one lane at a time, 4× slower per lane:
+# a chunk of 5 lanes took 0.68 ms, one of 8 took 0.27 ms. So a chunk whose remainder
+# has at least PAD_FROM lanes is padded up to the next multiple of VECTOR_LANES with
+# copies of its last lane, computed and thrown away (bench: ``chunk widths``). Vector
+# and scalar iterations are the same IEEE operations (no fastmath), so a lane is bit
+# for bit the same in any chunk width; a copy dies with its lane, so the chunk stops
+# at the same sample.
+VECTOR_LANES = 8
+PAD_FROM = 2
 # Rows of a chunk buffer (flat, row r of lane j at r * CHUNK + j): state, offset, the
 # quantities evaluated at the current sample (for the trace), then the accumulators.
 (B_Z, B_ZD, B_PHI, B_PHID, B_OFFSET, B_F0, B_F1, B_T_STAB, B_SAT, B_L0, B_FOOT0_Z,
@@ -371,16 +382,29 @@ def record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p):
 
 
 @njit(**INLINE)
-def _load_chunk(buf, state, acc, offsets, lo, hi):
-    """Copy lanes lo..hi (at most CHUNK) into a chunk buffer."""
-    for j in range(hi - lo):
-        buf[B_Z * CHUNK + j] = state[0, lo + j]
-        buf[B_ZD * CHUNK + j] = state[1, lo + j]
-        buf[B_PHI * CHUNK + j] = state[2, lo + j]
-        buf[B_PHID * CHUNK + j] = state[3, lo + j]
-        buf[B_OFFSET * CHUNK + j] = offsets[lo + j]
+def _load_chunk(buf, state, acc, offsets, lo, hi, width):
+    """Copy lanes lo..hi (at most CHUNK) into a chunk buffer, padded to ``width`` lanes.
+
+    Padding lanes (hi − lo .. width) are copies of lane hi − 1.
+    """
+    for j in range(width):
+        k = min(lo + j, hi - 1)
+        buf[B_Z * CHUNK + j] = state[0, k]
+        buf[B_ZD * CHUNK + j] = state[1, k]
+        buf[B_PHI * CHUNK + j] = state[2, k]
+        buf[B_PHID * CHUNK + j] = state[3, k]
+        buf[B_OFFSET * CHUNK + j] = offsets[k]
         for r in range(N_ACC):
-            buf[(B_ACC + r) * CHUNK + j] = acc[r, lo + j]
+            buf[(B_ACC + r) * CHUNK + j] = acc[r, k]
+
+
+@njit(**INLINE)
+def padded_width(lanes):
+    """Lanes a chunk of ``lanes`` (1..CHUNK) integrates: padded as VECTOR_LANES explains."""
+    rest = lanes % VECTOR_LANES
+    if rest < PAD_FROM:
+        return lanes
+    return min(lanes - rest + VECTOR_LANES, CHUNK)
 
 
 @njit(**INLINE)
@@ -444,9 +468,9 @@ def _simulate_chunk(table, ground, changed, arm, n0, n1, dt, prm, state, acc, of
     the serial and the trace kernels.
     """
     buf = np.empty(B_ROWS * CHUNK)
-    _load_chunk(buf, state, acc, offsets, lo, hi)
+    width = padded_width(hi - lo)
+    _load_chunk(buf, state, acc, offsets, lo, hi, width)
     p = param_tuple(prm)
-    width = hi - lo
     logging = trace.shape[0] > 0
     rows = n1 - n0
     for n in range(n0, n1):

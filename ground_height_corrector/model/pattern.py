@@ -307,24 +307,29 @@ class PlanSampler:
         self.fill(out, heights, start)
         return out[start:]
 
-    def fill(self, out: np.ndarray, heights: np.ndarray, start: int = 0) -> None:
-        """Write rows ``start`` … n_half − 1 of the plan's table into ``out`` (n_half rows)."""
+    def fill(self, out: np.ndarray, heights: np.ndarray, start: int = 0,
+             stop: int | None = None) -> None:
+        """Write rows ``start`` … stop − 1 (default: to the end) of the plan's table to ``out``.
+
+        ``out`` has n_half rows; the rows outside start … stop − 1 are left as they are.
+        """
         heights = np.ascontiguousarray(heights, dtype=np.float64)
-        if not 0 <= start < self.n_half or heights.size <= self._need:
-            raise ValueError(f'start {start} outside [0, {self.n_half}) or fewer than '
-                             f'{self._need + 1} heights')
+        stop = self.n_half if stop is None else int(stop)
+        if not 0 <= start < stop <= self.n_half or heights.size <= self._need:
+            raise ValueError(f'start {start}, stop {stop} outside [0, {self.n_half}] or fewer '
+                             f'than {self._need + 1} heights')
         if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
             raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
         g = self.gait
-        _plan_rows(out, start, self._body, self._body_k, self._feet, self._foot_j,
+        _plan_rows(out, start, stop, self._body, self._body_k, self._feet, self._foot_j,
                    self._swinging, heights, self.masses, self.inertia, g.swing_height,
                    g.body_height, g.step_duration, g.step_duration**2, g.t_ss, g.t_ss**2)
 
 
 @njit(nogil=True, cache=True, error_model='numpy')
-def _plan_rows(out, start, body, body_k, feet, foot_j, swinging, heights, masses, inertia,
+def _plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, masses, inertia,
                swing_height, body_height, T, T2, tss, tss2):
-    """Fill rows ``start``… of ``out``: ``_vertical`` and ``pattern_table`` fused, per row.
+    """Fill rows ``start``…``stop`` − 1 of ``out``: ``_vertical`` and ``pattern_table`` fused.
 
     The same formulas as the array versions, per row: body z blended with Q between
     footholds k and k + 1; a swinging foot at z_from + Δz Q + (h + |Δz|/2) B.
@@ -336,7 +341,7 @@ def _plan_rows(out, start, body, body_k, feet, foot_j, swinging, heights, masses
     zd = np.empty(3)
     xdd = np.empty(3)
     zdd = np.empty(3)
-    for i in range(start, body.shape[0]):
+    for i in range(start, stop):
         k = body_k[i]
         z0 = heights[k + 1]
         d = heights[k + 2] - z0

@@ -33,6 +33,7 @@ them for an ensemble-averaged K.
 from __future__ import annotations
 
 import functools
+import threading
 
 import numba
 import numpy as np
@@ -87,6 +88,7 @@ class StatePredictor:
         dyn.simulate_lanes_serial(self.table, flat, flat, flat, 0, s, self.dt, self.prm, orbit,
                                   self.normal_acc, np.zeros(1))
         self.normal_acc[dyn.A_TSAT] = 0.0
+        self._local = threading.local()
 
     # -- where a state sits in the pattern ---------------------------------------------
     def phase_sample(self, phase: float) -> int:
@@ -133,24 +135,39 @@ class StatePredictor:
         return PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
                            self.config.robot.body_pitch_inertia)
 
-    def table_for(self, plans: np.ndarray | None, n0: int) -> np.ndarray:
-        """Pattern table of the plan (rows from sample n0 on; the flat one if None)."""
-        if plans is None or not np.any(plans):
-            return self.table
-        table = np.empty_like(self.table)
-        self._plan_tables.fill(table, plans, 2 * n0)
-        return table
+    def table_for(self, plans: np.ndarray | None, n0: int, out: np.ndarray | None = None,
+                  stop: int | None = None) -> np.ndarray:
+        """Pattern table of the plan (rows from sample n0 on; the flat one if None).
 
-    def prefix(self, state: RobotState, next_plan: float | None = None):
+        With ``out`` (a buffer shaped like the flat table) only the rows 2 n0 … stop − 1
+        a run reads are written, into ``out``, which is returned: no table is allocated.
+        """
+        flat = plans is None or not np.any(plans)
+        if out is None:
+            if flat:
+                return self.table
+            out = np.empty_like(self.table)
+        lo = 2 * n0
+        hi = self.table.shape[0] if stop is None else min(int(stop), self.table.shape[0])
+        if flat:
+            out[lo:hi] = self.table[lo:hi]
+        else:
+            self._plan_tables.fill(out, plans, lo, hi)
+        return out
+
+    def prefix(self, state: RobotState, next_plan: float | None = None,
+               out: np.ndarray | None = None):
         """Run ``state`` up to the first changed-plate sample.
 
         Returns (c, start sample of the batch, ground, state (4,), accumulators (N_ACC,),
-        table).
+        table). With ``out``, the plan's table is written there (``table_for``), only
+        the rows the runs up to the horizon's end read.
         """
         n0 = self.phase_sample(state.phase)
         c = self.changed_foothold(n0)
         plans = self.plans(state, c, next_plan)
-        table = self.table_for(plans, n0)
+        # A run up to sample n1 reads rows up to 2 (n1 − 1) + 2 (RK4's end of step).
+        table = self.table_for(plans, n0, out, 2 * self.end[c] + 1)
         ground = self.ground(state, c, plans)
         vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
         acc = self.normal_acc.copy()
@@ -159,6 +176,19 @@ class StatePredictor:
             dyn.simulate_lanes_serial(table, ground, self.changed[c], self.arm, n0, split,
                                       self.dt, self.prm, vec, acc, np.zeros(1))
         return c, split, ground, vec[:, 0], acc[:, 0], table
+
+    def _table_buffers(self, count: int) -> np.ndarray:
+        """(count, rows, columns) buffer for the candidates' tables, kept per thread.
+
+        The look-ahead fills one table per candidate for every estimate; reusing the
+        buffer saves allocating (and page-faulting) megabytes each time. Per thread,
+        because the batch reads it after ``plan_batch`` let go of any lock.
+        """
+        buffers = getattr(self._local, 'tables', None)
+        if buffers is None or buffers.shape[0] < count:
+            buffers = np.empty((count, *self.table.shape))
+            self._local.tables = buffers
+        return buffers[:count]
 
     def arm_from(self, c: int, start: int) -> np.ndarray:
         """Plate-switch flags for a batch from ``start``.
@@ -255,7 +285,9 @@ class StatePredictor:
         for bit the run ``cost(state, nodes − δ, next_plan=μ + δ)`` makes, without one
         small batch per candidate.
         """
-        prefixes = [self.prefix(state, mu + delta) for delta in candidates]
+        tables = self._table_buffers(len(candidates))
+        prefixes = [self.prefix(state, mu + delta, tables[i])
+                    for i, delta in enumerate(candidates)]
         c, split = prefixes[0][:2]
         if any(p[0] != c or p[1] != split for p in prefixes):
             raise ValueError('candidates of one state must share the batch start')
@@ -265,7 +297,7 @@ class StatePredictor:
         state_lanes = np.repeat(np.stack([p[3] for p in prefixes], axis=1), n, axis=1)
         acc = np.repeat(np.stack([p[4] for p in prefixes], axis=1), n, axis=1)
         chunk_table, chunk_lo, chunk_hi = lanes.block_chunks(range(count), [n] * count)
-        args = (np.ascontiguousarray(np.stack([p[5] for p in prefixes])), chunk_table,
+        args = (tables, chunk_table,
                 chunk_lo, chunk_hi,
                 np.ascontiguousarray(np.stack([p[2] for p in prefixes])), self.changed[c],
                 self.arm_from(c, split), split, self.end[c], self.dt, self.prm, state_lanes,
