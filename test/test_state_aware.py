@@ -236,13 +236,16 @@ def test_state_plan_and_ensemble_answers(config):
     assert math.isfinite(first.z_exp) and abs(first.offset) < 3 * 0.02
 
 
-@pytest.mark.parametrize('phase, stance_plan', [(0.0, 0.0), (0.3, 0.02), (0.7, -0.01)])
-def test_the_look_ahead_batch_is_the_candidates_runs_bit_for_bit(predictor, phase, stance_plan):
-    """One batch for all candidates (own table and ground per chunk) = one run per candidate."""
+@pytest.mark.parametrize('phase, stance_plan, mu', [(0.0, 0.0, 0.03), (0.3, 0.02, 0.03),
+                                                    (0.7, -0.01, 0.03), (0.2, 0.0, 0.0)])
+def test_the_look_ahead_batch_is_the_candidates_runs_bit_for_bit(
+        predictor, phase, stance_plan, mu):
+    """One batch for all candidates (own table, prefix and lanes per unit) = one run each."""
+    # mu = 0 on a level stance plan: candidate 0 walks the flat plan (the flat table's rows).
     state = dataclasses.replace(predictor.orbit_state(phase), phi_rate=0.1,
                                 stance_plan=stance_plan, other_plan=0.0)
-    mu, candidates = 0.03, (0.0, 0.009, 0.03)
-    nodes = np.linspace(-0.02, 0.02, 11)        # 11 lanes: two chunks per candidate
+    candidates = (0.0, 0.009, 0.03)
+    nodes = np.linspace(-0.02, 0.02, 11)        # 11 lanes: one padded chunk per candidate
     batch = predictor.plan_batch(state, mu, candidates, nodes, parallel=True, n_threads=2)
     for delta, raw in zip(candidates, batch):
         _, alone = predictor.cost(state, nodes - delta, parallel=False, next_plan=mu + delta)

@@ -15,6 +15,12 @@ there yet, so a late helper costs at most its share of the speed-up, and
 ``prepare`` wakes the helpers ahead of a batch (the solver calls it before it
 builds the Scenario), so that they wait spinning, for a bounded time, instead
 of asleep.
+
+Any nogil kernel can run on the pool (``LanePool.run_kernel``) if it takes
+``(*args, order, sync, slot)`` and keeps the claim protocol of ``shared_lanes``:
+``join`` first (return if it says no), ``claim`` positions of ``order`` until one
+is past its end, then ``leave``. The look-ahead's per-candidate work unit
+(``model/state_aware.py``) is the other such kernel.
 """
 
 from __future__ import annotations
@@ -82,12 +88,12 @@ def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, grounds, changed, arm,
     that no helper touches ``state``/``acc`` after it returns. A helper (slot >= 1)
     joins only if its slot is still IDLE.
     """
-    if not _join(sync, slot):
+    if not join(sync, slot):
         return 0
     no_trace = np.empty((0, dyn.N_TRACE))
     done = 0
     while True:
-        c = _atomic_add(sync, 0, 1)
+        c = claim(sync)
         if c >= order.size:
             break
         k = order[c]
@@ -95,7 +101,7 @@ def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, grounds, changed, arm,
         dyn._simulate_chunk(tables[chunk_table[k]], grounds[g], changed, arm, n0, n1, dt, prm,
                             state, acc, offsets, chunk_lo[k], chunk_hi[k], no_trace)
         done += 1
-    _leave(sync, slot)
+    leave(sync, slot)
     return done
 
 
@@ -119,13 +125,19 @@ def block_chunks(tables, sizes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(**dyn.KERNEL)
-def _join(sync, slot):
+def claim(sync):
+    """Return the next unclaimed position of the batch's order (``sync[0]``), atomically."""
+    return _atomic_add(sync, 0, 1)
+
+
+@njit(**dyn.KERNEL)
+def join(sync, slot):
     """Tell whether this thread takes part: the caller always, a helper if its slot is IDLE."""
     return slot == 0 or _atomic_cas(sync, slot, IDLE, JOINED) == IDLE
 
 
 @njit(**dyn.KERNEL)
-def _leave(sync, slot):
+def leave(sync, slot):
     """End a thread's part: a helper marks DONE; the caller closes or waits for every helper.
 
     After this returns in the caller, no helper touches the lanes' state any more.
@@ -236,6 +248,10 @@ class LanePool:
     def run_tables(self, args: tuple, order: np.ndarray, n_threads: int) -> None:
         """Integrate the chunks of ``args`` (shared_lanes' arguments) in ``order``."""
         self._run(shared_lanes, args, order, n_threads)
+
+    def run_kernel(self, kernel, args: tuple, order: np.ndarray, n_threads: int) -> None:
+        """Run ``kernel(*args, order, sync, slot)`` (the claim protocol) on the pool."""
+        self._run(kernel, args, order, n_threads)
 
     def _run(self, kernel, args: tuple, order: np.ndarray, n_threads: int) -> None:
         with self._run_lock:                   # one batch at a time

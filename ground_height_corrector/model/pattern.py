@@ -277,7 +277,7 @@ class PlanSampler:
     ``table(heights, start)`` equals ``pattern_table`` of ``_samples(gait, dt,
     arange(start, n_half), heights)`` (the naive reference; to rounding, tested): the
     clock-dependent part (LIPM body, swing profiles) is computed once, and one fused
-    kernel (``_plan_rows``) evaluates the vertical motion and the mass-weighted sums
+    kernel (``plan_rows``) evaluates the vertical motion and the mass-weighted sums
     row by row, without the temporaries of the array version.
     """
 
@@ -320,21 +320,35 @@ class PlanSampler:
                              f'than {self._need + 1} heights')
         if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
             raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
+        body, body_k, feet, foot_j, swinging, gait = self.kernel_arrays()
+        plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, gait)
+
+    @property
+    def heights_needed(self) -> int:
+        """Fewest entries a heights array must have (the highest index a row reads + 1)."""
+        return self._need + 1
+
+    def kernel_arrays(self) -> tuple:
+        """``plan_rows``' arguments after ``stop`` except the heights (for fused kernels)."""
         g = self.gait
-        _plan_rows(out, start, stop, self._body, self._body_k, self._feet, self._foot_j,
-                   self._swinging, heights, self.masses, self.inertia, g.swing_height,
-                   g.body_height, g.step_duration, g.step_duration**2, g.t_ss, g.t_ss**2)
+        gait = np.array([self.masses[0], self.masses[1], self.masses[2], self.inertia,
+                         g.swing_height, g.body_height, g.step_duration, g.step_duration**2,
+                         g.t_ss, g.t_ss**2])
+        return self._body, self._body_k, self._feet, self._foot_j, self._swinging, gait
 
 
 @njit(nogil=True, cache=True, error_model='numpy')
-def _plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, masses, inertia,
-               swing_height, body_height, T, T2, tss, tss2):
+def plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, gait):
     """Fill rows ``start``…``stop`` − 1 of ``out``: ``_vertical`` and ``pattern_table`` fused.
 
     The same formulas as the array versions, per row: body z blended with Q between
-    footholds k and k + 1; a swinging foot at z_from + Δz Q + (h + |Δz|/2) B.
+    footholds k and k + 1; a swinging foot at z_from + Δz Q + (h + |Δz|/2) B. ``gait``:
+    masses (body, foot, foot), pitch inertia, h, body height, T, T², t_ss, t_ss².
     """
-    m0, m1, m2 = masses[0], masses[1], masses[2]
+    m0, m1, m2, inertia = gait[0], gait[1], gait[2], gait[3]
+    swing_height, body_height = gait[4], gait[5]
+    T, T2, tss, tss2 = gait[6], gait[7], gait[8], gait[9]
+    masses = gait[:3]
     x = np.empty(3)
     z = np.empty(3)
     xd = np.empty(3)

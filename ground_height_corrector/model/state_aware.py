@@ -41,7 +41,7 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
-from ground_height_corrector.model.pattern import PlanSampler, build_pattern
+from ground_height_corrector.model.pattern import PlanSampler, build_pattern, plan_rows
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import ground_schedule
 
@@ -280,31 +280,36 @@ class StatePredictor:
                    parallel: bool = True, n_threads: int | None = None) -> list[dict]:
         """Raw indicators per candidate δ of the runs at z̃ = nodes − δ on the plan μ + δ.
 
-        All candidates' lanes run as one batch of the lane pool, each chunk on its own
-        candidate's pattern table and ground (``lanes.shared_lanes``): every lane is bit
-        for bit the run ``cost(state, nodes − δ, next_plan=μ + δ)`` makes, without one
-        small batch per candidate.
+        One job of the lane pool whose work unit is a whole candidate (``_plan_units``):
+        its pattern table, its prefix from the state and its lanes from the prefix, so
+        the helper thread shares the tables and prefixes instead of waiting for them.
+        Every lane is bit for bit the run ``cost(state, nodes − δ, next_plan=μ + δ)``
+        makes (tested).
         """
-        tables = self._table_buffers(len(candidates))
-        prefixes = [self.prefix(state, mu + delta, tables[i])
-                    for i, delta in enumerate(candidates)]
-        c, split = prefixes[0][:2]
-        if any(p[0] != c or p[1] != split for p in prefixes):
-            raise ValueError('candidates of one state must share the batch start')
+        n0 = self.phase_sample(state.phase)
+        c = self.changed_foothold(n0)
+        split = max(n0, self.split[c])
         n, count = nodes.size, len(candidates)
+        plans = [self.plans(state, c, mu + delta) for delta in candidates]
+        flat = np.array([p is None or not np.any(p) for p in plans])
+        heights = np.stack([self._heights if p is None else p for p in plans])
+        grounds = np.stack([self.ground(state, c, p) for p in plans])
+        if heights.shape[1] < self._plan_tables.heights_needed:
+            raise ValueError('plan heights do not cover the pattern')
+        state_lanes = np.empty((4, count * n))
+        acc = np.empty((dyn.N_ACC, count * n))
         offsets = np.ascontiguousarray(
             np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
-        state_lanes = np.repeat(np.stack([p[3] for p in prefixes], axis=1), n, axis=1)
-        acc = np.repeat(np.stack([p[4] for p in prefixes], axis=1), n, axis=1)
-        chunk_table, chunk_lo, chunk_hi = lanes.block_chunks(range(count), [n] * count)
-        args = (tables, chunk_table,
-                chunk_lo, chunk_hi,
-                np.ascontiguousarray(np.stack([p[2] for p in prefixes])), self.changed[c],
-                self.arm_from(c, split), split, self.end[c], self.dt, self.prm, state_lanes,
-                acc, offsets)
+        # A run up to sample n1 reads table rows up to 2 (n1 − 1) + 2 (RK4's end of step).
+        rows = (2 * n0, min(2 * self.end[c] + 1, self.table.shape[0]))
+        args = (self._table_buffers(count), self.table, flat, heights, grounds, *rows,
+                *self._plan_tables.kernel_arrays(), self.changed[c], self.arm,
+                self.arm_from(c, split), n0, split, self.end[c], self.dt, self.prm,
+                np.array(state.vector, dtype=np.float64), self.normal_acc[:, 0].copy(),
+                offsets, state_lanes, acc, n)
         threads = (numba.get_num_threads() if n_threads is None else n_threads) \
             if parallel else 1
-        lanes.pool().run_tables(args, np.arange(chunk_table.size, dtype=np.int64), threads)
+        lanes.pool().run_kernel(_plan_units, args, np.arange(count, dtype=np.int64), threads)
         return [ind.raw_indicators(acc[:, i * n:(i + 1) * n]) for i in range(count)]
 
     # -- states of the model itself ----------------------------------------------------------
@@ -371,3 +376,53 @@ def representative_states(states: list[RobotState], count: int) -> list[RobotSta
     order = sorted(range(len(states)), key=lambda i: states[i].phi)
     groups = np.array_split(np.array(order), min(count, len(states)))
     return [states[int(g[len(g) // 2])] for g in groups if g.size]
+
+
+@numba.njit(**dyn.KERNEL)
+def _plan_units(tables, flat_table, flat, heights, grounds, row_lo, row_hi, body, body_k,
+                feet, foot_j, swinging, gait, changed, arm_prefix, arm_batch, n0, split, end,
+                dt, prm, start, start_acc, offsets, state, acc, n_nodes, order, sync, slot):
+    """Run the look-ahead's work units: candidate ``order[u]`` for each u this thread claims.
+
+    Unit i: table i (rows row_lo … row_hi − 1: the flat table's, or ``plan_rows`` of
+    plan ``heights[i]``), the single-lane prefix from ``start`` from sample n0 to
+    split on it, then lanes i·n_nodes … (i + 1)·n_nodes − 1 of ``state``/``acc`` from
+    the prefix's end to ``end``, in chunks. The same kernels, in the same order, as
+    ``StatePredictor.prefix`` followed by a lane batch, so bit for bit their result.
+    The claim protocol of ``lanes.shared_lanes``.
+    """
+    if not lanes.join(sync, slot):
+        return 0
+    no_trace = np.empty((0, dyn.N_TRACE))
+    zero = np.zeros(1)
+    first_lane = n0 - n0      # a run-time 0: keeps one compiled chunk kernel (see dynamics)
+    done = 0
+    while True:
+        u = lanes.claim(sync)
+        if u >= order.size:
+            break
+        i = order[u]
+        table = tables[i]
+        if flat[i]:
+            table[row_lo:row_hi] = flat_table[row_lo:row_hi]
+        else:
+            plan_rows(table, row_lo, row_hi, body, body_k, feet, foot_j, swinging,
+                      heights[i], gait)
+        vec = start.copy().reshape((4, 1))
+        run_acc = start_acc.copy().reshape((dyn.N_ACC, 1))
+        if split > n0:
+            dyn._simulate_chunk(table, grounds[i], changed, arm_prefix, n0, split, dt, prm,
+                                vec, run_acc, zero, first_lane, first_lane + 1, no_trace)
+        lo, hi = i * n_nodes, (i + 1) * n_nodes
+        for j in range(lo, hi):
+            for r in range(4):
+                state[r, j] = vec[r, 0]
+            for r in range(dyn.N_ACC):
+                acc[r, j] = run_acc[r, 0]
+        for chunk in range(lo, hi, dyn.CHUNK):
+            dyn._simulate_chunk(table, grounds[i], changed, arm_batch, split, end, dt, prm,
+                                state, acc, offsets, chunk, min(chunk + dyn.CHUNK, hi),
+                                no_trace)
+        done += 1
+    lanes.leave(sync, slot)
+    return done
