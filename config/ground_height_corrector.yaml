@@ -86,6 +86,8 @@ ground_height_corrector:
       #                            (5 and 3 mm steps: chosen in a closed-loop study, see README)
       plan_further_steps: 1      # [steps] the look-ahead simulates after the touchdown (1 and 2
       #                            give the same closed-loop results; 1 is faster)
+      plan_min_sigma: 0.008      # [m] σ below this: the periodic answer instead of the
+      #                            look-ahead (0 = always look ahead; 8 mm: see README)
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -322,8 +322,10 @@ class GroundHeightCorrector(LifecycleNode):
                 predictor = solver.state_predictor(
                     walking, self._config.solver.plan_further_steps)
                 state = predictor.orbit_state(0.0)
-                solver.solve_from_state_plan(0.0, sigma, walking, dataclasses.replace(
-                    state, stance_plan=0.0, other_plan=0.0))
+                # At a σ that looks ahead (below solver.plan_min_sigma the periodic answer).
+                solver.solve_from_state_plan(
+                    0.0, max(sigma, self._config.solver.plan_min_sigma), walking,
+                    dataclasses.replace(state, stance_plan=0.0, other_plan=0.0))
             elif prediction == 'ensemble':
                 solver.solve_ensemble(0.0, sigma, walking)
 

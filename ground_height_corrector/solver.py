@@ -703,7 +703,8 @@ class Solver:
         equal probability (``quantile_nodes``; a Simpson rule on as few nodes weighs a fall
         cliff 4 : 2 by where it falls), all candidates in one batch
         (``StatePredictor.expected_costs``).
-        Otherwise, or for an invalid state, ``solve_from_state``. ``distribution``: p to
+        Otherwise, or for an invalid state, ``solve_from_state``; for σ below
+        ``solver.plan_min_sigma``, the periodic ``solve``. ``distribution``: p to
         plan with instead of the configured family for σ.
         """
         start = time.perf_counter()
@@ -714,6 +715,10 @@ class Solver:
             return self.solve_from_state(mu, sigma, walking, state, now, max_age,
                                          distribution=distribution)
         sol = self.config.solver
+        if sigma < sol.plan_min_sigma:
+            # Small σ: falls are rare, and there the look-ahead raised mean max|φ| in the
+            # closed-loop study while the periodic answer (usually cached) lowers it.
+            return self.solve(mu, sigma, walking, distribution=distribution)
         candidates = sol.plan_offsets if candidates is None else candidates
         nodes = sol.plan_nodes if nodes is None else nodes
         distribution = self.distribution(sigma) if distribution is None else distribution

@@ -228,6 +228,14 @@ def test_state_plan_and_ensemble_answers(config):
         own.solve_from_state_plan(0.05, 0.02, state=state)
         assert own.state_predictor(further_steps=further).further_steps == further
         assert [key[1] for key in own._predictors] == [further]
+    # Below solver.plan_min_sigma the periodic answer (the same as solve()), at and above
+    # it the look-ahead; the shipped threshold's own answers are checked either side.
+    small = Solver(config.replace(solver={'plan_min_sigma': 0.01}), num_threads=2)
+    below = small.solve_from_state_plan(0.05, 0.005, state=state)
+    assert below.source != 'state_plan' and below.z_exp == small.solve(0.05, 0.005).z_exp
+    assert small.solve_from_state_plan(0.05, 0.01, state=state).source == 'state_plan'
+    assert solver.solve_from_state_plan(0.05, 0.005, state=state).source == (
+        'state_plan' if 0.005 >= config.solver.plan_min_sigma else below.source)
     first = solver.solve_ensemble(0.05, 0.02)
     again = solver.solve_ensemble(0.07, 0.021)                 # same σ band: cached curve
     assert first.source == again.source == 'ensemble'

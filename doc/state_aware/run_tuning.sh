@@ -37,3 +37,20 @@ report|all)
         --json $OUT/report_state_plan_flat.json
     ;;
 esac
+case "${1:-all}" in
+small_sigma|all)
+    # 3. below which σ the periodic answer replaces the look-ahead (solver.plan_min_sigma):
+    #    chosen on the tuning seeds (the default setting, σ 2-15 mm; hard and flat terrain
+    #    have σ >= 10 mm and are not affected up to 10 mm), then the shipped threshold
+    #    reported against the look-ahead at every σ
+    SMALL="baseline,corrected"
+    for v in c11_n5_s0 c11_n5_s4 c11_n5_s6 c11_n5_s8 c11_n5_s10; do
+        SMALL="$SMALL,corrected_state_plan=$V/$v.yaml"
+    done
+    step $CLI evaluate --setting default --seed 1000:1030 --steps 300 --policies "$SMALL" \
+        --quiet --json $OUT/tuning_small_sigma.json
+    step $CLI evaluate --setting default --seed 2000:2030 --steps 300 \
+        --policies "baseline,corrected,corrected_state_plan,corrected_state_plan=$V/c11_n5_s0.yaml" \
+        --quiet --json $OUT/report_small_sigma.json
+    ;;
+esac

@@ -185,6 +185,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                            'candidate'),
         'plan_further_steps': Spec(int, 1, 4, 'steps', 'steps the look-ahead simulates after '
                                    'the touchdown'),
+        'plan_min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this: the periodic answer '
+                               'instead of the look-ahead (0: look ahead at every σ)'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),

@@ -4,3 +4,4 @@ ground_height_corrector:
     solver:
       plan_offsets: [0.0, 0.003, 0.006, 0.009, 0.012, 0.015, 0.018, 0.021, 0.024, 0.027, 0.030]
       plan_nodes: 4
+      plan_min_sigma: 0.0      # the look-ahead at every σ, as studied

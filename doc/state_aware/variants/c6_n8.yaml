@@ -4,3 +4,4 @@ ground_height_corrector:
     solver:
       plan_offsets: [0.0, 0.006, 0.012, 0.018, 0.024, 0.030]
       plan_nodes: 8
+      plan_min_sigma: 0.0      # the look-ahead at every σ, as studied
