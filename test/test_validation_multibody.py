@@ -245,6 +245,44 @@ def test_mujoco_plant_walks_step_by_step_like_the_three_mass_plant(config):
         mj.walk(0.0)
 
 
+@pytest.mark.slow
+def test_mujoco_plant_reports_its_gait_and_the_state_it_was_put_in(config):
+    """robot_state: the multibody's trunk pitch and base height in the model's coordinates."""
+    from ground_height_corrector.model.params import GRAVITY
+    from ground_height_corrector.validation.plant import MujocoWalkingPlant
+    heights = np.full(12, 0.02)               # level ground 2 cm up: world heights matter
+    mj = MujocoWalkingPlant(config, heights)
+    periodic = Scenario(config).initial_state   # the model's own gait at phase 0
+    for k in range(4):
+        state = mj.robot_state()
+        assert state.phase == 0.0 and state.stance_plan == pytest.approx(0.02)
+        assert state.other_plan == pytest.approx(0.02) and state.other_height == 0.0
+        # Walking its plan, the multibody is where the model's periodic gait is.
+        assert state.z == pytest.approx(periodic[0], abs=5e-4)
+        assert state.z_rate == pytest.approx(periodic[1], abs=0.01)
+        assert state.phi == pytest.approx(periodic[2], abs=0.003)
+        assert state.phi_rate == pytest.approx(periodic[3], abs=0.05)
+        assert not mj.walk(0.02).fell
+    # Put the robot on its pattern pitched by φ with rate φ̇ (Simulation.start: ż_FoR = 0,
+    # the lower sole on its plate): the state reads back exactly that placement.
+    big_k = mj.step + mj.warmup
+    bodies, ref = mj._reference(big_k, np.nan_to_num(mj.planned_mb, nan=0.02))
+    n0 = big_k * mj.per_step
+    phi, phid = 0.04, -0.3
+    mj.sim.start(bodies[0], ref.q[0], ref.qd[0], phi, phid, time_index=n0)
+    s, c = math.sin(phi), math.cos(phi)
+    squeeze = 0.5 * mj.mb.total_mass * GRAVITY / mj.mb.contact.sole_stiffness
+    placed = min(mj.sim.ground[n0, i] - (-bodies[0, 1 + i, 0] * s + bodies[0, 1 + i, 1] * c)
+                 for i in (0, 1)) - squeeze
+    state = mj.robot_state()
+    assert state.phi == phi and state.phi_rate == pytest.approx(phid, abs=1e-12)
+    assert state.z == pytest.approx(placed + 0.02 * (1.0 / c - 1.0), abs=1e-9)
+    assert state.z_rate == pytest.approx(0.0, abs=1e-9)
+    # After a fall the next step restarts unmeasured: no state (the periodic answer).
+    mj._restart = True
+    assert mj.robot_state() is None
+
+
 def test_the_node_never_imports_the_validation_package():
     """Importing the node pulls in neither mujoco (an optional extra) nor this package."""
     import subprocess

@@ -65,8 +65,9 @@ class PlantView:
     def robot_state(self):
         """Return the ``RobotState`` the plant reports before the step, or None (no state).
 
-        The three-mass plant reports one (``WalkingPlant.robot_state``); the MuJoCo
-        multibody does not.
+        The three-mass plant (``WalkingPlant.robot_state``) and the MuJoCo multibody
+        (``MujocoWalkingPlant.robot_state``, from its trunk pitch and base height; None
+        on the step after a fall) both report one.
         """
         report = getattr(self._plant, 'robot_state', None)
         return None if report is None else report()

@@ -16,6 +16,10 @@ The MuJoCo robot first walks ``warmup_steps`` flat steps at the height of the
 first two footholds (not recorded). After a fall it is counted and put back on
 its ideal configuration (planned = real, φ and φ̇ of the periodic gait) at the
 start of the next step.
+
+``robot_state`` reports what the corrector's state-aware predictions start from,
+measured as a controller would: φ_FoR and its rate from the trunk's pitch, z_FoR
+from the base height against the pattern's trunk (derivation at the method).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model.params import uncalibrated
 from ground_height_corrector.model.pattern import Gait, bodies_at
+from ground_height_corrector.model.robot_state import FEET, RobotState
 from ground_height_corrector.model.scenario import integer_step_dt
 from ground_height_corrector.model.walker import StepRecord
 from ground_height_corrector.validation.controller import joint_reference, planned_support
@@ -86,6 +91,44 @@ class MujocoWalkingPlant:
     def state(self) -> None:
         """Return None: the multibody has many more DOFs than the three-mass state."""
         return None
+
+    def robot_state(self) -> RobotState | None:
+        """Return the three-mass state the robot reports before the next step, or None.
+
+        Phase 0 of step k, on the plan re-anchored on the stance foot as ``walk`` will
+        (stance_height 0; the rear foothold's real height against its re-anchored plan).
+        φ, φ̇: the floating base's (trunk) pitch and rate, positive forward as in the
+        model. z_FoR from the base height: ``Simulation.start`` puts the base at the FoR
+        origin + R(φ)(x, z), (x, z) the pattern's trunk in the FoR on the world plan, so
+            Z = z_FoR − x sin φ + z cos φ  ⇒  z_FoR = Z + x sin φ − z cos φ,
+            Ż = ż_FoR − ẋ sin φ + ż cos φ − (x cos φ + z sin φ) φ̇
+              ⇒  ż_FoR = Ż + ẋ sin φ − ż cos φ + (x cos φ + z sin φ) φ̇.
+        The multibody pitches about the ground point under the FoR origin at world
+        height 0; the prediction's frame pitches about the stance foothold's plan p, so
+        the frame moves up by p keeping Z, as in the three-mass plant's re-pivoting:
+        z_FoR += p (1 / cos φ − 1). At phase 0 the trunk's planned height does not
+        depend on the next foothold (the quintic blend starts with zero rate). The step
+        after a fall restarts from the ideal configuration, which is not measured: None
+        (the corrector then gives the periodic answer).
+        """
+        if self._restart:
+            return None
+        k = self.step
+        big_k = k + self.warmup
+        heights = self.planned_mb.copy()
+        delta = self.real_mb[big_k + 1] - heights[big_k + 1]
+        heights[big_k:big_k + 2] += delta
+        stance_plan, rear_plan = float(heights[big_k + 1]), float(heights[big_k])
+        bodies, _ = bodies_at(self.gait, np.array([big_k * self.per_step * self.h]),
+                              np.nan_to_num(heights, nan=stance_plan))
+        x, z, xd, zd = (float(v) for v in bodies[0, 0, :4])
+        d = self.sim.data
+        ph, phd = float(d.qpos[2]), float(d.qvel[2])
+        s, c = math.sin(ph), math.cos(ph)
+        z_for = float(d.qpos[1]) + x * s - z * c + stance_plan * (1.0 / c - 1.0)
+        zd_for = float(d.qvel[1]) + xd * s - zd * c + (x * c + z * s) * phd
+        return RobotState(z_for, zd_for, ph, phd, 0.0, FEET[k % 2], 0.0,
+                          float(self.real_mb[big_k]) - rear_plan, stance_plan, rear_plan)
 
     def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
         """(foothold, planned, real) [m] of the two footholds the robot stands on now."""
