@@ -146,3 +146,14 @@ def test_ensemble_prediction_answers_from_the_ensemble_curve():
         assert g.diag()['last_source'] == 'ensemble'
         expected = Solver(g.node.config).solve_ensemble(MU, SIGMA, g.node.config.walking)
         assert z == pytest.approx(expected.z_exp, abs=1e-9)
+
+
+def test_a_state_plan_node_warms_the_look_ahead_below_its_sigma_threshold():
+    # A warm-up σ below solver.plan_min_sigma gets the periodic answer; the node warms the
+    # look-ahead at the threshold instead, so its first state_plan answer builds nothing.
+    with graph(overrides={'node.prediction': 'state_plan', 'node.warm_up_sigma': 0.004}) as g:
+        config = g.node.config
+        assert config.node.warm_up_sigma < config.solver.plan_min_sigma
+        predictor = g.node.dispatcher.solver.state_predictor(
+            config.walking, config.solver.plan_further_steps)
+        assert '_plan_tables' in vars(predictor)     # the look-ahead's tables were built
