@@ -151,9 +151,10 @@ class WalkingRobotSim(Node):
 
     def _request(self) -> None:
         self._walking_pub.publish(walking_message(self.plant.gait))
-        if self._state_pub is not None:
+        state = self.plant.robot_state() if self._state_pub is not None else None
+        if state is not None:   # None: not measured (the MuJoCo robot's restart after a fall)
             self._state_pub.publish(state_message(
-                self.plant.robot_state(), 1e-9 * self.get_clock().now().nanoseconds))
+                state, 1e-9 * self.get_clock().now().nanoseconds))
             self.states_published += 1
         msg = PointStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
