@@ -133,14 +133,14 @@ N_SAMPLE = 15
 # chunk buffer's row stride is known and the lane loop needs no alias checks.
 CHUNK = 16
 # Lanes per iteration of the vectorised lane loop. LLVM vectorises ``_lanes_step``'s
-# loop 8 lanes at a time (4-wide vectors, unrolled twice, on the AVX2/AVX-512 machines
-# this is measured on) and runs the remainder one lane at a time, 4× slower per lane:
-# a chunk of 5 lanes took 0.68 ms, one of 8 took 0.27 ms. So a chunk whose remainder
-# has at least PAD_FROM lanes is padded up to the next multiple of VECTOR_LANES with
-# copies of its last lane, computed and thrown away (bench: ``chunk widths``). Vector
-# and scalar iterations are the same IEEE operations (no fastmath), so a lane is bit
-# for bit the same in any chunk width; a copy dies with its lane, so the chunk stops
-# at the same sample.
+# loop 8 lanes at a time on the machine this is measured on and runs the remainder
+# one lane at a time, about 4× slower per lane: a chunk of 5 lanes took 0.68 ms, one
+# of 8 took 0.27 ms (doc/state_aware/chunk_widths.py). So a chunk whose remainder has
+# at least PAD_FROM lanes is padded up to the next multiple of VECTOR_LANES with
+# copies of its last lane, computed and thrown away. Vector and scalar iterations are
+# the same IEEE operations (no fastmath), so a lane is bit for bit the same in any
+# chunk width (tested); a copy dies with its lane, so the chunk stops at the same
+# sample.
 VECTOR_LANES = 8
 PAD_FROM = 2
 # Rows of a chunk buffer (flat, row r of lane j at r * CHUNK + j): state, offset, the

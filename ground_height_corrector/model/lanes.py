@@ -79,8 +79,7 @@ def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, grounds, changed, arm,
     row per sample and stays vectorised; lanes are independent, so each one is bit
     for bit what ``simulate_lanes_serial`` computes on its own table and ground. One
     table for the grid of a curve (``LanePool.run``); one per swing-height candidate
-    for the swing surface (``model/swing.py``); one table and ground per candidate
-    plan of the look-ahead (``model/state_aware.py``).
+    for the swing surface (``model/swing.py``).
 
     ``sync[0]`` is the next unclaimed position in ``order``; ``sync[s]`` (s >= 1) the
     state of helper s. The caller (slot 0) claims until none are left, then closes

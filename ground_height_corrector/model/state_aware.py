@@ -135,39 +135,31 @@ class StatePredictor:
         return PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
                            self.config.robot.body_pitch_inertia)
 
-    def table_for(self, plans: np.ndarray | None, n0: int, out: np.ndarray | None = None,
-                  stop: int | None = None) -> np.ndarray:
-        """Pattern table of the plan (rows from sample n0 on; the flat one if None).
+    def table_for(self, plans: np.ndarray | None, n0: int, stop: int | None = None
+                  ) -> np.ndarray:
+        """Pattern table of the plan (the flat one if None or level).
 
-        With ``out`` (a buffer shaped like the flat table) only the rows 2 n0 … stop − 1
-        a run reads are written, into ``out``, which is returned: no table is allocated.
+        A planned table has the rows 2 n0 … stop − 1 (default: to the end) filled, the
+        ones a run from sample n0 reads; the others are not initialised.
         """
-        flat = plans is None or not np.any(plans)
-        if out is None:
-            if flat:
-                return self.table
-            out = np.empty_like(self.table)
-        lo = 2 * n0
+        if plans is None or not np.any(plans):
+            return self.table
+        table = np.empty_like(self.table)
         hi = self.table.shape[0] if stop is None else min(int(stop), self.table.shape[0])
-        if flat:
-            out[lo:hi] = self.table[lo:hi]
-        else:
-            self._plan_tables.fill(out, plans, lo, hi)
-        return out
+        self._plan_tables.fill(table, plans, 2 * n0, hi)
+        return table
 
-    def prefix(self, state: RobotState, next_plan: float | None = None,
-               out: np.ndarray | None = None):
+    def prefix(self, state: RobotState, next_plan: float | None = None):
         """Run ``state`` up to the first changed-plate sample.
 
         Returns (c, start sample of the batch, ground, state (4,), accumulators (N_ACC,),
-        table). With ``out``, the plan's table is written there (``table_for``), only
-        the rows the runs up to the horizon's end read.
+        table).
         """
         n0 = self.phase_sample(state.phase)
         c = self.changed_foothold(n0)
         plans = self.plans(state, c, next_plan)
         # A run up to sample n1 reads rows up to 2 (n1 − 1) + 2 (RK4's end of step).
-        table = self.table_for(plans, n0, out, 2 * self.end[c] + 1)
+        table = self.table_for(plans, n0, 2 * self.end[c] + 1)
         ground = self.ground(state, c, plans)
         vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
         acc = self.normal_acc.copy()
@@ -181,8 +173,9 @@ class StatePredictor:
         """(count, rows, columns) buffer for the candidates' tables, kept per thread.
 
         The look-ahead fills one table per candidate for every estimate; reusing the
-        buffer saves allocating (and page-faulting) megabytes each time. Per thread,
-        because the batch reads it after ``plan_batch`` let go of any lock.
+        buffer saves allocating (and page-faulting) megabytes each time. Per thread, so
+        that two threads answering at once (the node's worker and a tool, a test) never
+        share one candidate's table during a batch.
         """
         buffers = getattr(self._local, 'tables', None)
         if buffers is None or buffers.shape[0] < count:
