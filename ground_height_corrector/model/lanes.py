@@ -69,17 +69,16 @@ def _atomic_cas(typingctx, array, index, expected, new):
 
 
 @njit(**dyn.KERNEL)
-def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, grounds, changed, arm, n0, n1, dt,
+def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, ground, changed, arm, n0, n1, dt,
                  prm, state, acc, offsets, order, sync, slot):
     """Integrate chunks ``order[c]`` for the c this thread claims; return how many.
 
     Chunk k covers lanes chunk_lo[k] .. chunk_hi[k] (at most CHUNK, all on one
-    pattern and ground, ``tables[chunk_table[k]]`` and ``grounds[chunk_table[k]]``,
-    or ``grounds[0]`` if there is one ground for all), so a chunk shares one pattern
-    row per sample and stays vectorised; lanes are independent, so each one is bit
-    for bit what ``simulate_lanes_serial`` computes on its own table and ground. One
-    table for the grid of a curve (``LanePool.run``); one per swing-height candidate
-    for the swing surface (``model/swing.py``).
+    pattern, ``tables[chunk_table[k]]``), so a chunk shares one pattern row per
+    sample and stays vectorised; lanes are independent, so each one is bit for bit
+    what ``simulate_lanes_serial`` computes on its own table. One table for the grid
+    of a curve (``LanePool.run``); one per swing-height candidate for the swing
+    surface (``model/swing.py``).
 
     ``sync[0]`` is the next unclaimed position in ``order``; ``sync[s]`` (s >= 1) the
     state of helper s. The caller (slot 0) claims until none are left, then closes
@@ -96,8 +95,7 @@ def shared_lanes(tables, chunk_table, chunk_lo, chunk_hi, grounds, changed, arm,
         if c >= order.size:
             break
         k = order[c]
-        g = chunk_table[k] if grounds.shape[0] > 1 else 0
-        dyn._simulate_chunk(tables[chunk_table[k]], grounds[g], changed, arm, n0, n1, dt, prm,
+        dyn._simulate_chunk(tables[chunk_table[k]], ground, changed, arm, n0, n1, dt, prm,
                             state, acc, offsets, chunk_lo[k], chunk_hi[k], no_trace)
         done += 1
     leave(sync, slot)
@@ -238,11 +236,11 @@ class LanePool:
 
     def run(self, args: tuple, n_threads: int) -> None:
         """Integrate every lane of ``args`` (simulate_lanes_serial's arguments)."""
-        table, ground, rest, lanes = args[0], args[1], args[2:], args[-1].size
+        table, rest, lanes = args[0], args[1:], args[-1].size
         lo = np.arange(0, lanes, dyn.CHUNK, dtype=np.int64)
         hi = np.minimum(lo + dyn.CHUNK, lanes)
         self._run(shared_lanes, (table[np.newaxis], np.zeros(lo.size, dtype=np.int64), lo, hi,
-                                 ground[np.newaxis], *rest), chunk_order(lanes), n_threads)
+                                 *rest), chunk_order(lanes), n_threads)
 
     def run_tables(self, args: tuple, order: np.ndarray, n_threads: int) -> None:
         """Integrate the chunks of ``args`` (shared_lanes' arguments) in ``order``."""

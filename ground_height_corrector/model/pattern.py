@@ -295,6 +295,10 @@ class PlanSampler:
         self._swinging = np.ascontiguousarray(timing.swinging)
         # Highest height index a row reads: body k + 1 (next foothold), foot j + 1.
         self._need = max(int(self._body_k.max()) + 2, int(self._foot_j.max()) + 1)
+        g = gait
+        self._gait = np.array([self.masses[0], self.masses[1], self.masses[2], self.inertia,
+                               g.swing_height, g.body_height, g.step_duration,
+                               g.step_duration**2, g.t_ss, g.t_ss**2])
 
     @property
     def n_half(self) -> int:
@@ -315,26 +319,21 @@ class PlanSampler:
         """
         heights = np.ascontiguousarray(heights, dtype=np.float64)
         stop = self.n_half if stop is None else int(stop)
-        if not 0 <= start < stop <= self.n_half or heights.size <= self._need:
-            raise ValueError(f'start {start}, stop {stop} outside [0, {self.n_half}] or fewer '
-                             f'than {self._need + 1} heights')
+        self.check(start, stop, heights.shape[-1])
         if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
             raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
         body, body_k, feet, foot_j, swinging, gait = self.kernel_arrays()
         plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, gait)
 
-    @property
-    def heights_needed(self) -> int:
-        """Fewest entries a heights array must have (the highest index a row reads + 1)."""
-        return self._need + 1
+    def check(self, start: int, stop: int, n_heights: int) -> None:
+        """Refuse rows ``start`` … stop − 1 it does not cover, or too few plan heights."""
+        if not 0 <= start < stop <= self.n_half or n_heights <= self._need:
+            raise ValueError(f'start {start}, stop {stop} outside [0, {self.n_half}] or fewer '
+                             f'than {self._need + 1} heights')
 
     def kernel_arrays(self) -> tuple:
         """``plan_rows``' arguments after ``stop`` except the heights (for fused kernels)."""
-        g = self.gait
-        gait = np.array([self.masses[0], self.masses[1], self.masses[2], self.inertia,
-                         g.swing_height, g.body_height, g.step_duration, g.step_duration**2,
-                         g.t_ss, g.t_ss**2])
-        return self._body, self._body_k, self._feet, self._foot_j, self._swinging, gait
+        return self._body, self._body_k, self._feet, self._foot_j, self._swinging, self._gait
 
 
 @njit(nogil=True, cache=True, error_model='numpy')

@@ -135,18 +135,23 @@ class StatePredictor:
         return PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
                            self.config.robot.body_pitch_inertia)
 
-    def table_for(self, plans: np.ndarray | None, n0: int, stop: int | None = None
-                  ) -> np.ndarray:
+    def rows_read(self, n0: int, c: int) -> tuple[int, int]:
+        """Table rows (lo, hi) a run from sample n0 to the horizon's end reads.
+
+        A run up to sample n1 reads rows up to 2 (n1 − 1) + 2 (RK4's end of step).
+        """
+        return 2 * n0, min(2 * self.end[c] + 1, self.table.shape[0])
+
+    def table_for(self, plans: np.ndarray | None, n0: int, c: int) -> np.ndarray:
         """Pattern table of the plan (the flat one if None or level).
 
-        A planned table has the rows 2 n0 … stop − 1 (default: to the end) filled, the
-        ones a run from sample n0 reads; the others are not initialised.
+        A planned table has only the rows ``rows_read(n0, c)`` filled; the others are
+        not initialised.
         """
         if plans is None or not np.any(plans):
             return self.table
         table = np.empty_like(self.table)
-        hi = self.table.shape[0] if stop is None else min(int(stop), self.table.shape[0])
-        self._plan_tables.fill(table, plans, 2 * n0, hi)
+        self._plan_tables.fill(table, plans, *self.rows_read(n0, c))
         return table
 
     def prefix(self, state: RobotState, next_plan: float | None = None):
@@ -158,8 +163,7 @@ class StatePredictor:
         n0 = self.phase_sample(state.phase)
         c = self.changed_foothold(n0)
         plans = self.plans(state, c, next_plan)
-        # A run up to sample n1 reads rows up to 2 (n1 − 1) + 2 (RK4's end of step).
-        table = self.table_for(plans, n0, 2 * self.end[c] + 1)
+        table = self.table_for(plans, n0, c)
         ground = self.ground(state, c, plans)
         vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
         acc = self.normal_acc.copy()
@@ -287,14 +291,12 @@ class StatePredictor:
         flat = np.array([p is None or not np.any(p) for p in plans])
         heights = np.stack([self._heights if p is None else p for p in plans])
         grounds = np.stack([self.ground(state, c, p) for p in plans])
-        if heights.shape[1] < self._plan_tables.heights_needed:
-            raise ValueError('plan heights do not cover the pattern')
+        rows = self.rows_read(n0, c)
+        self._plan_tables.check(*rows, heights.shape[1])
         state_lanes = np.empty((4, count * n))
         acc = np.empty((dyn.N_ACC, count * n))
         offsets = np.ascontiguousarray(
             np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
-        # A run up to sample n1 reads table rows up to 2 (n1 − 1) + 2 (RK4's end of step).
-        rows = (2 * n0, min(2 * self.end[c] + 1, self.table.shape[0]))
         args = (self._table_buffers(count), self.table, flat, heights, grounds, *rows,
                 *self._plan_tables.kernel_arrays(), self.changed[c], self.arm,
                 self.arm_from(c, split), n0, split, self.end[c], self.dt, self.prm,

@@ -135,7 +135,7 @@ class SwingSurface:
         # Chunks near z̃ = 0 walk the whole horizon: claimed first (see lanes.chunk_order).
         order = np.argsort(np.asarray(centre), kind='stable').astype(np.int64)
         args = (self.tables, chunk_table, chunk_lo, chunk_hi,
-                sc.ground[np.newaxis], sc.changed, sc.arm, sc.split, sc.n_steps, sc.dt, sc.prm,
+                sc.ground, sc.changed, sc.arm, sc.split, sc.n_steps, sc.dt, sc.prm,
                 state, acc, offsets)
         threads = numba.get_num_threads() if n_threads is None else n_threads
         lanes.pool().run_tables(args, order, threads if parallel else 1)
