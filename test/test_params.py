@@ -58,6 +58,9 @@ def test_user_file_overrides_only_what_it_names(tmp_path):
     ('solver: {plan_offsets: [0.01, 0.01]}', 'each candidate once'),
     ('solver: {plan_nodes: 1}', 'solver.plan_nodes = 1 must be >= 2'),
     ('solver: {plan_further_steps: 0}', 'solver.plan_further_steps = 0 must be >= 1'),
+    ('solver: {plan_min_sigma: -0.001}', 'solver.plan_min_sigma = -0.001 must be >= 0'),
+    ('solver: {plan_min_sigma: 0.5}', 'solver.plan_min_sigma = 0.5 must be <= 0.1'),
+    ('solver: {plan_min_sigma: .nan}', 'must be finite'),
 ])
 def test_invalid_values_are_rejected_with_the_reason(tmp_path, text, message):
     path = _write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n    ' + text + '\n')
