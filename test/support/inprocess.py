@@ -55,6 +55,7 @@ class Probe:
 
     def add_endpoints(self):
         """Create the input publishers and output recorders on ``self.node``."""
+        self._clients = {}         # (service type, name) -> client; see client()
         self.estimates = self.node.create_publisher(PoseWithCovarianceStamped,
                                                     'surface_estimate', 10)
         self.walking = self.node.create_publisher(Float64MultiArray, 'walking_parameters', 10)
@@ -104,6 +105,26 @@ class Probe:
                 if (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp:
                     return msg
         return self.wait_for(find, timeout)
+
+    def client(self, srv_type, name, attempts=2):
+        """Return the probe's one client for the service ``name``, once it is discovered.
+
+        One client per service for the graph's life: every new client is a new DDS
+        match, and a client created while the probe spins was once not matched within
+        10 s on a loaded CI machine. A client that is not matched in time is replaced
+        once before the test fails.
+        """
+        key = (srv_type, name)
+        if key in self._clients:
+            return self._clients[key]
+        for _ in range(attempts):
+            client = self.node.create_client(srv_type, name)
+            if client.wait_for_service(timeout_sec=TIMEOUT):
+                self._clients[key] = client
+                return client
+            self.node.destroy_client(client)
+        seen = sorted(n for n, _ in self.node.get_service_names_and_types())
+        raise AssertionError(f'{name} not discovered in {attempts} x {TIMEOUT} s; seen: {seen}')
 
     def stamps(self):
         with self.cond:
@@ -195,18 +216,13 @@ class Graph:
 
 
 def call_service(g, srv_type, name, request, timeout=TIMEOUT):
-    """Call a service of the node from the probe; wait at most ``timeout``."""
-    client = g.probe.node.create_client(srv_type, name)
-    try:
-        assert client.wait_for_service(timeout_sec=TIMEOUT)
-        future = client.call_async(request)
-        end = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.005)
-        assert future.done(), f'{name} did not answer'
-        return future.result()
-    finally:
-        g.probe.node.destroy_client(client)
+    """Call a service of the node from the probe; wait at most ``timeout`` for the answer."""
+    future = g.probe.client(srv_type, name).call_async(request)
+    end = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < end:
+        time.sleep(0.005)
+    assert future.done(), f'{name} did not answer'
+    return future.result()
 
 
 class LifecycleClient:
