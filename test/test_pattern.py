@@ -182,6 +182,24 @@ def test_plan_sampler_refuses_rows_or_heights_it_does_not_cover(gait):
         sampler.fill(np.empty((sampler.n_half, 18)), np.zeros(9), 0, sampler.n_half + 1)
 
 
+def test_plan_sampler_over_later_rows_and_another_apex_equals_the_whole_one(gait):
+    """``first`` shifts the clock by whole rows, ``swing_height`` replaces the apex: exactly."""
+    masses = np.array([40.0, 3.0, 3.0])
+    dt, n_half, first = 0.8 / 533, 3 * 533 + 1, 700
+    heights = np.array([0.0, 0.0, 0.02, -0.01, 0.03, 0.0, 0.0, 0.0, 0.0])
+    whole = PlanSampler(gait, dt, n_half, masses, 1.0).table(heights)
+    part = PlanSampler(gait, dt, n_half - first, masses, 1.0, first=first)
+    np.testing.assert_array_equal(part.table(heights), whole[first:])
+    high = dataclasses.replace(gait, swing_height=gait.swing_height + 0.02)
+    want = PlanSampler(high, dt, n_half, masses, 1.0).table(heights)[first:]
+    out = np.empty((part.n_half, 18))
+    part.fill(out, heights, swing_height=high.swing_height)
+    np.testing.assert_array_equal(out, want)
+    assert not np.array_equal(out, whole[first:])      # the apex does reach the table
+    part.fill(out, heights)                            # and is not kept for the next call
+    np.testing.assert_array_equal(out, whole[first:])
+
+
 def test_plan_sampler_fills_only_the_rows_asked_for(gait):
     sampler = PlanSampler(gait, 0.8 / 533, 2 * 533 + 1, np.array([40.0, 3.0, 3.0]), 1.0)
     heights = np.array([0.0, 0.0, 0.02, -0.01, 0.03, 0.0, 0.0, 0.0, 0.0])

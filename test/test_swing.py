@@ -1,5 +1,6 @@
 """Swing heights chosen with the ground height: physics, the z̃ < 0 reuse, off = as before."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -7,9 +8,10 @@ import pytest
 
 from ground_height_corrector.cli import main
 from ground_height_corrector.model import dynamics as dyn
-from ground_height_corrector.model.params import ConfigError, load_config
+from ground_height_corrector.model.params import GRAVITY, ConfigError, load_config
+from ground_height_corrector.model.pattern import _at_times, pattern_table
 from ground_height_corrector.model.scenario import Scenario
-from ground_height_corrector.model.swing import SwingSurface, swing_table
+from ground_height_corrector.model.swing import SwingSurface, SwingTables, swing_table
 from ground_height_corrector.solver import Solver
 
 HEIGHTS = (0.03, 0.04, 0.05, 0.06)
@@ -47,6 +49,35 @@ def test_a_higher_swing_moves_the_toe_stub_cliff_to_larger_errors(builder):
     assert c5 == pytest.approx(c3 + 0.02, abs=0.0015)
     assert all(b > a for (a, _), (b, _) in zip(cliffs, cliffs[1:]))
     assert len(set(lc)) == 1
+
+
+def _naive_swing_table(scenario, height):
+    """Return the array version: the swing rows sampled again with the apex replaced."""
+    pattern = scenario.pattern
+    gait = dataclasses.replace(pattern.gait, swing_height=float(height))
+    start = (scenario.change_footstep - 1) * gait.step_duration
+    half_dt = 0.5 * scenario.dt
+    first = int(np.floor(start / half_dt))
+    last = min(int(np.ceil((start + gait.t_ss) / half_dt)), pattern.table.shape[0] - 1)
+    table = pattern.table.copy()
+    rows = np.arange(first, last + 1)
+    bodies, _ = _at_times(gait, rows * half_dt, pattern.planned, GRAVITY)
+    r = scenario.config.robot
+    table[rows] = pattern_table(bodies, np.array([r.body_mass, r.foot_mass, r.foot_mass]),
+                                r.body_pitch_inertia)
+    return table
+
+
+@pytest.mark.parametrize('height', [0.02, 0.03, 0.045, 0.06])
+def test_swing_tables_match_the_array_version(builder, height):
+    sc = builder.scenario
+    tables = SwingTables(sc)
+    got, want = tables.table(height), _naive_swing_table(sc, height)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+    outside = np.r_[0:tables.first, tables.last + 1:got.shape[0]]
+    assert np.array_equal(got[outside], sc.pattern.table[outside])
+    # The candidate tables of one SwingTables do not leak into each other.
+    np.testing.assert_array_equal(tables.table(0.05), SwingTables(sc).table(0.05))
 
 
 def test_only_the_swing_onto_the_changed_foothold_is_raised(config, builder):

@@ -282,10 +282,11 @@ class PlanSampler:
     """
 
     def __init__(self, gait: Gait, dt: float, n_half: int, masses: np.ndarray,
-                 inertia: float, gravity: float = GRAVITY):
+                 inertia: float, gravity: float = GRAVITY, first: int = 0):
+        # Row i of this sampler is half-sample row first + i of the gait (t = (first + i) dt/2).
         self.gait, self.inertia = gait, float(inertia)
         self.masses = np.ascontiguousarray(masses, dtype=np.float64)
-        timing = _timing(gait, np.arange(n_half) * (0.5 * dt), gravity)
+        timing = _timing(gait, (first + np.arange(n_half)) * (0.5 * dt), gravity)
         self.plate = timing.plate.T
         self._body = np.ascontiguousarray(np.stack([*timing.body_x, *timing.body_q], axis=1))
         self._body_k = np.ascontiguousarray(timing.body_k)
@@ -312,10 +313,12 @@ class PlanSampler:
         return out[start:]
 
     def fill(self, out: np.ndarray, heights: np.ndarray, start: int = 0,
-             stop: int | None = None) -> None:
+             stop: int | None = None, swing_height: float | None = None) -> None:
         """Write rows ``start`` … stop − 1 (default: to the end) of the plan's table to ``out``.
 
         ``out`` has n_half rows; the rows outside start … stop − 1 are left as they are.
+        ``swing_height``: the apex of every swing in these rows instead of the gait's
+        (the swing's timing does not depend on it, only its vertical profile's scale).
         """
         heights = np.ascontiguousarray(heights, dtype=np.float64)
         stop = self.n_half if stop is None else int(stop)
@@ -323,6 +326,9 @@ class PlanSampler:
         if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
             raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
         body, body_k, feet, foot_j, swinging, gait = self.kernel_arrays()
+        if swing_height is not None:
+            gait = gait.copy()
+            gait[4] = float(swing_height)
         plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, gait)
 
     def check(self, start: int, stop: int, n_heights: int) -> None:

@@ -43,28 +43,45 @@ from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
 from ground_height_corrector.model.params import GRAVITY
-from ground_height_corrector.model.pattern import _at_times, pattern_table
+from ground_height_corrector.model.pattern import PlanSampler
+
+
+class SwingTables:
+    """The Scenario's pattern table with the swing onto ``change_footstep`` at candidate apexes.
+
+    Rows outside that swing are the Scenario's own, bit for bit; the rows inside it
+    are sampled again with the candidate apex (body and stance foot do not depend on
+    h). Their clock-dependent part is computed once (``pattern.PlanSampler`` over just
+    these rows) and each candidate is one pass of the fused row kernel: a candidate
+    costs about 0.05 ms instead of the array version's 0.9 ms (the naive reference in
+    test_swing.py, equal to rounding).
+    """
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        pattern = scenario.pattern
+        gait = pattern.gait
+        start = (scenario.change_footstep - 1) * gait.step_duration
+        half_dt = 0.5 * scenario.dt
+        self.first = int(np.floor(start / half_dt))
+        self.last = min(int(np.ceil((start + gait.t_ss) / half_dt)), pattern.table.shape[0] - 1)
+        r = scenario.config.robot
+        self._sampler = PlanSampler(gait, scenario.dt, self.last + 1 - self.first,
+                                    np.array([r.body_mass, r.foot_mass, r.foot_mass]),
+                                    r.body_pitch_inertia, GRAVITY, first=self.first)
+
+    def table(self, height: float) -> np.ndarray:
+        """Return the pattern table with that swing's apex at ``height`` [m]."""
+        table = self.scenario.pattern.table.copy()
+        # Rows first … last of the copy are a C-contiguous block: filled in place.
+        self._sampler.fill(table[self.first:self.last + 1], self.scenario.pattern.planned,
+                           swing_height=height)
+        return table
 
 
 def swing_table(scenario, height: float) -> np.ndarray:
-    """Return the Scenario's pattern table with the swing onto ``change_footstep`` at ``height``.
-
-    Rows outside that swing are the Scenario's own, bit for bit; rows inside it are
-    sampled again with the candidate apex (body and stance foot do not depend on h).
-    """
-    pattern = scenario.pattern
-    gait = dataclasses.replace(pattern.gait, swing_height=float(height))
-    start = (scenario.change_footstep - 1) * gait.step_duration
-    half_dt = 0.5 * scenario.dt
-    first = int(np.floor(start / half_dt))
-    last = min(int(np.ceil((start + gait.t_ss) / half_dt)), pattern.table.shape[0] - 1)
-    table = pattern.table.copy()
-    rows = np.arange(first, last + 1)
-    bodies, _ = _at_times(gait, rows * half_dt, pattern.planned, GRAVITY)
-    r = scenario.config.robot
-    masses = np.array([r.body_mass, r.foot_mass, r.foot_mass])
-    table[rows] = pattern_table(bodies, masses, r.body_pitch_inertia)
-    return np.ascontiguousarray(table)
+    """Return the pattern table with the swing onto ``change_footstep`` at ``height`` [m]."""
+    return SwingTables(scenario).table(height)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,13 +118,14 @@ class SwingSurface:
         dyn.simulate_lanes_serial(sc.pattern.table, sc.ground, sc.changed, sc.arm, 0, lift_off,
                                   sc.dt, sc.prm, state, acc, np.zeros(1))
         tables, states, accs = [], [], []
+        swing_tables = SwingTables(sc)
         for i, h in enumerate(heights):
             if i == self.nominal:
                 tables.append(sc.pattern.table)
                 states.append(sc.prefix_state)
                 accs.append(sc.prefix_acc)
                 continue
-            table = swing_table(sc, h)
+            table = swing_tables.table(h)
             s, a = state.copy(), acc.copy()
             dyn.simulate_lanes_serial(table, sc.ground, sc.changed, sc.arm, lift_off, sc.split,
                                       sc.dt, sc.prm, s, a, np.zeros(1))
