@@ -77,7 +77,7 @@ def bench_varying(config, opts) -> dict:
                 names = list(variants)[::1 if block % 2 == 0 else -1]
                 for name in names:
                     log(f'  node: block {block + 1}/{blocks}, {name}')
-                    opts_block = _Blocked(opts, per_block)
+                    opts_block = Blocked(opts, per_block)
                     runs[name].append(bench.run('single', 'varying', chunk,
                                                 variants[name], opts_block))
     out = {'table': {'gaits': table.gaits, 'nodes': [int(a.size) for a in table.axes],
@@ -101,7 +101,7 @@ def bench_varying(config, opts) -> dict:
     return out
 
 
-class _Blocked:
+class Blocked:
     """``opts`` with another number of measured estimates (one block of item 7)."""
 
     def __init__(self, opts, estimates):

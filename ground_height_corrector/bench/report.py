@@ -163,6 +163,15 @@ def targets(results) -> list:
                      f"{_f(swing['single']['median'])} ms; cached "
                      f"{_f(swing['joint_cached']['median'], 3)} ms",
                      med <= TARGET_MS and swing['ratio'] <= TARGET_RATIO))
+        node = swing.get('node')
+        if node:
+            from ground_height_corrector.bench.swing import TARGET_E2E_FRACTION
+            on, off = node['variants']['on']['latency'], node['variants']['off']['latency']
+            rows.append(('End to end with swing heights on, cached walking parameters: '
+                         'p99 <= 2 % of T (16 ms)',
+                         f"{_f(on['p99'])} ms = {_f(100 * on['p99'] / node['period_ms'])} % of "
+                         f"T (swing heights off: {_f(off['p99'])} ms)",
+                         on['p99'] <= TARGET_E2E_FRACTION * node['period_ms']))
     single = results.get('1')
     if isinstance(single, dict) and 'ratio_solve_ivp' in single:
         rows.append(('One run: >= 100x faster than solve_ivp',

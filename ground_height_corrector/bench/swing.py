@@ -7,6 +7,10 @@ with ``solver.swing_heights`` = 0.03, 0.04, 0.05, 0.06 m (the nominal 161 lanes 
 for each other candidate, the z̃ >= 0 half, in one batch). Also the cached path
 (the same walking parameters again) of both, and a check that the nominal K curve
 of the joint solve is bit for bit the single-height one.
+
+Then the node end to end over loopback DDS with swing heights off and on, cached
+walking parameters (the robot's common case), in alternating blocks of estimates
+(a fresh node per block), so that both see the same machine load.
 """
 
 import numba
@@ -19,6 +23,8 @@ HEIGHTS = (0.03, 0.04, 0.05, 0.06)
 THREADS = 2
 TARGET_RATIO = 2.5
 TARGET_MS = 16.0
+TARGET_E2E_FRACTION = 0.02      # cached answers with swing heights on: p99 <= 2 % of T
+NODE_BLOCKS = 4                 # alternating blocks per variant (quick: 2)
 
 
 def bench_swing(config, opts) -> dict:
@@ -54,6 +60,33 @@ def bench_swing(config, opts) -> dict:
                 'lanes_single': config.solver.grid_points,
                 'nominal_identical': identical,
                 'swing_heights_chosen': sorted(set(float(h) for h in heights))})
+    out['node'] = bench_swing_node(config, opts)
+    return out
+
+
+def bench_swing_node(config, opts) -> dict:
+    """Publish -> corrected_surface through the node, swing heights off and on, cached gait."""
+    from ground_height_corrector.bench.node_e2e import Blocked, NodeBench
+    blocks = 2 if opts.quick else NODE_BLOCKS
+    per_block = max(1, opts.estimates // blocks)
+    variants = {'off': {}, 'on': {'solver.swing_heights': list(HEIGHTS)}}
+    runs = {name: [] for name in variants}
+    with NodeBench(config, opts) as bench:
+        for block in range(blocks):
+            for name in list(variants)[::1 if block % 2 == 0 else -1]:
+                log(f'  swing node: block {block + 1}/{blocks}, swing heights {name}')
+                runs[name].append(bench.run('single', 'cached', None, variants[name],
+                                            Blocked(opts, per_block)))
+    out = {'blocks': blocks, 'estimates': blocks * per_block,
+           'period_ms': 1e3 * config.walking.step_duration, 'variants': {}}
+    for name, parts in runs.items():
+        latencies = [v for part in parts for v in part['latencies_ms']]
+        measured = sum(part['latency']['n'] for part in parts)
+        out['variants'][name] = {
+            'latency': summary(1e-3 * np.asarray(latencies)),
+            'cpu_per_estimate_ms': 1e3 * sum(p['cpu_s'] for p in parts) / max(1, measured),
+            'lost': sum(p['lost'] for p in parts),
+            'node_latency_p50': float(np.median([p['node_latency_p50'] for p in parts]))}
     return out
 
 
@@ -74,4 +107,19 @@ def markdown(r) -> list:
         out.append(f"| {label} | {f['median']:.2f} | {f['p99']:.2f} | {c['median']:.3f} | "
                    f"{c['p99']:.3f} |")
     out += ['', f"Ratio joint / single (medians): {r['ratio']:.2f}.", '']
+    node = r.get('node')
+    if node:
+        out += [f"Through the node, cached walking parameters, single-threaded executor, "
+                f"{node['estimates']} estimates per variant in {node['blocks']} alternating "
+                'blocks (publish -> corrected_surface over loopback DDS):', '',
+                '| swing heights | median [ms] | p99 [ms] | p99 / T | inside the node p50 [ms] '
+                '| CPU per estimate [ms] | lost |',
+                '|---|---|---|---|---|---|---|']
+        for name, v in node['variants'].items():
+            lat = v['latency']
+            out.append(f"| {name} | {lat['median']:.2f} | {lat['p99']:.2f} | "
+                       f"{100 * lat['p99'] / node['period_ms']:.2f} % | "
+                       f"{v['node_latency_p50']:.3f} | {v['cpu_per_estimate_ms']:.2f} | "
+                       f"{v['lost']} |")
+        out.append('')
     return out
