@@ -464,11 +464,7 @@ class Solver:
             if i == surface.nominal:
                 cost, p_fall, offset = optimum.cost, optimum.fall_probability, optimum.offset
             else:
-                key = (i, objective)
-                prepared = surface.prepared.get(key)
-                if prepared is None:
-                    prepared = prepare_curve(surface.z, surface.k[i], surface.fell[i], objective)
-                    surface.prepared[key] = prepared
+                prepared = self._surface_row(surface, i, objective)
                 if sol.swing_height_mode == 'joint':
                     o = optimal_height(0.0, distribution, None, None, constant_outside=clipped,
                                        fall_weight=indicator.fall_penalty, prepared=prepared)
@@ -482,6 +478,37 @@ class Solver:
             if best is None or rank < best[0]:
                 best = (rank, float(h), cost, p_fall, offset)
         return best[1:]
+
+    def choose_swing_at(self, distribution, offset: float, surface: swing_model.Surface,
+                        curve: KCurve) -> tuple[float, float, float]:
+        """(h, J, P_fall) minimising J(ẑ; h) + cost(h) with ẑ = μ + ``offset`` held fixed.
+
+        Plan mode at an ẑ that eq. 5 on ``curve`` did not choose (the look-ahead's): every
+        row, the nominal one included, is evaluated at that offset. Ties keep h₀.
+        """
+        sol = self.config.solver
+        indicator = self.config.indicator
+        objective = indicator.objective
+        h0 = surface.heights[surface.nominal]
+        best = None
+        for i, h in enumerate(surface.heights):
+            prepared = (curve.prepared(objective) if i == surface.nominal
+                        else self._surface_row(surface, i, objective))
+            cost, p_fall = objective_at(distribution, prepared, offset, indicator.fall_penalty)
+            rank = (cost + sol.swing_cost * abs(h - h0) / 0.01, i != surface.nominal, h)
+            if best is None or rank < best[0]:
+                best = (rank, float(h), float(cost), float(p_fall))
+        return best[1:]
+
+    @staticmethod
+    def _surface_row(surface: swing_model.Surface, row: int, objective: str):
+        """``prepare_curve`` of one candidate row of ``surface`` (made once, kept on it)."""
+        key = (row, objective)
+        prepared = surface.prepared.get(key)
+        if prepared is None:
+            prepared = prepare_curve(surface.z, surface.k[row], surface.fell[row], objective)
+            surface.prepared[key] = prepared
+        return prepared
 
     def store(self, curve: KCurve) -> None:
         """Cache ``curve`` for its walking parameters (the least recently used goes)."""
@@ -732,8 +759,33 @@ class Solver:
         ties = [i for i, c in enumerate(costs) if c <= best + 1e-12 * max(1.0, abs(best))]
         i = min(ties, key=lambda i: abs(candidates[i]))
         offset = float(candidates[i])
-        return Solution(mu, sigma, mu + offset, offset, 'state_plan', len(candidates) * e.size,
-                        1e3 * (time.perf_counter() - start))
+        answer = Solution(mu, sigma, mu + offset, offset, 'state_plan', len(candidates) * e.size,
+                          1e3 * (time.perf_counter() - start))
+        if self.swing_heights:
+            answer = self._with_swing_height(answer, walking, distribution, start)
+        return answer
+
+    def _with_swing_height(self, answer: Solution, walking, distribution, start: float
+                           ) -> Solution:
+        """Return the look-ahead's answer with the swing height chosen for its ẑ.
+
+        The look-ahead walks its plans at the nominal apex only, so h is chosen on the
+        periodic K(z̃; h) (model/swing.py) at the look-ahead's ẑ, as plan mode does at
+        eq. 5's (``choose_swing_at``; in joint mode too: ẑ stays the look-ahead's). The
+        periodic curve and surface are cached per walking-parameter set like every K
+        curve; its eq.-5 optimum gives the risk at (μ, nominal h).
+        """
+        periodic = self.solve(answer.mu, answer.sigma, walking, distribution=distribution)
+        surface = self.swing_surface(periodic.curve) if periodic.curve is not None else None
+        if surface is None:
+            return answer
+        h, cost, p_fall = self.choose_swing_at(distribution, answer.offset, surface,
+                                               periodic.curve)
+        return dataclasses.replace(
+            answer, simulated=answer.simulated + periodic.simulated,
+            compute_ms=1e3 * (time.perf_counter() - start), curve=periodic.curve,
+            optimum=periodic.optimum, swing_height=h, swing_expected_cost=cost,
+            swing_fall_probability=p_fall)
 
     def ensemble_band(self, sigma: float) -> tuple[int, float, float]:
         """(band index, centre σ, upper σ) of the ensemble band holding σ."""

@@ -5,13 +5,15 @@ With ``solver.swing_heights`` on, every answered estimate gets one
 default) the topic is not even advertised and ``corrected_surface`` is as before.
 """
 
+import dataclasses
 import math
 
 import pytest
 
 from ground_height_corrector.ros.outputs import RISK_NAMES
+from ground_height_corrector.solver import Solver
 from support.inprocess import graph
-from support.messages import MU, estimate
+from support.messages import MU, estimate, robot_state
 
 pytestmark = [pytest.mark.ros]
 
@@ -43,6 +45,32 @@ def test_footstep_risk_paired_by_header_and_consistent():
         stamp = g.send(estimate(variance=0.003 ** 2, stamp=(78, 0), frame='map'))
         assert dict(zip(*(lambda m: (m.name, m.position))(g.probe.risk_for(stamp))))[
             'swing_height'] == 0.03
+
+
+def test_look_ahead_answers_carry_the_swing_height_chosen_for_their_z_exp():
+    """node.prediction: state_plan with swing heights: ẑ from the state, h chosen for it."""
+    sigma = 0.025
+    with graph(overrides={'solver.swing_heights': CANDIDATES, 'node.prediction': 'state_plan',
+                          'node.robot_state_max_age': 5.0}) as g:
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        config = g.node.config
+        state = dataclasses.replace(
+            g.node.dispatcher.solver.state_predictor(config.walking).orbit_state(0.0),
+            stance_plan=MU, other_plan=MU)
+        before = g.diag()['robot_states']
+        g.probe.robot_states.publish(
+            robot_state(state, stamp=1e-9 * g.node.get_clock().now().nanoseconds))
+        g.wait_counter('robot_states', before + 1)
+        stamp = g.send(estimate(variance=sigma ** 2, stamp=(90, 0)))
+        out = g.probe.output_for(stamp)
+        values = dict(zip(*(lambda m: (m.name, m.position))(g.probe.risk_for(stamp))))
+        assert g.diag()['answers.state_plan'] == 1
+        expected = Solver(config).solve_from_state_plan(MU, sigma, config.walking, state)
+        assert expected.source == 'state_plan' and expected.swing_height > 0.03
+        assert out.pose.pose.position.z == pytest.approx(expected.z_exp, abs=1e-9)
+        assert values['swing_height'] == expected.swing_height
+        assert values['fall_probability'] == pytest.approx(expected.fall_probability)
+        assert all(math.isfinite(v) for v in values.values()), values
 
 
 def test_footstep_risk_off_by_default():

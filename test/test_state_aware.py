@@ -12,6 +12,7 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.model.state_aware import (
     StatePredictor, representative_states, sample_start_states)
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
+from ground_height_corrector.optimize import objective_at
 from ground_height_corrector.solver import Solver
 
 pytestmark = pytest.mark.slow
@@ -264,3 +265,52 @@ def test_the_look_ahead_batch_is_the_candidates_runs_bit_for_bit(
     for delta, j in zip(candidates, costs):
         k, _ = predictor.cost(state, nodes - delta, next_plan=mu + delta)
         assert j == float(np.dot(weights, k))
+
+
+def test_look_ahead_with_swing_heights_chooses_h_at_its_own_z_exp(config):
+    """solver.swing_heights with the look-ahead: ẑ is the look-ahead's, h chosen for it."""
+    heights = [0.03, 0.04, 0.05, 0.06]
+    plain = Solver(config, num_threads=2)
+    swing = Solver(config.replace(solver={'swing_heights': heights}), num_threads=2)
+    state = dataclasses.replace(plain.state_predictor().orbit_state(0.0), stance_plan=0.0,
+                                other_plan=0.0)
+    assert math.isnan(plain.solve_from_state_plan(0.05, 0.02, state=state).swing_height)
+    for sigma in (0.01, 0.02, 0.03):
+        without = plain.solve_from_state_plan(0.05, sigma, state=state)
+        answer = swing.solve_from_state_plan(0.05, sigma, state=state)
+        assert answer.source == 'state_plan'
+        assert answer.z_exp == without.z_exp            # the swing heights do not move ẑ
+        assert answer.swing_height in heights
+        assert 0.0 <= answer.fall_probability <= 1.0
+        assert math.isfinite(answer.expected_cost) and math.isfinite(answer.expected_cost_at_mu)
+        # The choice is the argmin of J + price over the rows at that ẑ, by brute force.
+        surface = swing.swing_surface(answer.curve)
+        distribution = swing.distribution(sigma)
+        totals = []
+        for i, h in enumerate(surface.heights):
+            prepared = (answer.curve.prepared(config.indicator.objective) if i == surface.nominal
+                        else swing._surface_row(surface, i, config.indicator.objective))
+            j, _ = objective_at(distribution, prepared, answer.offset,
+                                config.indicator.fall_penalty)
+            totals.append(j + config.solver.swing_cost * abs(h - 0.03) / 0.01)
+        assert answer.swing_height == surface.heights[int(np.argmin(totals))]
+    # At σ = 3 cm the toe-stub cliff is inside p: a higher swing is worth its price.
+    assert swing.solve_from_state_plan(0.05, 0.03, state=state).swing_height > 0.03
+    # A prohibitive price keeps the nominal apex.
+    dear = Solver(config.replace(solver={'swing_heights': heights, 'swing_cost': 1e6}),
+                  num_threads=2)
+    assert dear.solve_from_state_plan(0.05, 0.03, state=state).swing_height == 0.03
+
+
+def test_choose_swing_at_the_eq5_offset_is_plan_mode(config):
+    """At eq. 5's own ẑ, choose_swing_at and plan-mode choose_swing agree."""
+    solver = Solver(config.replace(solver={'swing_heights': [0.03, 0.04, 0.05, 0.06]}),
+                    num_threads=2)
+    for sigma in (0.01, 0.025):
+        answer = solver.solve(0.0, sigma)
+        surface = solver.swing_surface(answer.curve)
+        h, cost, p_fall = solver.choose_swing_at(solver.distribution(sigma), answer.offset,
+                                                 surface, answer.curve)
+        assert h == answer.swing_height
+        assert cost == pytest.approx(answer.swing_expected_cost, rel=1e-9, abs=1e-12)
+        assert p_fall == pytest.approx(answer.swing_fall_probability, abs=1e-12)

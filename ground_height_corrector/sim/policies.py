@@ -146,19 +146,20 @@ class Corrected(Policy):
         """P_fall at z_exp of the last answer."""
         return math.nan if self.last is None else self.last.fall_probability
 
+    def swing_height(self):
+        """Return the last answer's swing height (NaN: none recommended).
+
+        Only a configuration with solver.swing_heights recommends one; the plant then
+        walks the step onto the planned foothold with it (the nominal one when the
+        answer has none: σ below min_sigma, a fallback).
+        """
+        return math.nan if self.last is None else self.last.swing_height
+
 
 class CorrectedSwing(Corrected):
-    """The corrector with swing heights (solver.swing_heights): ẑ and the swing apex h.
-
-    The plant walks the step onto the planned foothold with the recommended h (the
-    nominal one when the answer has none: σ below min_sigma, a fallback).
-    """
+    """The corrector with swing heights: ẑ and the swing apex h (default candidates if none)."""
 
     name = 'corrected_swing'
-
-    def swing_height(self):
-        """Return the last answer's swing height (NaN: none recommended)."""
-        return math.nan if self.last is None else self.last.swing_height
 
 
 class CorrectedState(Corrected):
@@ -307,13 +308,13 @@ class PolicySpec:
             from ground_height_corrector.model.walked import file_or_packaged
             corrector = corrector.replace(
                 solver={'walked_file': file_or_packaged(corrector.solver.walked_file)})
+        if self.kind == 'corrected_swing' and not corrector.solver.swing_heights:
+            corrector = corrector.replace(solver={'swing_heights': DEFAULT_SWING_HEIGHTS})
         solver = Solver(corrector, num_threads=num_threads)
         if self.kind in _SOLVER_POLICIES:
             return _SOLVER_POLICIES[self.kind](solver)
         if self.kind == 'corrected_swing':
-            if not corrector.solver.swing_heights:
-                corrector = corrector.replace(solver={'swing_heights': DEFAULT_SWING_HEIGHTS})
-            return CorrectedSwing(Solver(corrector, num_threads=num_threads))
+            return CorrectedSwing(solver)
         from ground_height_corrector.sensor_model import SensorModel
         return CorrectedFeedback(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
                                  np.random.default_rng([seed, 2]))
