@@ -77,7 +77,8 @@ ground_height_corrector:
       walked_file: ""            # walked offsets (`walked build`) for node.prediction "walked"; "" = none
       table_refine: repeated     # exact solve for the cache after a table answer: repeated (the gait was answered from the table before), always, never
       swing_heights: []          # [m] candidate swing heights of the step onto the estimated
-      #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off
+      #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off; with
+      #                            node.prediction state_plan, h is chosen at its ẑ
       swing_height_mode: "plan"  # plan: ẑ from eq. 5, then h; joint: argmin over (ẑ, h)
       swing_cost: 1.0            # [-] J per cm of swing height away from walking.swing_height
       # [m] look-ahead candidates δ (node.prediction "state_plan"): plan at μ + δ, each walked

@@ -176,7 +176,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'swing_heights': Spec(list, unit='m', doc='candidate swing-foot apex heights of the '
                               'step onto the estimated foothold; empty: off'),
         'swing_height_mode': Spec(str, doc='plan: ẑ from eq. 5 at the nominal h, then the best h; '
-                                  'joint: argmin over (ẑ, h)', choices=('plan', 'joint')),
+                                  'joint: argmin over (ẑ, h); with node.prediction state_plan '
+                                  'always the best h at the look-ahead\'s ẑ',
+                                  choices=('plan', 'joint')),
         'swing_cost': Spec(float, 0.0, 1e6, '-', 'price in J per cm of swing height away '
                            'from walking.swing_height'),
         'plan_offsets': Spec(list, unit='m', doc='candidate offsets δ of the look-ahead '
