@@ -8,9 +8,10 @@ state carries level plans, plan_offsets x plan_nodes lanes). Reports the end-to-
 latency (estimate published -> corrected_surface received), the node's own
 ``solve_ms`` and the process CPU time per estimate (node, its lane-pool helper and
 the small probe), for ``periodic`` (cached curve), ``state`` and ``state_plan``, side by
-side.
+side. ``--swing-heights H1,H2,...`` adds periodic and state_plan rows with those
+solver.swing_heights (the look-ahead then also chooses the swing height).
 
-    python doc/state_aware/node_speed.py --estimates 200
+    python doc/state_aware/node_speed.py --estimates 200 [--swing-heights 0.03,0.04,0.05,0.06]
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ for _name in ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER', 'ROS_LOCALHOST_ONLY'):
 import numpy as np  # noqa: E402 - after the ROS environment above
 
 
-def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
+def run(prediction: str, estimates: int, threads: int, period: float,
+        swing_heights=()) -> dict:
     """Time ``estimates`` answers of a node with ``node.prediction = prediction``."""
     import rclpy
     from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -47,7 +49,9 @@ def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
     node = GroundHeightCorrector(context=context, parameter_overrides=[
         Parameter('node.prediction', value=prediction),
         Parameter('solver.num_threads', value=threads),
-        Parameter('node.robot_state_max_age', value=1.0)])
+        Parameter('node.robot_state_max_age', value=1.0),
+        *([Parameter('solver.swing_heights', value=list(swing_heights))]
+          if swing_heights else [])])
     probe = rclpy.create_node('state_speed_probe', context=context)
     states = probe.create_publisher(Float64MultiArray, 'robot_state', 10)
     estimates_pub = probe.create_publisher(PoseWithCovarianceStamped, 'surface_estimate', 10)
@@ -109,7 +113,8 @@ def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
     node.destroy_node()
     probe.destroy_node()
     rclpy.try_shutdown(context=context)
-    return {'prediction': prediction, 'latency_p50': np.median(latency),
+    label = prediction + (' + swing' if swing_heights else '')
+    return {'prediction': label, 'latency_p50': np.median(latency),
             'latency_p99': np.percentile(latency, 99), 'solve_p50': values['solve_ms_p50'],
             'solve_p99': values['solve_ms_p99'], 'cpu_p50': np.median(cpu),
             'answers': {k: v for k, v in values.items() if k.startswith('answers.')},
@@ -118,18 +123,24 @@ def run(prediction: str, estimates: int, threads: int, period: float) -> dict:
 
 
 def main(argv=None):
-    """Run both predictions, print one row each."""
+    """Run each prediction (and with swing heights if asked), print one row each."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--estimates', type=int, default=200)
     parser.add_argument('--threads', type=int, default=2)
     parser.add_argument('--period', type=float, default=0.02,
                         help='pause between estimates [s]')
+    parser.add_argument('--swing-heights', default='', metavar='H1,H2,...',
+                        help='also run periodic and state_plan with these swing heights [m]')
     args = parser.parse_args(argv)
-    print(f'{"prediction":10} {"e2e p50":>8} {"e2e p99":>8} {"solve p50":>9} {"solve p99":>9} '
-          f'{"CPU/est":>8}  [ms]')
-    for prediction in ('periodic', 'state', 'state_plan'):
-        r = run(prediction, args.estimates, args.threads, args.period)
-        print(f'{r["prediction"]:10} {r["latency_p50"]:8.2f} {r["latency_p99"]:8.2f} '
+    swing = tuple(float(h) for h in args.swing_heights.split(',') if h.strip())
+    print(f'{"prediction":18} {"e2e p50":>8} {"e2e p99":>8} {"solve p50":>9} '
+          f'{"solve p99":>9} {"CPU/est":>8}  [ms]')
+    rows = [(p, ()) for p in ('periodic', 'state', 'state_plan')]
+    if swing:
+        rows += [('periodic', swing), ('state_plan', swing)]
+    for prediction, heights in rows:
+        r = run(prediction, args.estimates, args.threads, args.period, heights)
+        print(f'{r["prediction"]:18} {r["latency_p50"]:8.2f} {r["latency_p99"]:8.2f} '
               f'{r["solve_p50"]:9.2f} {r["solve_p99"]:9.2f} {r["cpu_p50"]:8.2f}  '
               f'{r["answers"]} {r["fallbacks"]}', flush=True)
 
