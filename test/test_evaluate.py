@@ -3,6 +3,7 @@
 import argparse
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -115,6 +116,38 @@ def test_state_plan_policy_calls_the_look_ahead(config):
                                                 plant.robot_state()).z_exp
 
 
+def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
+    """--swing-heights is corrected_swing's; a corrected policy walks h only if its file asks."""
+    variant = tmp_path / 'swing.yaml'
+    variant.write_text('ground_height_corrector:\n  ros__parameters:\n    solver:\n'
+                       '      swing_heights: [0.03, 0.05]\n')
+    specs = parse_policies(f'corrected,corrected_swing,corrected_state_plan={variant}', 0.0,
+                           config)
+    swing = specs[1].with_overrides('solver', swing_heights=(0.03, 0.045))
+    assert swing.corrector_config(config).solver.swing_heights == (0.03, 0.045)
+    assert specs[0].corrector_config(config).solver.swing_heights == ()
+    # Merging keeps the group's other overrides.
+    both = specs[2].with_overrides('solver', plan_nodes=4).corrector_config(config).solver
+    assert both.swing_heights == (0.03, 0.05) and both.plan_nodes == 4
+    three_mass = ev.settings_from_args(_args(setting='hard'))
+    ev.check_swing_plants(three_mass, specs, config)            # the three-mass plant: fine
+    mujoco = ev.settings_from_args(_args(setting='mujoco'))
+    ev.check_swing_plants(mujoco, specs[:1], config)            # no swing heights: fine
+    with pytest.raises(ConfigError, match='corrected_swing, corrected_state_plan:swing'):
+        ev.check_swing_plants(mujoco, specs, config)
+    # A policy with swing heights in its file walks them; without, the nominal apex.
+    from ground_height_corrector.sim.policies import PlantView, StepRequest
+    plant = WalkingPlant(config, np.zeros(20))
+    plant.walk(0.0)
+    request = StepRequest(plant.next_foothold, 0.0, 0.03, config.walking, PlantView(plant))
+    walks_h = specs[2].build(config, num_threads=1)
+    walks_h.plan(request)
+    assert walks_h.swing_height() in (0.03, 0.05)
+    nominal = specs[0].build(config, num_threads=1)
+    nominal.plan(request)
+    assert math.isnan(nominal.swing_height())
+
+
 class Recorder(Policy):
     """Plans at μ + 1 mm and keeps what it was shown."""
 
@@ -193,6 +226,7 @@ def _error_lines(capsys):
     ['evaluate', '--steps', '2'], ['evaluate', '--jobs', '0'],
     ['evaluate', '--search-fixed', '0:0.02'], ['evaluate', '--jobs', 'two'],
     ['evaluate', '--plant', 'robot'], ['evaluate', '--mismatch', 'mass=-1'],
+    ['evaluate', '--setting', 'mujoco', '--policies', 'baseline,corrected_swing'],
 ])
 def test_bad_arguments_are_one_error_line_and_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exit_info:

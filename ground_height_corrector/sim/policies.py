@@ -293,6 +293,12 @@ class PolicySpec:
         groups = {group: dict(values) for group, values in self.overrides}
         return config.replace(**groups) if groups else config
 
+    def with_overrides(self, group: str, **values) -> PolicySpec:
+        """Return this spec with ``values`` merged into its overrides of ``group``."""
+        groups = {g: dict(v) for g, v in self.overrides}
+        groups.setdefault(group, {}).update(values)
+        return dataclasses.replace(self, overrides=_frozen_groups(groups))
+
     def build(self, config, num_threads: int | None = None, seed: int = 0) -> Policy:
         """Make the policy (a fresh Solver and model per run: runs stay independent).
 
