@@ -72,11 +72,16 @@ class SwingTables:
 
     def table(self, height: float) -> np.ndarray:
         """Return the pattern table with that swing's apex at ``height`` [m]."""
-        table = self.scenario.pattern.table.copy()
-        # Rows first … last of the copy are a C-contiguous block: filled in place.
-        self._sampler.fill(table[self.first:self.last + 1], self.scenario.pattern.planned,
-                           swing_height=height)
+        table = np.empty_like(self.scenario.pattern.table)
+        self.fill(table, height)
         return table
+
+    def fill(self, out: np.ndarray, height: float) -> None:
+        """Write the table with that swing's apex at ``height`` [m] to ``out`` (C order)."""
+        out[...] = self.scenario.pattern.table
+        # Rows first … last of ``out`` are a C-contiguous block: filled in place.
+        self._sampler.fill(out[self.first:self.last + 1], self.scenario.pattern.planned,
+                           swing_height=height)
 
 
 def swing_table(scenario, height: float) -> np.ndarray:
@@ -117,22 +122,22 @@ class SwingSurface:
         acc = dyn.new_accumulators(1)
         dyn.simulate_lanes_serial(sc.pattern.table, sc.ground, sc.changed, sc.arm, 0, lift_off,
                                   sc.dt, sc.prm, state, acc, np.zeros(1))
-        tables, states, accs = [], [], []
+        states, accs = [], []
         swing_tables = SwingTables(sc)
+        # Every candidate's table written once, straight into the batch's stacked array.
+        self.tables = np.empty((heights.size,) + sc.pattern.table.shape)
         for i, h in enumerate(heights):
             if i == self.nominal:
-                tables.append(sc.pattern.table)
+                self.tables[i] = sc.pattern.table
                 states.append(sc.prefix_state)
                 accs.append(sc.prefix_acc)
                 continue
-            table = swing_tables.table(h)
+            swing_tables.fill(self.tables[i], h)
             s, a = state.copy(), acc.copy()
-            dyn.simulate_lanes_serial(table, sc.ground, sc.changed, sc.arm, lift_off, sc.split,
-                                      sc.dt, sc.prm, s, a, np.zeros(1))
-            tables.append(table)
+            dyn.simulate_lanes_serial(self.tables[i], sc.ground, sc.changed, sc.arm, lift_off,
+                                      sc.split, sc.dt, sc.prm, s, a, np.zeros(1))
             states.append(s[:, 0].copy())
             accs.append(a[:, 0].copy())
-        self.tables = np.ascontiguousarray(np.stack(tables))
         self.prefix_states = np.stack(states)
         self.prefix_accs = np.stack(accs)
 
