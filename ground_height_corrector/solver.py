@@ -455,29 +455,20 @@ class Solver:
         plan: ẑ stays the nominal eq.-5 answer and only h is chosen; joint: the argmin
         over (ẑ, h). cost(h) = swing_cost · |h − h₀| / 1 cm (J's units). Ties keep h₀.
         """
-        sol = self.config.solver
         indicator = self.config.indicator
-        objective = indicator.objective
-        h0 = surface.heights[surface.nominal]
-        best = None
-        for i, h in enumerate(surface.heights):
+        joint = self.config.solver.swing_height_mode == 'joint'
+
+        def row(i):
             if i == surface.nominal:
-                cost, p_fall, offset = optimum.cost, optimum.fall_probability, optimum.offset
-            else:
-                prepared = self._surface_row(surface, i, objective)
-                if sol.swing_height_mode == 'joint':
-                    o = optimal_height(0.0, distribution, None, None, constant_outside=clipped,
-                                       fall_weight=indicator.fall_penalty, prepared=prepared)
-                    cost, p_fall, offset = o.cost, o.fall_probability, o.offset
-                else:
-                    offset = optimum.offset
-                    cost, p_fall = objective_at(distribution, prepared, offset,
-                                                indicator.fall_penalty)
-            total = cost + sol.swing_cost * abs(h - h0) / 0.01
-            rank = (total, i != surface.nominal, h)
-            if best is None or rank < best[0]:
-                best = (rank, float(h), cost, p_fall, offset)
-        return best[1:]
+                return optimum.cost, optimum.fall_probability, optimum.offset
+            prepared = self._surface_row(surface, i, indicator.objective)
+            if joint:
+                o = optimal_height(0.0, distribution, None, None, constant_outside=clipped,
+                                   fall_weight=indicator.fall_penalty, prepared=prepared)
+                return o.cost, o.fall_probability, o.offset
+            return (*objective_at(distribution, prepared, optimum.offset,
+                                  indicator.fall_penalty), optimum.offset)
+        return self._cheapest_swing(surface, row)
 
     def choose_swing_at(self, distribution, offset: float, surface: swing_model.Surface,
                         curve: KCurve) -> tuple[float, float, float]:
@@ -486,18 +477,28 @@ class Solver:
         Plan mode at an ẑ that eq. 5 on ``curve`` did not choose (the look-ahead's): every
         row, the nominal one included, is evaluated at that offset. Ties keep h₀.
         """
-        sol = self.config.solver
         indicator = self.config.indicator
-        objective = indicator.objective
+
+        def row(i):
+            prepared = (curve.prepared(indicator.objective) if i == surface.nominal
+                        else self._surface_row(surface, i, indicator.objective))
+            return (*objective_at(distribution, prepared, offset, indicator.fall_penalty),
+                    offset)
+        return self._cheapest_swing(surface, row)[:3]
+
+    def _cheapest_swing(self, surface: swing_model.Surface, row) -> tuple:
+        """(h, J, P_fall, offset) of the candidate of least J + price; ties keep h₀.
+
+        ``row(i)`` gives (J, P_fall, offset) of candidate row i.
+        """
         h0 = surface.heights[surface.nominal]
         best = None
         for i, h in enumerate(surface.heights):
-            prepared = (curve.prepared(objective) if i == surface.nominal
-                        else self._surface_row(surface, i, objective))
-            cost, p_fall = objective_at(distribution, prepared, offset, indicator.fall_penalty)
-            rank = (cost + sol.swing_cost * abs(h - h0) / 0.01, i != surface.nominal, h)
+            cost, p_fall, offset = row(i)
+            total = cost + self.config.solver.swing_cost * abs(h - h0) / 0.01
+            rank = (total, i != surface.nominal, h)
             if best is None or rank < best[0]:
-                best = (rank, float(h), float(cost), float(p_fall))
+                best = (rank, float(h), cost, p_fall, offset)
         return best[1:]
 
     @staticmethod

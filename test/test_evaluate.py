@@ -48,10 +48,16 @@ def test_presets_and_explicit_options():
             ev.settings_from_args(_args(**bad))
 
 
+def _variant(tmp_path, stem, group, line):
+    """Write a params file setting one ``line`` (``name: value``) of ``group``; its path."""
+    path = tmp_path / f'{stem}.yaml'
+    path.write_text(f'ground_height_corrector:\n  ros__parameters:\n    {group}:\n'
+                    f'      {line}\n')
+    return path
+
+
 def test_policy_specs(tmp_path, config):
-    variant = tmp_path / 'heavy.yaml'
-    variant.write_text('ground_height_corrector:\n  ros__parameters:\n    indicator:\n'
-                       '      fall_penalty: 30.0\n')
+    variant = _variant(tmp_path, 'heavy', 'indicator', 'fall_penalty: 30.0')
     specs = parse_policies(f'baseline,fixed,fixed=0.004,corrected,corrected={variant}', 0.008,
                            config)
     assert [s.label for s in specs] == ['baseline', 'fixed', 'fixed+4mm', 'corrected',
@@ -59,9 +65,7 @@ def test_policy_specs(tmp_path, config):
     assert specs[1].offset == 0.008 and specs[2].offset == 0.004
     assert specs[4].corrector_config(config).indicator.fall_penalty == 30.0
     assert specs[3].corrector_config(config) == config
-    bad_variant = tmp_path / 'bad.yaml'
-    bad_variant.write_text('ground_height_corrector:\n  ros__parameters:\n    indicator:\n'
-                           '      objective: "nonsense"\n')
+    bad_variant = _variant(tmp_path, 'bad', 'indicator', 'objective: "nonsense"')
     for bad in ('nonsense', 'baseline=1', 'fixed=abc', 'fixed=0.5', 'baseline,baseline', '',
                 f'corrected={tmp_path}/missing.yaml', f'corrected={bad_variant}'):
         with pytest.raises(ConfigError):
@@ -118,9 +122,7 @@ def test_state_plan_policy_calls_the_look_ahead(config):
 
 def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
     """--swing-heights is corrected_swing's; a corrected policy walks h only if its file asks."""
-    variant = tmp_path / 'swing.yaml'
-    variant.write_text('ground_height_corrector:\n  ros__parameters:\n    solver:\n'
-                       '      swing_heights: [0.03, 0.05]\n')
+    variant = _variant(tmp_path, 'swing', 'solver', 'swing_heights: [0.03, 0.05]')
     specs = parse_policies(f'corrected,corrected_swing,corrected_state_plan={variant}', 0.0,
                            config)
     swing = specs[1].with_overrides('solver', swing_heights=(0.03, 0.045))
