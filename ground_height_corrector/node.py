@@ -211,6 +211,8 @@ class GroundHeightCorrector(LifecycleNode):
         self.lifecycle.mark()
         if faults.active:
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
+        for note in params.advisories(self._config):
+            self.get_logger().warning(note)
         try:
             self.outputs = Outputs(self, node.output_topic, self.log.error,
                                    node.risk_topic if self._config.solver.swing_heights else None)

@@ -776,17 +776,20 @@ class Solver:
         periodic curve and surface are cached per walking-parameter set like every K
         curve; its eq.-5 optimum gives the risk at (μ, nominal h).
         """
-        periodic = self.solve(answer.mu, answer.sigma, walking, distribution=distribution)
-        surface = self.swing_surface(periodic.curve) if periodic.curve is not None else None
-        if surface is None:
-            return answer
-        h, cost, p_fall = self.choose_swing_at(distribution, answer.offset, surface,
-                                               periodic.curve)
+        # For a gait not seen before this simulates the periodic surface (a joint solve)
+        # on top of the look-ahead: about twice the answer's cost (doc/swing_height).
+        curve, simulated, _source = self.curve(walking, self.half_width(answer.sigma,
+                                                                        distribution))
+        surface, more = self.ensure_swing_surface(curve)
+        h, cost, p_fall = self.choose_swing_at(distribution, answer.offset, surface, curve)
+        # The eq.-5 optimum on the periodic curve only for the risk at (μ, h₀); the answer
+        # keeps no curve (the look-ahead's is not that one) and the last offset is untouched.
+        periodic = self._optimise(answer.mu, answer.sigma, curve, 0, 'cache', start,
+                                  remember=False, distribution=distribution)
         return dataclasses.replace(
-            answer, simulated=answer.simulated + periodic.simulated,
-            compute_ms=1e3 * (time.perf_counter() - start), curve=periodic.curve,
-            optimum=periodic.optimum, swing_height=h, swing_expected_cost=cost,
-            swing_fall_probability=p_fall)
+            answer, simulated=answer.simulated + simulated + more,
+            compute_ms=1e3 * (time.perf_counter() - start), optimum=periodic.optimum,
+            swing_height=h, swing_expected_cost=cost, swing_fall_probability=p_fall)
 
     def ensemble_band(self, sigma: float) -> tuple[int, float, float]:
         """(band index, centre σ, upper σ) of the ensemble band holding σ."""

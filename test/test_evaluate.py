@@ -125,9 +125,11 @@ def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
     variant = _variant(tmp_path, 'swing', 'solver', 'swing_heights: [0.03, 0.05]')
     specs = parse_policies(f'corrected,corrected_swing,corrected_state_plan={variant}', 0.0,
                            config)
-    swing = specs[1].with_overrides('solver', swing_heights=(0.03, 0.045))
-    assert swing.corrector_config(config).solver.swing_heights == (0.03, 0.045)
-    assert specs[0].corrector_config(config).solver.swing_heights == ()
+    scoped = ev.with_swing_heights(specs, (0.03, 0.045))
+    assert [s.corrector_config(config).solver.swing_heights for s in scoped] == [
+        (), (0.03, 0.045), (0.03, 0.05)]
+    with pytest.raises(ConfigError, match='no corrected_swing'):
+        ev.with_swing_heights([specs[0], specs[2]], (0.03, 0.045))
     # Merging keeps the group's other overrides.
     both = specs[2].with_overrides('solver', plan_nodes=4).corrector_config(config).solver
     assert both.swing_heights == (0.03, 0.05) and both.plan_nodes == 4
@@ -142,12 +144,19 @@ def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
     plant = WalkingPlant(config, np.zeros(20))
     plant.walk(0.0)
     request = StepRequest(plant.next_foothold, 0.0, 0.03, config.walking, PlantView(plant))
-    walks_h = specs[2].build(config, num_threads=1)
+    walks_h = specs[1].build(config, num_threads=1)          # default candidates, σ 3 cm
     walks_h.plan(request)
-    assert walks_h.swing_height() in (0.03, 0.05)
+    assert walks_h.swing_height() > config.walking.swing_height
     nominal = specs[0].build(config, num_threads=1)
     nominal.plan(request)
     assert math.isnan(nominal.swing_height())
+    # The walk applies it: the plant's record of the step says which apex it swung at.
+    for policy, apex in ((walks_h, walks_h.swing_height()),
+                         (nominal, config.walking.swing_height)):
+        plant = WalkingPlant(config, np.zeros(20))
+        plant.walk(0.0)
+        ev.walk(plant, policy, np.zeros(20), np.full(20, 0.03), 1, config.walking)
+        assert plant.records[-1].swing_height == pytest.approx(apex)
 
 
 class Recorder(Policy):
@@ -262,6 +271,20 @@ def test_json_has_the_documented_keys(tmp_path, capsys):
     assert len(setting['runs']) == 6
     for run in setting['runs']:
         assert set(run) == set(stats.JSON_KEYS['run']) and run['steps'] == 12
+    # The summary's runs are enough to redo any paired comparison: against baseline it is
+    # the summary's own, to round-off.
+    runs = {}
+    for run in setting['runs']:
+        runs.setdefault(run['mode'], []).append(run)
+    for comparison in setting['comparisons']:
+        again = stats.paired_bootstrap_totals(stats.totals_from_json_runs(runs['baseline']),
+                                              stats.totals_from_json_runs(
+                                                  runs[comparison['mode']]))
+        for key in ('falls_rel_pct', 'mean_abs_phi_rel_pct'):
+            for a, b in ((again[key], comparison[key]),
+                         *zip(again[key + '_ci'], comparison[key + '_ci'])):
+                assert math.isnan(a) if b is None else a == pytest.approx(b, rel=1e-9,
+                                                                          abs=1e-12)
 
 
 def test_fixed_search_reports_the_best_offset(tmp_path, capsys):

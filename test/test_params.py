@@ -5,6 +5,7 @@ import textwrap
 
 import pytest
 
+from ground_height_corrector.model import params
 from ground_height_corrector.model.params import (SCHEMA, ConfigError, default_config_path,
                                                   load_config, read_yaml)
 
@@ -112,3 +113,14 @@ def test_a_bare_off_in_a_parameter_file_means_off(tmp_path):
     with pytest.raises(ConfigError, match='expected a string'):   # no 'off' among the choices
         load_config(_write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n'
                                      '    stabilizer: {limit_mode: off}\n'))
+
+
+def test_swing_heights_with_a_prediction_that_cannot_choose_them_is_advised():
+    config = load_config()
+    assert params.advisories(config) == []
+    swing = config.replace(solver={'swing_heights': [0.03, 0.05]})
+    for prediction in params.SWING_PREDICTIONS:
+        assert params.advisories(swing.replace(node={'prediction': prediction})) == []
+    (note,) = params.advisories(swing.replace(node={'prediction': 'ensemble'}))
+    assert "'ensemble'" in note and 'nominal walking.swing_height' in note
+    assert params.advisories(config.replace(node={'prediction': 'ensemble'})) == []

@@ -176,6 +176,8 @@ def test_plan_sampler_refuses_rows_or_heights_it_does_not_cover(gait):
         sampler.table(np.zeros(2))
     with pytest.raises(ValueError, match='out must be'):
         sampler.fill(np.empty((3, 18)), np.zeros(9))
+    with pytest.raises(ValueError, match='C-contiguous'):
+        sampler.fill(np.empty((18, sampler.n_half)).T, np.zeros(9))
     with pytest.raises(ValueError, match='stop'):
         sampler.fill(np.empty((sampler.n_half, 18)), np.zeros(9), 10, 10)
     with pytest.raises(ValueError, match='stop'):

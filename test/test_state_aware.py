@@ -13,7 +13,7 @@ from ground_height_corrector.model.state_aware import (
     StatePredictor, representative_states, sample_start_states)
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
 from ground_height_corrector.optimize import objective_at
-from ground_height_corrector.solver import Solver
+from ground_height_corrector.solver import Solver, walking_key
 
 pytestmark = pytest.mark.slow
 
@@ -275,25 +275,29 @@ def test_look_ahead_with_swing_heights_chooses_h_at_its_own_z_exp(config):
     state = dataclasses.replace(plain.state_predictor().orbit_state(0.0), stance_plan=0.0,
                                 other_plan=0.0)
     assert math.isnan(plain.solve_from_state_plan(0.05, 0.02, state=state).swing_height)
+    last_offsets = dict(swing._last_offset)
     for sigma in (0.01, 0.02, 0.03):
         without = plain.solve_from_state_plan(0.05, sigma, state=state)
         answer = swing.solve_from_state_plan(0.05, sigma, state=state)
         assert answer.source == 'state_plan'
         assert answer.z_exp == without.z_exp            # the swing heights do not move ẑ
+        assert answer.curve is None                     # the periodic curve is not its own
         assert answer.swing_height in heights
         assert 0.0 <= answer.fall_probability <= 1.0
         assert math.isfinite(answer.expected_cost) and math.isfinite(answer.expected_cost_at_mu)
         # The choice is the argmin of J + price over the rows at that ẑ, by brute force.
-        surface = swing.swing_surface(answer.curve)
+        curve = swing.peek_curve(walking_key(config.walking))
+        surface = swing.swing_surface(curve)
         distribution = swing.distribution(sigma)
         totals = []
         for i, h in enumerate(surface.heights):
-            prepared = (answer.curve.prepared(config.indicator.objective) if i == surface.nominal
+            prepared = (curve.prepared(config.indicator.objective) if i == surface.nominal
                         else swing._surface_row(surface, i, config.indicator.objective))
             j, _ = objective_at(distribution, prepared, answer.offset,
                                 config.indicator.fall_penalty)
             totals.append(j + config.solver.swing_cost * abs(h - 0.03) / 0.01)
         assert answer.swing_height == surface.heights[int(np.argmin(totals))]
+    assert swing._last_offset == last_offsets       # the fallback offsets stay the periodic's
     # At σ = 3 cm the toe-stub cliff is inside p: a higher swing is worth its price.
     assert swing.solve_from_state_plan(0.05, 0.03, state=state).swing_height > 0.03
     # A prohibitive price keeps the nominal apex.

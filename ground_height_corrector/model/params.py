@@ -506,6 +506,20 @@ def _check_consistency(config: Config) -> None:
                               f'{history} touchdowns a window of {sensor.window} keeps')
 
 
+# Predictions whose answers choose the swing height when solver.swing_heights is set.
+SWING_PREDICTIONS = ('periodic', 'state_plan')
+
+
+def advisories(config: Config) -> list[str]:
+    """Return warnings about a valid configuration that will not do all it seems to ask."""
+    notes = []
+    if config.solver.swing_heights and config.node.prediction not in SWING_PREDICTIONS:
+        notes.append(f'solver.swing_heights with node.prediction {config.node.prediction!r}: '
+                     f'only {" and ".join(SWING_PREDICTIONS)} answers choose a swing height; '
+                     'these carry the nominal walking.swing_height and no risk prediction')
+    return notes
+
+
 def sensor_history_length(window: int, kept_weight: float = 1e-3) -> int:
     """Touchdowns a sensor model with window W keeps: forgetting weight (1 − 1/W)^age ≥ 10⁻³."""
     return int(math.floor(math.log(kept_weight) / math.log(1.0 - 1.0 / window))) + 1

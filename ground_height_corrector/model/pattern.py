@@ -323,8 +323,10 @@ class PlanSampler:
         heights = np.ascontiguousarray(heights, dtype=np.float64)
         stop = self.n_half if stop is None else int(stop)
         self.check(start, stop, heights.shape[-1])
-        if out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64:
-            raise ValueError(f'out must be float64 of shape ({self.n_half}, {N_COLUMNS})')
+        if (out.shape != (self.n_half, N_COLUMNS) or out.dtype != np.float64
+                or not out.flags.c_contiguous):   # another layout: a new compile, in the worker
+            raise ValueError(f'out must be C-contiguous float64 of shape '
+                             f'({self.n_half}, {N_COLUMNS})')
         body, body_k, feet, foot_j, swinging, gait = self.kernel_arrays()
         if swing_height is not None:
             gait = gait.copy()

@@ -286,6 +286,14 @@ def evaluate(config, settings, policies, seeds, steps, n_workers=2, progress=Tru
             for s in settings]
 
 
+def with_swing_heights(policies, heights) -> list:
+    """Give ``heights`` to the corrected_swing policies (--swing-heights), to no other."""
+    if not any(p.kind == 'corrected_swing' for p in policies):
+        raise ConfigError('--swing-heights: no corrected_swing policy to take them')
+    return [p.with_overrides('solver', swing_heights=tuple(heights))
+            if p.kind == 'corrected_swing' else p for p in policies]
+
+
 def check_swing_plants(settings, policies, config) -> None:
     """Refuse a policy that recommends swing heights on a plant that cannot walk them.
 
@@ -415,9 +423,7 @@ def main(args) -> int:
     else:
         policies = parse_policies(args.policies, args.fixed_offset, config)
     if getattr(args, 'swing_heights', None):
-        heights = parse_swing_heights(args.swing_heights)
-        policies = [p.with_overrides('solver', swing_heights=heights)
-                    if p.kind == 'corrected_swing' else p for p in policies]
+        policies = with_swing_heights(policies, parse_swing_heights(args.swing_heights))
     check_swing_plants(settings, policies, config)
     print(f'ground_height_corrector evaluate: {len(settings)} setting(s) × {len(policies)} '
           f'policies × {len(seeds)} seeds × {args.steps} steps, s = '

@@ -210,6 +210,20 @@ def _seed_totals(runs) -> np.ndarray:
                      for r in sorted(runs, key=lambda r: r.seed)], dtype=float)
 
 
+def totals_from_json_runs(runs) -> np.ndarray:
+    """``_seed_totals`` of the ``runs`` entries of a JSON summary (one policy, sorted by seed).
+
+    Exact where the per-step data is gone: a run's mean max|φ| is over its standing steps.
+    """
+    rows = []
+    for r in sorted(runs, key=lambda r: r['seed']):
+        standing = r['steps'] - r['falls']
+        phi = r['mean_abs_phi'] * standing if standing else 0.0
+        rows.append([r['steps'], r['falls'], phi, standing,
+                     r['falls_by_reason'].get('toe_stub', 0)])
+    return np.array(rows, dtype=float)
+
+
 def _comparison_statistics(base: np.ndarray, other: np.ndarray) -> dict[str, np.ndarray]:
     """Compute the compared statistics from summed totals (last axis: the four totals)."""
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -241,10 +255,21 @@ def paired_bootstrap(base_runs, other_runs, resamples: int = BOOTSTRAP_RESAMPLES
         raise ValueError('paired runs need the same seeds, each once')
     if not base_seeds:
         raise ValueError('no runs to compare')
-    base, other = _seed_totals(base_runs), _seed_totals(other_runs)
+    return paired_bootstrap_totals(_seed_totals(base_runs), _seed_totals(other_runs),
+                                   resamples, seed)
+
+
+def paired_bootstrap_totals(base: np.ndarray, other: np.ndarray,
+                            resamples: int = BOOTSTRAP_RESAMPLES,
+                            seed: int = BOOTSTRAP_SEED) -> dict:
+    """Compute ``paired_bootstrap`` from per-seed totals.
+
+    Rows: seeds, in the same order for both; columns: steps, falls, Σ standing max|φ|,
+    standing steps, toe stubs (e.g. rebuilt from a JSON summary: ``totals_from_json_runs``).
+    """
     estimate = _comparison_statistics(base.sum(axis=0), other.sum(axis=0))
     rng = np.random.default_rng(seed)
-    index = rng.integers(0, len(base_seeds), size=(resamples, len(base_seeds)))
+    index = rng.integers(0, base.shape[0], size=(resamples, base.shape[0]))
     boot = _comparison_statistics(base[index].sum(axis=1), other[index].sum(axis=1))
     tail = 100.0 * (1.0 - CONFIDENCE) / 2.0
     out = {}

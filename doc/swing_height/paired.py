@@ -1,0 +1,45 @@
+"""Paired comparison of two policies of an evaluate JSON summary, as evaluate compares to baseline.
+
+The same seed bootstrap (``sim.stats.paired_bootstrap_totals``, its resamples and seed) on
+the per-seed totals rebuilt from the summary's runs; against ``baseline`` it reproduces the
+summary's own comparisons.
+
+    python doc/swing_height/paired.py JSON SETTING BASE OTHER
+    (e.g. doc/swing_height/report_state_plan_swing.json hard corrected_state_plan
+    corrected_state_plan:state_plan_swing)
+"""
+
+import argparse
+import json
+
+from ground_height_corrector.sim import stats
+
+
+def compare(path: str, setting: str, base: str, other: str) -> dict:
+    """``paired_bootstrap_totals`` of ``other`` against ``base`` in ``setting`` of ``path``."""
+    with open(path, encoding='utf-8') as stream:
+        document = json.load(stream)
+    (found,) = [s for s in document['settings'] if s['name'] == setting]
+    runs = {}
+    for run in found['runs']:
+        runs.setdefault(run['mode'], []).append(run)
+    return stats.paired_bootstrap_totals(stats.totals_from_json_runs(runs[base]),
+                                         stats.totals_from_json_runs(runs[other]))
+
+
+def main(argv=None):
+    """Print falls, mean max|φ| and toe stubs of OTHER against BASE with 95 % intervals."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    for name in ('json', 'setting', 'base', 'other'):
+        parser.add_argument(name)
+    args = parser.parse_args(argv)
+    out = compare(args.json, args.setting, args.base, args.other)
+    print(f'{args.setting}: {args.other} vs {args.base}')
+    for key, label in (('falls_rel_pct', 'falls'), ('mean_abs_phi_rel_pct', 'mean max|phi|'),
+                       ('toe_stub_rel_pct', 'toe stubs')):
+        low, high = out[key + '_ci']
+        print(f'  {label:14} {out[key]:+6.1f} % [{low:+.1f}, {high:+.1f}]')
+
+
+if __name__ == '__main__':
+    main()
