@@ -634,13 +634,7 @@ class Solver:
     def _optimise(self, mu, sigma, curve, simulated, source, start, remember=True,
                   distribution=None) -> Solution:
         distribution = self.distribution(sigma) if distribution is None else distribution
-        # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
-        # where every run falls, and K is the fall cost further out too.
-        clipped = distribution.width > self.config.solver.max_half_width
-        indicator = self.config.indicator
-        optimum = optimal_height(mu, distribution, None, None, constant_outside=clipped,
-                                 fall_weight=indicator.fall_penalty,
-                                 prepared=curve.prepared(indicator.objective))
+        optimum, clipped = self._eq5(mu, distribution, curve)
         swing = {}
         z_exp, offset = optimum.z_exp, optimum.offset
         surface = self.swing_surface(curve) if self.swing_heights else None
@@ -654,6 +648,17 @@ class Solver:
             self._last_offset[curve.walking] = offset
         return Solution(mu, sigma, z_exp, offset, source, simulated,
                         1e3 * (time.perf_counter() - start), curve, optimum, **swing)
+
+    def _eq5(self, mu: float, distribution, curve: KCurve) -> tuple[Optimum, bool]:
+        """Eq. 5 on ``curve`` for p around μ: (optimum, whether p reaches past the grid)."""
+        # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
+        # where every run falls, and K is the fall cost further out too.
+        clipped = distribution.width > self.config.solver.max_half_width
+        indicator = self.config.indicator
+        optimum = optimal_height(mu, distribution, None, None, constant_outside=clipped,
+                                 fall_weight=indicator.fall_penalty,
+                                 prepared=curve.prepared(indicator.objective))
+        return optimum, clipped
 
     # -- from the robot's state -----------------------------------------------------------
     def _remember(self, cache: collections.OrderedDict, key, value) -> None:
@@ -784,11 +789,10 @@ class Solver:
         h, cost, p_fall = self.choose_swing_at(distribution, answer.offset, surface, curve)
         # The eq.-5 optimum on the periodic curve only for the risk at (μ, h₀); the answer
         # keeps no curve (the look-ahead's is not that one) and the last offset is untouched.
-        periodic = self._optimise(answer.mu, answer.sigma, curve, 0, 'cache', start,
-                                  remember=False, distribution=distribution)
+        optimum, _clipped = self._eq5(answer.mu, distribution, curve)
         return dataclasses.replace(
             answer, simulated=answer.simulated + simulated + more,
-            compute_ms=1e3 * (time.perf_counter() - start), optimum=periodic.optimum,
+            compute_ms=1e3 * (time.perf_counter() - start), optimum=optimum,
             swing_height=h, swing_expected_cost=cost, swing_fall_probability=p_fall)
 
     def ensemble_band(self, sigma: float) -> tuple[int, float, float]:

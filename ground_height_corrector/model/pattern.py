@@ -330,7 +330,7 @@ class PlanSampler:
         body, body_k, feet, foot_j, swinging, gait = self.kernel_arrays()
         if swing_height is not None:
             gait = gait.copy()
-            gait[4] = float(swing_height)
+            gait[GAIT_SWING_HEIGHT] = float(swing_height)
         plan_rows(out, start, stop, body, body_k, feet, foot_j, swinging, heights, gait)
 
     def check(self, start: int, stop: int, n_heights: int) -> None:
@@ -342,6 +342,10 @@ class PlanSampler:
     def kernel_arrays(self) -> tuple:
         """``plan_rows``' arguments after ``stop`` except the heights (for fused kernels)."""
         return self._body, self._body_k, self._feet, self._foot_j, self._swinging, self._gait
+
+
+# Index of the swing apex h in plan_rows' ``gait`` vector (its layout: see plan_rows).
+GAIT_SWING_HEIGHT = 4
 
 
 @njit(nogil=True, cache=True, error_model='numpy')

@@ -116,8 +116,7 @@ class MujocoWalkingPlant:
         k = self.step
         big_k = k + self.warmup
         heights = self.planned_mb.copy()
-        delta = self.real_mb[big_k + 1] - heights[big_k + 1]
-        heights[big_k:big_k + 2] += delta
+        self._reanchor(heights, big_k)
         stance_plan, rear_plan = float(heights[big_k + 1]), float(heights[big_k])
         bodies, _ = bodies_at(self.gait, np.array([big_k * self.per_step * self.h]),
                               np.nan_to_num(heights, nan=stance_plan))
@@ -129,6 +128,16 @@ class MujocoWalkingPlant:
         zd_for = float(d.qvel[1]) + xd * s - zd * c + (x * c + z * s) * phd
         return RobotState(z_for, zd_for, ph, phd, 0.0, FEET[k % 2], 0.0,
                           float(self.real_mb[big_k]) - rear_plan, stance_plan, rear_plan)
+
+    def _reanchor(self, plan: np.ndarray, big_k: int) -> None:
+        """Re-anchor ``plan`` on the stance foot (multibody foothold K, index K + 1).
+
+        Footholds K and K − 1 (indices K + 1, K) move by the stance foothold's real minus
+        planned height, in place.
+        """
+        delta = self.real_mb[big_k + 1] - plan[big_k + 1]
+        plan[big_k] += delta
+        plan[big_k + 1] += delta
 
     def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
         """(foothold, planned, real) [m] of the two footholds the robot stands on now."""
@@ -179,10 +188,7 @@ class MujocoWalkingPlant:
             raise ValueError('planned height must be finite')
         big_k = k + self.warmup
         p = self.planned_mb
-        # Re-anchor on the stance foot (multibody foothold K, index K + 1).
-        delta = self.real_mb[big_k + 1] - p[big_k + 1]
-        p[big_k] += delta
-        p[big_k + 1] += delta
+        self._reanchor(p, big_k)
         p[big_k + 2] = planned_next
         heights = np.nan_to_num(p, nan=planned_next)
         bodies, ref = self._reference(big_k, heights)
