@@ -69,40 +69,54 @@ def bench_varying(config, opts) -> dict:
         build_s = time.perf_counter() - start
         gaits = random_walk(table, blocks * (per_block + opts.node_warmup), seed=11)
         variants = {'exact': {}, 'table': {'solver.table_file': path}}
-        runs = {name: [] for name in variants}
         with NodeBench(config, opts) as bench:
-            for block in range(blocks):
-                chunk = gaits[block * (per_block + opts.node_warmup):
-                              (block + 1) * (per_block + opts.node_warmup)]
-                names = list(variants)[::1 if block % 2 == 0 else -1]
-                for name in names:
-                    log(f'  node: block {block + 1}/{blocks}, {name}')
-                    opts_block = Blocked(opts, per_block)
-                    runs[name].append(bench.run('single', 'varying', chunk,
-                                                variants[name], opts_block))
-    out = {'table': {'gaits': table.gaits, 'nodes': [int(a.size) for a in table.axes],
-                     'range': [[float(a[0]), float(a[-1])] for a in table.axes],
-                     'build_s': build_s if not getattr(opts, 'table', None) else None},
-           'blocks': blocks, 'estimates': blocks * per_block, 'gap_ms': 1e3 * opts.node_gap,
-           'period_ms': 1e3 * config.walking.step_duration, 'variants': {}}
-    for name, parts in runs.items():
-        latencies = [v for part in parts for v in part['latencies_ms']]
-        counters = {}
-        for part in parts:
-            for key, value in part['counters'].items():
-                counters[key] = counters.get(key, 0) + value
-        measured = sum(part['latency']['n'] for part in parts)
-        out['variants'][name] = {
-            'latency': summary(1e-3 * np.asarray(latencies)),
+            merged = run_alternating(bench, variants, blocks, per_block, opts, 'varying',
+                                     gaits)
+    return {'table': {'gaits': table.gaits, 'nodes': [int(a.size) for a in table.axes],
+                      'range': [[float(a[0]), float(a[-1])] for a in table.axes],
+                      'build_s': build_s if not getattr(opts, 'table', None) else None},
+            'blocks': blocks, 'estimates': blocks * per_block, 'gap_ms': 1e3 * opts.node_gap,
+            'period_ms': 1e3 * config.walking.step_duration, 'variants': merged}
+
+
+def run_alternating(bench, variants: dict, blocks: int, per_block: int, opts, mode: str,
+                    gaits=None, label: str = 'node') -> dict:
+    """Each variant (name -> parameter overrides) in ``blocks`` alternating blocks.
+
+    Every block is a fresh node (``NodeBench.run``, single-threaded executor) measuring
+    ``per_block`` estimates, the variants' order reversed every other block so that
+    both see the same machine load; ``gaits``: the walking parameters, block after
+    block (warm-up included), or None for unchanged ones. Returns name -> merged figures.
+    """
+    runs = {name: [] for name in variants}
+    span = per_block + opts.node_warmup
+    for block in range(blocks):
+        chunk = None if gaits is None else gaits[block * span:(block + 1) * span]
+        for name in list(variants)[::1 if block % 2 == 0 else -1]:
+            log(f'  {label}: block {block + 1}/{blocks}, {name}')
+            runs[name].append(bench.run('single', mode, chunk, variants[name],
+                                        Blocked(opts, per_block)))
+    return {name: merge_blocks(parts) for name, parts in runs.items()}
+
+
+def merge_blocks(parts) -> dict:
+    """One variant's figures from its blocks (``NodeBench.run`` results)."""
+    latencies = [v for part in parts for v in part['latencies_ms']]
+    counters = {}
+    for part in parts:
+        for key, value in part['counters'].items():
+            counters[key] = counters.get(key, 0) + value
+    measured = sum(part['latency']['n'] for part in parts)
+    return {'latency': summary(1e-3 * np.asarray(latencies)),
             'cpu_per_estimate_ms': 1e3 * sum(p['cpu_s'] for p in parts) / max(1, measured),
             'lost': sum(p['lost'] for p in parts), 'counters': counters,
             'node_solve_p50': float(np.median([p['node_solve_p50'] for p in parts])),
+            'node_latency_p50': float(np.median([p['node_latency_p50'] for p in parts])),
             'latencies_ms': latencies}
-    return out
 
 
 class Blocked:
-    """``opts`` with another number of measured estimates (one block of item 7)."""
+    """``opts`` with another number of measured estimates (one block of ``run_alternating``)."""
 
     def __init__(self, opts, estimates):
         self._opts = opts

@@ -66,28 +66,15 @@ def bench_swing(config, opts) -> dict:
 
 def bench_swing_node(config, opts) -> dict:
     """Publish -> corrected_surface through the node, swing heights off and on, cached gait."""
-    from ground_height_corrector.bench.node_e2e import Blocked, NodeBench
+    from ground_height_corrector.bench.node_e2e import NodeBench, run_alternating
     blocks = 2 if opts.quick else NODE_BLOCKS
     per_block = max(1, opts.estimates // blocks)
     variants = {'off': {}, 'on': {'solver.swing_heights': list(HEIGHTS)}}
-    runs = {name: [] for name in variants}
     with NodeBench(config, opts) as bench:
-        for block in range(blocks):
-            for name in list(variants)[::1 if block % 2 == 0 else -1]:
-                log(f'  swing node: block {block + 1}/{blocks}, swing heights {name}')
-                runs[name].append(bench.run('single', 'cached', None, variants[name],
-                                            Blocked(opts, per_block)))
-    out = {'blocks': blocks, 'estimates': blocks * per_block,
-           'period_ms': 1e3 * config.walking.step_duration, 'variants': {}}
-    for name, parts in runs.items():
-        latencies = [v for part in parts for v in part['latencies_ms']]
-        measured = sum(part['latency']['n'] for part in parts)
-        out['variants'][name] = {
-            'latency': summary(1e-3 * np.asarray(latencies)),
-            'cpu_per_estimate_ms': 1e3 * sum(p['cpu_s'] for p in parts) / max(1, measured),
-            'lost': sum(p['lost'] for p in parts),
-            'node_latency_p50': float(np.median([p['node_latency_p50'] for p in parts]))}
-    return out
+        merged = run_alternating(bench, variants, blocks, per_block, opts, 'cached',
+                                 label='swing node, swing heights')
+    return {'blocks': blocks, 'estimates': blocks * per_block,
+            'period_ms': 1e3 * config.walking.step_duration, 'variants': merged}
 
 
 def markdown(r) -> list:
