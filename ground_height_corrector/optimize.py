@@ -446,7 +446,8 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray | N
                    k_values: np.ndarray | None, refine_iterations: int = 40,
                    constant_outside: bool = False, fell: np.ndarray | None = None,
                    objective: str = 'expected_cost', fall_weight: float = 1.0,
-                   prepared: PreparedCurve | None = None) -> Optimum:
+                   prepared: PreparedCurve | None = None,
+                   search_step: float | None = None) -> Optimum:
     """Minimise J over the support of ``distribution``, given K on a uniform grid.
 
     ``k_grid`` must be uniform and cover [−l, l] (l = distribution width), unless
@@ -456,6 +457,10 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray | N
     the predicted fall probabilities; the ``fall_probability`` objective needs it
     and weighs P_fall by ``fall_weight``. ``prepared`` (``prepare_curve`` of the same
     grid, values, mask and objective) replaces those four and saves their set-up.
+    ``search_step``: the δ grid's spacing, the quadrature's twice as fine (default: the K
+    grid's step). A K curve finer than the search needs (a K table's, whose fine grid
+    places the fall cliffs) is then read at that coarser spacing: the cliffs still enter
+    P_fall exactly, through the CDF at their fine positions.
     """
     if prepared is None:
         prepared = prepare_curve(k_grid, k_values, fell, objective)
@@ -469,9 +474,10 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray | N
                                  or c.grid_hi < width - 1e-12 * max(1.0, width)):
         raise ValueError(f'K grid [{c.grid_lo:.4g}, {c.grid_hi:.4g}] does not cover '
                          f'±{width:.4g}')
-    nodes, weights = _quadrature(distribution, 0.5 * c.step)
+    step = c.step if search_step is None else max(float(search_step), c.step)
+    nodes, weights = _quadrature(distribution, 0.5 * step)
     kind, p0, p1 = distribution.cdf_parameters()
-    n_delta = max(3, int(math.ceil(width / c.step)) + 1)
+    n_delta = max(3, int(math.ceil(width / step)) + 1)
     deltas = np.linspace(lo, hi, n_delta)
     if lo < 0.0 < hi and not np.any(deltas == 0.0):
         deltas = np.sort(np.append(deltas, 0.0))

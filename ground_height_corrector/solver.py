@@ -617,7 +617,10 @@ class Solver:
             return None
         k, fell = table.answer_curve(values, self.config.indicator.objective, self.table_cliffs)
         curve = KCurve(key, table.z[part], k[part], {}, {}, fell[part])
-        return self._optimise(mu, sigma, curve, 0, 'table', start)
+        # Searched and integrated at the exact solve's own spacing for σ: four times
+        # fewer K evaluations at σ = 10 mm than the fine grid's, the cliffs still fine.
+        return self._optimise(mu, sigma, curve, 0, 'table', start,
+                              search_step=self.spacing(self.half_width(sigma)))
 
     def fallback(self, mu: float, sigma: float, walking=None, distribution=None) -> Solution:
         """Best answer without simulating: cached curve, else μ + last offset, else μ."""
@@ -632,9 +635,9 @@ class Solver:
         return self._passthrough(mu, sigma, start)
 
     def _optimise(self, mu, sigma, curve, simulated, source, start, remember=True,
-                  distribution=None) -> Solution:
+                  distribution=None, search_step=None) -> Solution:
         distribution = self.distribution(sigma) if distribution is None else distribution
-        optimum, clipped = self._eq5(mu, distribution, curve)
+        optimum, clipped = self._eq5(mu, distribution, curve, search_step)
         swing = {}
         z_exp, offset = optimum.z_exp, optimum.offset
         surface = self.swing_surface(curve) if self.swing_heights else None
@@ -649,15 +652,20 @@ class Solver:
         return Solution(mu, sigma, z_exp, offset, source, simulated,
                         1e3 * (time.perf_counter() - start), curve, optimum, **swing)
 
-    def _eq5(self, mu: float, distribution, curve: KCurve) -> tuple[Optimum, bool]:
-        """Eq. 5 on ``curve`` for p around μ: (optimum, whether p reaches past the grid)."""
+    def _eq5(self, mu: float, distribution, curve: KCurve, search_step=None
+             ) -> tuple[Optimum, bool]:
+        """Eq. 5 on ``curve`` for p around μ: (optimum, whether p reaches past the grid).
+
+        ``search_step``: see ``optimal_height`` (None: the curve's own step).
+        """
         # A σ so large that p needs K beyond solver.max_half_width: the grid stops there,
         # where every run falls, and K is the fall cost further out too.
         clipped = distribution.width > self.config.solver.max_half_width
         indicator = self.config.indicator
         optimum = optimal_height(mu, distribution, None, None, constant_outside=clipped,
                                  fall_weight=indicator.fall_penalty,
-                                 prepared=curve.prepared(indicator.objective))
+                                 prepared=curve.prepared(indicator.objective),
+                                 search_step=search_step)
         return optimum, clipped
 
     # -- from the robot's state -----------------------------------------------------------

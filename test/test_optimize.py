@@ -256,3 +256,33 @@ def test_quantile_nodes_split_p_into_equal_masses():
     np.testing.assert_allclose(weights, [0.25, 0.75])
     with pytest.raises(ValueError):
         quantile_nodes(Uniform(-0.02, 0.01), 0)
+
+
+def test_a_coarser_search_on_a_fine_curve_keeps_the_answer_and_the_cliffs():
+    """``search_step``: δ grid and quadrature coarser than K's grid (a K table's fine one).
+
+    The optimum stays within the coarse spacing's sub-grid accuracy of the fine search,
+    P_fall still comes from the cliffs at their fine positions (the CDF, not the nodes),
+    and the search is no finer than asked (half the δ grid points for twice the step);
+    a search step below the curve's own is the curve's own.
+    """
+    z, k, fell = _cliff_curve()
+    fine = np.linspace(z[0], z[-1], 2 * (z.size - 1) + 1)     # K on twice the resolution
+    k_fine = np.interp(fine, z, k)
+    fell_fine = (fine > EC_CLIFF) | (fine < LC_CLIFF)
+    k_fine[fell_fine] = k.max()
+    step = fine[1] - fine[0]
+    dist = TruncatedGaussian(0.012, 3.0)
+    full = optimal_height(0.0, dist, fine, k_fine, fell=fell_fine, objective='fall_probability',
+                          fall_weight=30.0)
+    coarse = optimal_height(0.0, dist, fine, k_fine, fell=fell_fine,
+                            objective='fall_probability', fall_weight=30.0,
+                            search_step=2 * step)
+    assert coarse.deltas.size <= full.deltas.size // 2 + 2
+    assert coarse.offset == pytest.approx(full.offset, abs=0.5 * step)
+    assert coarse.fall_probability == pytest.approx(full.fall_probability, abs=1e-3)
+    assert coarse.fall_probability_at_mu == full.fall_probability_at_mu
+    same = optimal_height(0.0, dist, fine, k_fine, fell=fell_fine,
+                          objective='fall_probability', fall_weight=30.0,
+                          search_step=0.5 * step)
+    assert (same.z_exp, same.cost) == (full.z_exp, full.cost)

@@ -96,6 +96,10 @@ def test_table_answer_is_within_the_error_bound_on_a_small_grid(config, small):
         assert answer.source == 'table' and answer.simulated == 0
         reference = exact.solve(0.1, 0.01, walking, use_cache=False)
         assert abs(answer.z_exp - reference.z_exp) <= 2e-4
+        # K on the table's fine grid, searched at the exact solve's own spacing for σ.
+        spacing = table_solver.spacing(table_solver.half_width(0.01))
+        assert np.diff(answer.optimum.deltas).max() == pytest.approx(spacing, rel=0.05)
+        assert np.diff(answer.curve.z).max() == pytest.approx(small.spacing, rel=1e-9)
 
 
 def test_a_gait_outside_the_table_is_the_exact_solve_bit_for_bit(config, small):

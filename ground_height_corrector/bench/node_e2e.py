@@ -109,6 +109,8 @@ def merge_blocks(parts) -> dict:
     measured = sum(part['latency']['n'] for part in parts)
     return {'latency': summary(1e-3 * np.asarray(latencies)),
             'cpu_per_estimate_ms': 1e3 * sum(p['cpu_s'] for p in parts) / max(1, measured),
+            'node_cpu_per_estimate_ms':
+                1e3 * sum(p['node_cpu_s'] for p in parts) / max(1, measured),
             'lost': sum(p['lost'] for p in parts), 'counters': counters,
             'node_solve_p50': float(np.median([p['node_solve_p50'] for p in parts])),
             'node_latency_p50': float(np.median([p['node_latency_p50'] for p in parts])),
@@ -169,6 +171,11 @@ class NodeBench:
         rclpy.try_shutdown(context=self.context)
         self.probe_thread.join(2.0)
         return False
+
+    def _probe_cpu(self) -> float:
+        """CPU time [s] of the probe's threads: the calling one and the probe's executor."""
+        return sum(time.clock_gettime(time.pthread_getcpuclockid(ident))
+                   for ident in (threading.get_ident(), self.probe_thread.ident))
 
     def _on_output(self, msg):
         now = time.monotonic()
@@ -259,7 +266,7 @@ class NodeBench:
             send_walking({name: getattr(config.walking, name) for name in WALKING_FIELDS})
             latencies, lost, to_callback, from_callback = [], 0, [], []
             before = node.diagnostic_values()
-            cpu = time.process_time()
+            cpu, probe_cpu = time.process_time(), self._probe_cpu()
             total = opts.estimates + opts.node_warmup
             for i in range(total):
                 if gaits is not None:
@@ -279,10 +286,14 @@ class NodeBench:
                             from_callback.append(got - arrivals[stamp])
                 if i == opts.node_warmup - 1:
                     before = node.diagnostic_values()
-                    cpu = time.process_time()
+                    cpu, probe_cpu = time.process_time(), self._probe_cpu()
                 time.sleep(opts.node_gap)
-            # Every thread of this process: the node, its worker and helper, DDS, the probe.
+            # Every thread of this process: the node, its worker and helper, DDS, the probe;
+            # the node's share is all but the probe's own two threads (this one, which
+            # publishes and waits, and the probe's executor). DDS threads serve both ends
+            # and are counted to the node: an upper bound on its CPU.
             cpu = time.process_time() - cpu
+            node_cpu = cpu - (self._probe_cpu() - probe_cpu)
             after = node.diagnostic_values()
         finally:
             executor.shutdown(timeout_sec=2.0)
@@ -301,4 +312,6 @@ class NodeBench:
                 'node_solve_p50': after.get('solve_ms_p50', math.nan),
                 'node_solve_p99': after.get('solve_ms_p99', math.nan),
                 'cpu_s': cpu, 'cpu_per_estimate_ms': 1e3 * cpu / max(1, len(latencies)),
+                'node_cpu_s': node_cpu,
+                'node_cpu_per_estimate_ms': 1e3 * node_cpu / max(1, len(latencies)),
                 'latencies_ms': [1e3 * v for v in latencies]}

@@ -147,12 +147,13 @@ def targets(results) -> list:
         v = varying['variants']['table']
         rows.append(('Walking parameters varying every estimate, inside the table, end to end: '
                      'p99 <= 5 ms, CPU per estimate <= 2 ms',
-                     f"p99 {_f(v['latency']['p99'])} ms, CPU {_f(v['cpu_per_estimate_ms'])} ms "
-                     f"(without the table: p99 "
-                     f"{_f(varying['variants']['exact']['latency']['p99'])} ms, CPU "
-                     f"{_f(varying['variants']['exact']['cpu_per_estimate_ms'])} ms)",
+                     f"p99 {_f(v['latency']['p99'])} ms, node CPU "
+                     f"{_f(v['node_cpu_per_estimate_ms'])} ms, whole process with the probe "
+                     f"{_f(v['cpu_per_estimate_ms'])} ms (without the table: p99 "
+                     f"{_f(varying['variants']['exact']['latency']['p99'])} ms, node CPU "
+                     f"{_f(varying['variants']['exact']['node_cpu_per_estimate_ms'])} ms)",
                      v['latency']['p99'] <= TARGETS['varying_table_p99_ms']
-                     and v['cpu_per_estimate_ms'] <= TARGETS['varying_table_cpu_ms']))
+                     and v['node_cpu_per_estimate_ms'] <= TARGETS['varying_table_cpu_ms']))
     swing = results.get('8')
     if isinstance(swing, dict) and 'ratio' in swing:
         from ground_height_corrector.bench.swing import TARGET_MS, TARGET_RATIO
@@ -471,11 +472,15 @@ def _md_varying(r):
            f"without a table and with `solver.table_file` ({nodes} gaits over {ranges}"
            f"{built}) run in {r['blocks']} alternating blocks each, a fresh node per block, "
            'the same gaits for both. Latency = probe publish -> probe callback (DDS both '
-           'ways). CPU per estimate = CPU time of the whole process (node, worker and its '
-           'helper, DDS, probe) over the measured estimates; with the table it includes the '
-           'exact refinements the free worker runs for the cache.', '',
-           '| node | estimates | p50 [ms] | p99 [ms] | max [ms] | CPU per estimate [ms] | '
-           'node solve_ms p50 | answers |', '|---|---|---|---|---|---|---|---|']
+           'ways). CPU per estimate, over the measured estimates, each with its walking-'
+           'parameter update: node = every thread of the process but the probe\'s two (its '
+           'publishing and waiting thread and its executor), so the node\'s executor, worker '
+           'and helper, and the DDS threads, which serve both ends (an upper bound); process '
+           '= the probe included. With the table it includes any exact refinement the free '
+           'worker runs for the cache.', '',
+           '| node | estimates | p50 [ms] | p99 [ms] | max [ms] | node CPU per estimate [ms] | '
+           'process CPU per estimate [ms] | node solve_ms p50 | answers |',
+           '|---|---|---|---|---|---|---|---|---|']
     for name, v in r['variants'].items():
         lat = v['latency']
         answers = ', '.join(f'{k} {n}' for k, n in sorted(v['counters'].items())
@@ -484,8 +489,8 @@ def _md_varying(r):
         lost = f"; **{v['lost']} lost**" if v['lost'] else ''
         out.append(f"| {'with table' if name == 'table' else 'without table'} | {lat['n']} | "
                    f"{_f(lat['median'], 3)} | {_f(lat['p99'], 3)} | {_f(lat['max'], 2)} | "
-                   f"{_f(v['cpu_per_estimate_ms'])} | {_f(v['node_solve_p50'], 3)} | "
-                   f"{answers}{lost} |")
+                   f"{_f(v['node_cpu_per_estimate_ms'])} | {_f(v['cpu_per_estimate_ms'])} | "
+                   f"{_f(v['node_solve_p50'], 3)} | {answers}{lost} |")
     out.append('')
     return out
 
