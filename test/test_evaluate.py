@@ -120,6 +120,34 @@ def test_state_plan_policy_calls_the_look_ahead(config):
                                                 plant.robot_state()).z_exp
 
 
+def test_feedback_policy_predicts_as_the_configured_node_does(config):
+    """corrected_feedback with node.prediction state_plan: the learned p, from the state.
+
+    As the node's worker: the sensor model's corrected (μ, σ) go to the look-ahead from
+    the plant's reported state; periodic prediction keeps the periodic answer.
+    """
+    from ground_height_corrector.sensor_model import SensorModel
+    from ground_height_corrector.sim.policies import PlantView, PolicySpec, StepRequest
+    from ground_height_corrector.solver import Solver
+    look_ahead = config.replace(node={'prediction': 'state_plan'})
+    plant = WalkingPlant(look_ahead, np.zeros(20))
+    plant.walk(0.004)                       # off the periodic gait
+    request = StepRequest(plant.next_foothold, 0.0, 0.02, config.walking, PlantView(plant))
+    policy = PolicySpec('corrected_feedback', 'corrected_feedback').build(look_ahead,
+                                                                          num_threads=1)
+    z = policy.plan(request)
+    assert policy.last.source == 'state_plan'
+    p = SensorModel.from_config(look_ahead, clock=lambda: 0.0).corrected(0.0, 0.02, 'map')
+    reference = Solver(look_ahead, num_threads=1)
+    assert z == reference.solve_from_state_plan(p.mu, p.sigma, config.walking,
+                                                plant.robot_state(),
+                                                distribution=p.distribution).z_exp
+    periodic = PolicySpec('corrected_feedback', 'corrected_feedback').build(config,
+                                                                            num_threads=1)
+    periodic.plan(request)
+    assert periodic.last.source == 'simulated'
+
+
 def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
     """--swing-heights is corrected_swing's; a corrected policy walks h only if its file asks."""
     variant = _variant(tmp_path, 'swing', 'solver', 'swing_heights: [0.03, 0.05]')

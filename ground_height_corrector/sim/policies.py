@@ -229,8 +229,10 @@ FRAME = 'map'
 class CorrectedFeedback(Corrected):
     """The corrector with touchdown feedback: plans with the learned sensor model's p.
 
-    With ``node.prediction: walked`` in its configuration it answers from the walked
-    offsets, as the node does; otherwise (any other prediction) from the periodic K.
+    It predicts as the node's configured ``node.prediction`` does, with the learned p:
+    ``state`` / ``state_plan`` from the plant's reported state (the periodic K for a
+    plant without one), ``ensemble`` from the ensemble K, ``walked`` from the walked
+    offsets (a learned shape of p: the periodic K), ``periodic`` from the periodic K.
 
     Every estimate is recorded (keyed by its foothold, the stamp of the node's contract);
     after each step that did not fall the real foothold height + N(0, ``TOUCHDOWN_NOISE``)
@@ -250,13 +252,23 @@ class CorrectedFeedback(Corrected):
             return super().plan(request)
         self.model.record_estimate(FRAME, request.foothold, request.mu, request.sigma)
         p = self.model.corrected(request.mu, request.sigma, FRAME)
-        if self.solver.config.node.prediction == 'walked' and p.distribution is None:
+        prediction = self.solver.config.node.prediction
+        solver, walking = self.solver, request.walking
+        if prediction in ('state', 'state_plan'):
+            # As the node's worker: the corrected (μ, σ) and p, from the reported state.
+            from_state = (solver.solve_from_state_plan if prediction == 'state_plan'
+                          else solver.solve_from_state)
+            self.last = from_state(p.mu, p.sigma, walking, request.plant.robot_state(),
+                                   distribution=p.distribution)
+        elif prediction == 'ensemble':
+            self.last = solver.solve_ensemble(p.mu, p.sigma, walking,
+                                              distribution=p.distribution)
+        elif prediction == 'walked' and p.distribution is None:
             # As the node: the walked offsets for the corrected (μ, σ); a learned shape
             # of p has no walked answer and gets the periodic one.
-            self.last = self.solver.solve_walked(p.mu, p.sigma, request.walking)
+            self.last = solver.solve_walked(p.mu, p.sigma, walking)
         else:
-            self.last = self.solver.solve(p.mu, p.sigma, request.walking,
-                                          distribution=p.distribution)
+            self.last = solver.solve(p.mu, p.sigma, walking, distribution=p.distribution)
         return self.last.z_exp
 
     def observe(self, record):
