@@ -20,10 +20,27 @@ def _unhex(values):
     return np.array([float.fromhex(v) for v in values])
 
 
+def _host_has_avx512() -> bool:
+    """Whether numba's host CPU has AVX-512 (the golden file's CPU had it)."""
+    import llvmlite.binding as llvm
+    try:
+        return '+avx512f' in llvm.get_host_cpu_features().flatten()
+    except RuntimeError:          # features unknown: be strict
+        return True
+
+
+_HOST_HAS_AVX512 = _host_has_avx512()
+
+
 def test_default_k_curve_is_bit_identical_to_the_kernel_before_calibration_terms():
     # The file holds K, φ_max, φ_min, t_sat and fell over 161 offsets for three step
     # lengths, written (as float.hex) by the kernel of the commit it names, before the
-    # calibration terms existed. With the packaged (neutral) calibration every bit agrees.
+    # calibration terms existed, on a CPU with AVX-512. With the packaged (neutral)
+    # calibration every bit agrees there. numba compiles for the host CPU, and on one
+    # without AVX-512 LLVM vectorises (and contracts into FMAs) differently: there the
+    # same kernel differs from the file by a few units in the last place (measured: at
+    # most 4.5e-15 relative), while t_sat and fell agree exactly. Anything a calibration
+    # term would leak into the default is many orders of magnitude larger.
     with open(GOLDEN, encoding='utf-8') as stream:
         golden = json.load(stream)
     z = _unhex(golden['z_real'])
@@ -36,7 +53,11 @@ def test_default_k_curve_is_bit_identical_to_the_kernel_before_calibration_terms
                't_sat': raw['t_sat'], 'fell': raw['fell']}
         for name, values in curves.items():
             expected = _unhex(values)
-            assert np.array_equal(got[name], expected), (s, name)
+            if name in ('t_sat', 'fell') or _HOST_HAS_AVX512:
+                assert np.array_equal(got[name], expected), (s, name)
+            else:
+                np.testing.assert_allclose(got[name], expected, rtol=1e-13, atol=1e-16,
+                                           err_msg=f'{s} {name}')
 
 
 def _evaluate(config, state, ground=(0.0, 0.0)):

@@ -268,8 +268,14 @@ def run_contention(duration, profile):
     assert all(any(seq > m for seq in answered) for m in missing), missing
     lost = len(loaded) - received
     assert lost <= max(1, len(loaded) // 100), (lost, missing)
-    assert all(lat is not None for lat in idle.values()), idle
-    idle_max = max(idle.values())
+    # Idle: every estimate that reached the node is answered (the counters up to the end
+    # of the idle phase include the one round trip before it); best-effort input may lose
+    # a sample in the middleware, at most one here, and then the node never counted it.
+    idle_lost = len(idle) + 1 - _int(first, 'estimates')
+    assert _int(first, 'published') == _int(first, 'estimates') - _int(first, 'superseded'), (
+        idle, first)
+    assert sum(lat is None for lat in idle.values()) <= idle_lost <= 1, (idle_lost, idle)
+    idle_max = max(lat for lat in idle.values() if lat is not None)
     bound = deadline + SLACK + idle_max
     late = {seq: lat for seq, lat in answered.items() if lat > bound}
     assert not late, (bound, late)
