@@ -23,6 +23,7 @@ from ground_height_corrector.bench.common import SIGMA, log, summary, walking_se
 QUICK_TABLE_AXES = {'step_length': (0.30, 0.40, 3), 'step_duration': (0.75, 0.85, 2),
                     'swing_height': (0.028, 0.032, 2)}
 VARYING_BLOCKS = 4           # alternating blocks per variant (quick: 2)
+Z_ERROR_GOAL = 2e-4          # [m] a table answer's z_exp within this of the exact solve's
 
 
 def bench_node(config, opts) -> dict:
@@ -72,7 +73,16 @@ def bench_varying(config, opts) -> dict:
         with NodeBench(config, opts) as bench:
             merged = run_alternating(bench, variants, blocks, per_block, opts, 'varying',
                                      gaits)
-    return {'table': {'gaits': table.gaits, 'nodes': [int(a.size) for a in table.axes],
+    # Both variants answered the same estimates (gaits and μ) in the same order.
+    error = np.abs(np.asarray(merged['table']['z_exp']) - np.asarray(merged['exact']['z_exp']))
+    error = error[np.isfinite(error)]
+    z_error = {'n': int(error.size)}
+    if error.size:
+        z_error.update(max=float(error.max()), p95=float(np.percentile(error, 95)),
+                       median=float(np.median(error)),
+                       within=float(np.mean(error <= Z_ERROR_GOAL)))
+    return {'z_error': z_error,
+            'table': {'gaits': table.gaits, 'nodes': [int(a.size) for a in table.axes],
                       'range': [[float(a[0]), float(a[-1])] for a in table.axes],
                       'build_s': build_s if not getattr(opts, 'table', None) else None},
             'blocks': blocks, 'estimates': blocks * per_block, 'gap_ms': 1e3 * opts.node_gap,
@@ -114,7 +124,8 @@ def merge_blocks(parts) -> dict:
             'lost': sum(p['lost'] for p in parts), 'counters': counters,
             'node_solve_p50': float(np.median([p['node_solve_p50'] for p in parts])),
             'node_latency_p50': float(np.median([p['node_latency_p50'] for p in parts])),
-            'latencies_ms': latencies}
+            'latencies_ms': latencies,
+            'z_exp': [z for part in parts for z in part['z_exp']]}
 
 
 class Blocked:
@@ -151,6 +162,7 @@ class NodeBench:
                                        namespace=self.namespace)
         self.cond = threading.Condition()
         self.received = {}
+        self.heights = {}          # stamp -> the corrected height published for it [m]
         self.est_pub = self.probe.create_publisher(PoseWithCovarianceStamped,
                                                    topics.surface_topic, QoSProfile(depth=10))
         self.walk_pub = self.probe.create_publisher(Float64MultiArray, topics.walking_topic,
@@ -180,7 +192,9 @@ class NodeBench:
     def _on_output(self, msg):
         now = time.monotonic()
         with self.cond:
-            self.received[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = now
+            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            self.received[stamp] = now
+            self.heights[stamp] = msg.pose.pose.position.z
             self.cond.notify_all()
 
     def run(self, kind, mode, gaits=None, overrides=None, opts=None) -> dict:
@@ -264,7 +278,7 @@ class NodeBench:
                 while handled() <= before and time.monotonic() < end:
                     time.sleep(0.001)
             send_walking({name: getattr(config.walking, name) for name in WALKING_FIELDS})
-            latencies, lost, to_callback, from_callback = [], 0, [], []
+            latencies, lost, to_callback, from_callback, heights = [], 0, [], [], []
             before = node.diagnostic_values()
             cpu, probe_cpu = time.process_time(), self._probe_cpu()
             total = opts.estimates + opts.node_warmup
@@ -277,6 +291,7 @@ class NodeBench:
                 est_pub.publish(msg)
                 got = wait_received(stamp, 2.0)
                 if i >= opts.node_warmup:
+                    heights.append(self.heights.get(stamp, math.nan))
                     if got is None:
                         lost += 1
                     else:
@@ -314,4 +329,5 @@ class NodeBench:
                 'cpu_s': cpu, 'cpu_per_estimate_ms': 1e3 * cpu / max(1, len(latencies)),
                 'node_cpu_s': node_cpu,
                 'node_cpu_per_estimate_ms': 1e3 * node_cpu / max(1, len(latencies)),
-                'latencies_ms': [1e3 * v for v in latencies]}
+                'latencies_ms': [1e3 * v for v in latencies],
+                'z_exp': heights}

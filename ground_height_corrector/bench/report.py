@@ -154,6 +154,15 @@ def targets(results) -> list:
                      f"{_f(varying['variants']['exact']['node_cpu_per_estimate_ms'])} ms)",
                      v['latency']['p99'] <= TARGETS['varying_table_p99_ms']
                      and v['node_cpu_per_estimate_ms'] <= TARGETS['varying_table_cpu_ms']))
+        z = varying.get('z_error') or {}
+        if z.get('n'):
+            rows.append(('Walking parameters varying every estimate, inside the table: z_exp '
+                         'within 0.2 mm of the exact solve (the same estimates through the '
+                         'node without the table)',
+                         f"max {_f(1e3 * z['max'], 3)} mm, p95 {_f(1e3 * z['p95'], 3)} mm, "
+                         f"median {_f(1e3 * z['median'], 3)} mm; "
+                         f"{_f(100 * z['within'], 1)} % of {z['n']} within 0.2 mm",
+                         z['max'] <= 2e-4))
     swing = results.get('8')
     if isinstance(swing, dict) and 'ratio' in swing:
         from ground_height_corrector.bench.swing import TARGET_MS, TARGET_RATIO
@@ -491,6 +500,12 @@ def _md_varying(r):
                    f"{_f(lat['median'], 3)} | {_f(lat['p99'], 3)} | {_f(lat['max'], 2)} | "
                    f"{_f(v['node_cpu_per_estimate_ms'])} | {_f(v['cpu_per_estimate_ms'])} | "
                    f"{_f(v['node_solve_p50'], 3)} | {answers}{lost} |")
+    z = r.get('z_error') or {}
+    if z.get('n'):
+        out += ['', f"z_exp of the table answers against the exact answers to the same "
+                f"estimates (no table): max {_f(1e3 * z['max'], 3)} mm, p95 "
+                f"{_f(1e3 * z['p95'], 3)} mm, median {_f(1e3 * z['median'], 3)} mm; "
+                f"{_f(100 * z['within'], 1)} % of {z['n']} within 0.2 mm."]
     out.append('')
     return out
 
