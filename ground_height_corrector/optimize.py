@@ -459,8 +459,9 @@ def optimal_height(mu: float, distribution: Distribution, k_grid: np.ndarray | N
     grid, values, mask and objective) replaces those four and saves their set-up.
     ``search_step``: the δ grid's spacing, the quadrature's twice as fine (default: the K
     grid's step). A K curve finer than the search needs (a K table's, whose fine grid
-    places the fall cliffs) is then read at that coarser spacing: the cliffs still enter
-    P_fall exactly, through the CDF at their fine positions.
+    places the fall cliffs) is then read at that coarser spacing; under the risk-aware
+    objective the cliffs still enter P_fall exactly, through the CDF at their fine
+    positions (under eq. 5 they are sampled by the coarser quadrature).
     """
     if prepared is None:
         prepared = prepare_curve(k_grid, k_values, fell, objective)
