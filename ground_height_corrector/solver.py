@@ -612,7 +612,8 @@ class Solver:
             return None
         # The table's full z̃ resolution (at least the exact solve's): the fall cliffs
         # sit to within its spacing, not the coarser one of a wide-σ exact grid.
-        part = table.subgrid(self.half_width(sigma), table.spacing)
+        half_width = self.half_width(sigma)
+        part = table.subgrid(half_width, table.spacing)
         if part is None:
             return None
         k, fell = table.answer_curve(values, self.config.indicator.objective, self.table_cliffs)
@@ -620,7 +621,7 @@ class Solver:
         # Searched and integrated at the exact solve's own spacing for σ: four times
         # fewer K evaluations at σ = 10 mm than the fine grid's, the cliffs still fine.
         return self._optimise(mu, sigma, curve, 0, 'table', start,
-                              search_step=self.spacing(self.half_width(sigma)))
+                              search_step=self.spacing(half_width))
 
     def fallback(self, mu: float, sigma: float, walking=None, distribution=None) -> Solution:
         """Best answer without simulating: cached curve, else μ + last offset, else μ."""
