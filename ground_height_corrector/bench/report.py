@@ -159,10 +159,7 @@ def targets(results) -> list:
             rows.append(('Walking parameters varying every estimate, inside the table: z_exp '
                          'within 0.2 mm of the exact solve (the same estimates through the '
                          'node without the table)',
-                         f"max {_f(1e3 * z['max'], 3)} mm, p95 {_f(1e3 * z['p95'], 3)} mm, "
-                         f"median {_f(1e3 * z['median'], 3)} mm; "
-                         f"{_f(100 * z['within'], 1)} % of {z['n']} within 0.2 mm",
-                         z['max'] <= 2e-4))
+                         _z_error_text(z), z['max'] <= 2e-4))
     swing = results.get('8')
     if isinstance(swing, dict) and 'ratio' in swing:
         from ground_height_corrector.bench.swing import TARGET_MS, TARGET_RATIO
@@ -502,12 +499,17 @@ def _md_varying(r):
                    f"{_f(v['node_solve_p50'], 3)} | {answers}{lost} |")
     z = r.get('z_error') or {}
     if z.get('n'):
-        out += ['', f"z_exp of the table answers against the exact answers to the same "
-                f"estimates (no table): max {_f(1e3 * z['max'], 3)} mm, p95 "
-                f"{_f(1e3 * z['p95'], 3)} mm, median {_f(1e3 * z['median'], 3)} mm; "
-                f"{_f(100 * z['within'], 1)} % of {z['n']} within 0.2 mm."]
+        out += ['', 'z_exp of the table answers against the exact answers to the same '
+                f'estimates (no table): {_z_error_text(z)}.']
     out.append('')
     return out
+
+
+def _z_error_text(z) -> str:
+    """Item 7's z_exp error summary (``bench_varying``'s ``z_error``), in mm."""
+    return (f"max {_f(1e3 * z['max'], 3)} mm, p95 {_f(1e3 * z['p95'], 3)} mm, median "
+            f"{_f(1e3 * z['median'], 3)} mm; {_f(100 * z['within'], 1)} % of {z['n']} "
+            'within 0.2 mm')
 
 
 def plot(results, out_dir) -> list:
