@@ -89,6 +89,8 @@ ground_height_corrector:
       #                            give the same closed-loop results; 1 is faster)
       plan_min_sigma: 0.008      # [m] σ below this: the periodic answer instead of the
       #                            look-ahead (0 = always look ahead; 8 mm: see README)
+      plan_refine: false         # look-ahead: the parabola's vertex between the grid points
+      #                            instead of the best grid point (see README)
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -45,7 +45,7 @@ from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.optimize import (Optimum, PreparedCurve, make_distribution,
                                               objective_at, optimal_height, prepare_curve,
-                                              quantile_nodes)
+                                              quantile_nodes, refined_offset)
 
 # A known gait warm-starts the periodic-state Newton of a new one if every walking field
 # is within this distance (same order as WALKING_FIELDS): close enough for 1-2 Newton steps.
@@ -768,12 +768,14 @@ class Solver:
         predictor = self.state_predictor(walking, sol.plan_further_steps)
         self.prepare()
         numba.set_num_threads(self.num_threads)
-        costs = predictor.expected_costs(state, mu, candidates, e, w,
-                                         n_threads=self.num_threads)
+        costs, falls = predictor.expected_costs(state, mu, candidates, e, w,
+                                                n_threads=self.num_threads, with_falls=True)
         best = costs.min()
         ties = [i for i, c in enumerate(costs) if c <= best + 1e-12 * max(1.0, abs(best))]
         i = min(ties, key=lambda i: abs(candidates[i]))
         offset = float(candidates[i])
+        if sol.plan_refine:
+            offset = refined_offset(candidates, costs, falls, i)
         answer = Solution(mu, sigma, mu + offset, offset, 'state_plan', len(candidates) * e.size,
                           1e3 * (time.perf_counter() - start))
         if self.swing_heights:

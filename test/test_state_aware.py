@@ -12,7 +12,7 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.model.state_aware import (
     StatePredictor, representative_states, sample_start_states)
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
-from ground_height_corrector.optimize import objective_at
+from ground_height_corrector.optimize import objective_at, quantile_nodes, refined_offset
 from ground_height_corrector.solver import Solver, walking_key
 
 pytestmark = pytest.mark.slow
@@ -243,6 +243,31 @@ def test_state_plan_and_ensemble_answers(config):
     assert first.simulated > 0 and again.simulated == 0
     assert again.curve is first.curve
     assert math.isfinite(first.z_exp) and abs(first.offset) < 3 * 0.02
+
+
+def test_the_refined_look_ahead_answers_between_its_grid_points(config):
+    """``solver.plan_refine``: the vertex of J's parabola around the best candidate."""
+    grid = Solver(config, num_threads=2)
+    refined = Solver(config.replace(solver={'plan_refine': True}), num_threads=2)
+    predictor = grid.state_predictor(further_steps=config.solver.plan_further_steps)
+    candidates = config.solver.plan_offsets
+    spacing = candidates[1] - candidates[0]
+    moved = 0
+    for phase, phi_rate, sigma in ((0.0, 0.0, 0.012), (0.2, 0.1, 0.01), (0.1, -0.2, 0.02)):
+        state = dataclasses.replace(predictor.orbit_state(phase), phi_rate=phi_rate,
+                                    stance_plan=0.0, other_plan=0.0)
+        on_grid = grid.solve_from_state_plan(0.05, sigma, state=state)
+        between = refined.solve_from_state_plan(0.05, sigma, state=state)
+        assert between.source == on_grid.source == 'state_plan'
+        assert abs(between.offset - on_grid.offset) <= 0.5 * spacing + 1e-12
+        e, w = quantile_nodes(grid.distribution(sigma), config.solver.plan_nodes)
+        costs, falls = predictor.expected_costs(state, 0.05, candidates, e, w, with_falls=True)
+        assert costs == pytest.approx(predictor.expected_costs(state, 0.05, candidates, e, w))
+        best = candidates.index(on_grid.offset)
+        assert between.offset == refined_offset(candidates, costs, falls, best)
+        assert between.z_exp == pytest.approx(0.05 + between.offset)
+        moved += between.offset != on_grid.offset
+    assert moved >= 1          # the refinement does move an answer off the grid
 
 
 @pytest.mark.parametrize('phase, stance_plan, mu', [(0.0, 0.0, 0.03), (0.3, 0.02, 0.03),

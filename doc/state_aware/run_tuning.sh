@@ -54,3 +54,12 @@ small_sigma|all)
         --quiet --json $OUT/report_small_sigma.json
     ;;
 esac
+case "${1:-all}" in
+refine|all)
+    # 4. the look-ahead's answer between its grid points (solver.plan_refine): the vertex of
+    #    J's parabola around the best candidate, tuning seeds only (not shipped, see README)
+    step $CLI evaluate --setting hard,default --seed 1000:1030 --steps 300 \
+        --policies "baseline,corrected_state_plan,corrected_state_plan=$V/refine.yaml" \
+        --quiet --json $OUT/tuning_refine.json
+    ;;
+esac

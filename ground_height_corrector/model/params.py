@@ -189,6 +189,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                    'the touchdown'),
         'plan_min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this: the periodic answer '
                                'instead of the look-ahead (0: look ahead at every σ)'),
+        'plan_refine': Spec(bool, doc='the look-ahead answers the vertex of the parabola '
+                            'through its best candidate and their neighbours (no fall '
+                            'probability step among them) instead of the grid point'),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),

@@ -255,23 +255,26 @@ class StatePredictor:
         return k[0], {name: v[0] for name, v in raw.items()}
 
     def expected_costs(self, state: RobotState, mu: float, candidates, nodes, weights,
-                       indicator=None, parallel: bool = True, n_threads: int | None = None
-                       ) -> np.ndarray:
+                       indicator=None, parallel: bool = True, n_threads: int | None = None,
+                       with_falls: bool = False):
         """J(δ) = Σ_q w_q K(e_q − δ) for each candidate offset δ, each walking its own plan.
 
         The K of one z̃ depends on the plan too (the swing apex is h above the higher
         planned foothold, the body follows the plan), so with a state that carries
         its plan each candidate plans the next foothold at μ + δ and its runs meet
         the real ground at μ + e_q (error nodes e_q, weights w_q, relative to μ).
+        ``with_falls``: return (J, P) with P(δ) = Σ_q w_q fell_q, the fall probability.
         """
         nodes = np.asarray(nodes, dtype=np.float64)
         raw = self.plan_batch(state, mu, candidates, nodes, parallel, n_threads)
         indicator = self.config.indicator if indicator is None else indicator
         out = np.empty(len(candidates))
+        falls = np.empty(len(candidates))
         for i, block in enumerate(raw):
-            k = ind.cost(block, self.reference, indicator, self.half_sole)
+            k, fell = ind.cost_and_falls(block, self.reference, indicator, self.half_sole)
             out[i] = float(np.dot(weights, k))
-        return out
+            falls[i] = float(np.dot(weights, fell))
+        return (out, falls) if with_falls else out
 
     def plan_batch(self, state: RobotState, mu: float, candidates, nodes: np.ndarray,
                    parallel: bool = True, n_threads: int | None = None) -> list[dict]:
