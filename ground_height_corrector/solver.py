@@ -768,6 +768,9 @@ class Solver:
         predictor = self.state_predictor(walking, sol.plan_further_steps)
         self.prepare()
         numba.set_num_threads(self.num_threads)
+        if self.swing_heights and sol.plan_swing != 'periodic':
+            return self._look_ahead_with_swing(predictor, state, mu, sigma, walking,
+                                               candidates, e, w, start, distribution)
         costs, falls = predictor.expected_costs(state, mu, candidates, e, w,
                                                 n_threads=self.num_threads, with_falls=True)
         best = costs.min()
@@ -781,6 +784,63 @@ class Solver:
         if self.swing_heights:
             answer = self._with_swing_height(answer, walking, distribution, start)
         return answer
+
+    def _look_ahead_with_swing(self, predictor, state: RobotState, mu: float, sigma: float,
+                               walking, candidates, e: np.ndarray, w: np.ndarray,
+                               start: float, distribution) -> Solution:
+        """The look-ahead over pairs (δ, h): every offset walked at every swing apex.
+
+        ``solver.plan_swing`` look_ahead: each candidate δ of ``solver.plan_offsets`` is
+        walked from the state with the swing onto the changed foothold at each apex h of
+        ``solver.swing_heights`` and the nominal ``walking.swing_height`` h₀, all pairs
+        in one batch, against the same error nodes. The pair of least
+        J(δ, h) + ``solver.swing_cost`` · |h − h₀| / 1 cm wins; ties keep h₀, then the
+        smallest |δ|. both: the same δ, and h the higher of the pair's and the periodic
+        choice at that δ (``choose_swing_at``): the few error nodes see the state, the
+        periodic surface integrates all of p, its tails too. The risks are the
+        look-ahead's own: J and P_fall at (δ, h), and at (μ, h₀) the pair (0, h₀)
+        (δ = 0 is a candidate) or, without one, NaN.
+        """
+        sol = self.config.solver
+        h0 = float(walking.swing_height)
+        apexes = sorted(set(self.swing_heights) | {h0})
+        deltas = [float(d) for d in candidates]
+        pair_d = deltas * len(apexes)
+        pair_h = [h for h in apexes for _ in deltas]
+        costs, falls = predictor.expected_costs(state, mu, pair_d, e, w,
+                                                n_threads=self.num_threads, with_falls=True,
+                                                swing_heights=pair_h)
+        costs = costs.reshape(len(apexes), len(deltas))
+        falls = falls.reshape(len(apexes), len(deltas))
+        price = np.array([sol.swing_cost * abs(h - h0) / 0.01 for h in apexes])
+        total = costs + price[:, None]
+        best = total.min()
+        tol = 1e-12 * max(1.0, abs(best))
+        ties = [(apexes[a] != h0, abs(deltas[d]), a, d) for a in range(len(apexes))
+                for d in range(len(deltas)) if total[a, d] <= best + tol]
+        _, _, a, d = min(ties)
+        offset = deltas[d]
+        simulated = len(pair_d) * e.size
+        if sol.plan_swing == 'both':
+            curve, more, _source = self.curve(walking, self.half_width(sigma, distribution))
+            surface, extra = self.ensure_swing_surface(curve)
+            h_tails = self.choose_swing_at(distribution, offset, surface, curve)[0]
+            a = max(a, int(np.argmin([abs(h - h_tails) for h in apexes])))
+            simulated += more + extra
+        if sol.plan_refine:
+            offset = refined_offset(deltas, costs[a], falls[a], d)
+        nominal = apexes.index(h0)
+        zero = deltas.index(0.0) if 0.0 in deltas else None
+        at_mu = (math.nan, math.nan) if zero is None else (
+            float(costs[nominal, zero]), float(falls[nominal, zero]))
+        optimum = Optimum(mu + offset, offset, float(costs[a, d]), at_mu[0],
+                          np.asarray(deltas), costs[nominal].copy(), float(falls[a, d]),
+                          at_mu[1], self.config.indicator.objective)
+        return Solution(mu, sigma, mu + offset, offset, 'state_plan', simulated,
+                        1e3 * (time.perf_counter() - start), optimum=optimum,
+                        swing_height=float(apexes[a]),
+                        swing_expected_cost=float(costs[a, d]),
+                        swing_fall_probability=float(falls[a, d]))
 
     def _with_swing_height(self, answer: Solution, walking, distribution, start: float
                            ) -> Solution:

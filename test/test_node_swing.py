@@ -47,10 +47,12 @@ def test_footstep_risk_paired_by_header_and_consistent():
             'swing_height'] == 0.03
 
 
-def test_look_ahead_answers_carry_the_swing_height_chosen_for_their_z_exp():
+@pytest.mark.parametrize('plan_swing', ['periodic', 'look_ahead', 'both'])
+def test_look_ahead_answers_carry_the_swing_height_chosen_for_their_z_exp(plan_swing):
     """node.prediction: state_plan with swing heights: ẑ from the state, h chosen for it."""
     sigma = 0.025
     with graph(overrides={'solver.swing_heights': CANDIDATES, 'node.prediction': 'state_plan',
+                          'solver.plan_swing': plan_swing,
                           'node.robot_state_max_age': 5.0}) as g:
         g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
         config = g.node.config
@@ -66,7 +68,9 @@ def test_look_ahead_answers_carry_the_swing_height_chosen_for_their_z_exp():
         values = dict(zip(*(lambda m: (m.name, m.position))(g.probe.risk_for(stamp))))
         assert g.diag()['answers.state_plan'] == 1
         expected = Solver(config).solve_from_state_plan(MU, sigma, config.walking, state)
-        assert expected.source == 'state_plan' and expected.swing_height > 0.03
+        assert expected.source == 'state_plan' and expected.swing_height in CANDIDATES
+        if plan_swing != 'look_ahead':       # the periodic surface raises it at σ = 25 mm
+            assert expected.swing_height > 0.03
         assert out.pose.pose.position.z == pytest.approx(expected.z_exp, abs=1e-9)
         assert values['swing_height'] == expected.swing_height
         assert values['fall_probability'] == pytest.approx(expected.fall_probability)

@@ -331,6 +331,94 @@ def test_look_ahead_with_swing_heights_chooses_h_at_its_own_z_exp(config):
     assert dear.solve_from_state_plan(0.05, 0.03, state=state).swing_height == 0.03
 
 
+@pytest.mark.parametrize('phase, stance_plan', [(0.0, 0.0), (0.3, 0.02), (0.7, -0.01)])
+def test_the_look_ahead_walks_each_candidates_own_swing_apex_bit_for_bit(
+        predictor, phase, stance_plan):
+    """plan_batch with swing heights = one run per (δ, h); h₀ everywhere = without them."""
+    state = dataclasses.replace(predictor.orbit_state(phase), phi_rate=0.1,
+                                stance_plan=stance_plan, other_plan=0.0)
+    candidates = (0.0, 0.009, 0.03, 0.0, 0.009)
+    apexes = (0.03, 0.03, 0.05, 0.05, 0.04)
+    nodes = np.linspace(-0.03, 0.04, 11)
+    batch = predictor.plan_batch(state, 0.03, candidates, nodes, n_threads=2,
+                                 swing_heights=apexes)
+    for delta, h, raw in zip(candidates, apexes, batch):
+        _, alone = predictor.cost(state, nodes - delta, parallel=False, next_plan=0.03 + delta,
+                                  swing_height=h)
+        for name in alone:
+            np.testing.assert_array_equal(raw[name], alone[name], err_msg=name)
+    nominal = predictor.plan_batch(state, 0.03, candidates, nodes, n_threads=2,
+                                   swing_heights=(0.03,) * len(candidates))
+    plain = predictor.plan_batch(state, 0.03, candidates, nodes, n_threads=2)
+    for a, b in zip(nominal, plain):
+        for name in a:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    with pytest.raises(ValueError, match='one swing height per candidate'):
+        predictor.plan_batch(state, 0.03, candidates, nodes, swing_heights=(0.03,))
+
+
+def test_a_higher_swing_apex_lifts_only_that_swing_and_clears_the_plate(predictor):
+    """Signs: a raised apex raises the swing foot, only in that swing's rows, and an
+    early contact that stubs the toe at the nominal 3 cm walks on at 5 cm."""
+    from ground_height_corrector.model.pattern import F0Z, F1Z
+    state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
+    n0 = predictor.phase_sample(state.phase)
+    c = predictor.changed_foothold(n0)
+    lo, hi = predictor.rows_read(n0, c)
+    nominal = predictor.table_for(None, n0, c)
+    raised = predictor.table_for(None, n0, c, swing_height=0.05)
+    assert predictor.table_for(None, n0, c, swing_height=0.03) is predictor.table
+    swing_lo, swing_hi = predictor.swing_rows(c)
+    outside = np.r_[lo:max(lo, swing_lo), min(hi, swing_hi):hi]
+    np.testing.assert_array_equal(raised[outside], nominal[outside])
+    feet = raised[swing_lo:swing_hi, [F0Z, F1Z]] - nominal[swing_lo:swing_hi, [F0Z, F1Z]]
+    assert feet.min() >= -1e-12          # no foot goes lower
+    mid = (swing_lo + swing_hi) // 2     # the apex: h − h₀ = 2 cm higher at mid swing
+    assert feet[mid - swing_lo].max() == pytest.approx(0.02, abs=1e-3)
+    # An early contact of +30 mm stubs the toe at 3 cm (cliff about +25 mm), not at 5 cm.
+    _, low = predictor.cost(state, np.array([0.03]), parallel=False)
+    _, high = predictor.cost(state, np.array([0.03]), parallel=False, swing_height=0.05)
+    assert low['fell'][0] and int(low['fall_reason'][0]) == 2        # toe_stub
+    assert not high['fell'][0]
+
+
+def test_the_look_ahead_over_offsets_and_swing_heights(config):
+    """solver.plan_swing: the argmin of J(δ, h) + price over every pair, by brute force."""
+    heights = [0.03, 0.04, 0.05, 0.06]
+    pairs = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'look_ahead'}),
+                   num_threads=2)
+    plain = Solver(config, num_threads=2)
+    predictor = pairs.state_predictor(further_steps=config.solver.plan_further_steps)
+    state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
+    candidates = config.solver.plan_offsets
+    for sigma in (0.01, 0.02, 0.03):
+        answer = pairs.solve_from_state_plan(0.05, sigma, state=state)
+        assert answer.source == 'state_plan' and answer.swing_height in heights
+        assert answer.simulated == len(heights) * len(candidates) * config.solver.plan_nodes
+        e, w = quantile_nodes(pairs.distribution(sigma), config.solver.plan_nodes)
+        best = None
+        for h in heights:
+            j, p = predictor.expected_costs(state, 0.05, candidates, e, w, with_falls=True,
+                                            swing_heights=[h] * len(candidates))
+            if h == 0.03:
+                at_mu = (j[0], p[0])
+            for delta, jd, pd in zip(candidates, j, p):
+                rank = (jd + config.solver.swing_cost * abs(h - 0.03) / 0.01, h != 0.03,
+                        abs(delta))
+                if best is None or rank < best[0]:
+                    best = (rank, delta, h, jd, pd)
+        assert (answer.offset, answer.swing_height) == best[1:3]
+        assert (answer.expected_cost, answer.fall_probability) == best[3:5]
+        assert (answer.expected_cost_at_mu, answer.fall_probability_at_mu) == at_mu
+    # A prohibitive price: the nominal apex and the plain look-ahead's offset.
+    dear = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'look_ahead',
+                                         'swing_cost': 1e6}), num_threads=2)
+    for sigma in (0.01, 0.03):
+        answer = dear.solve_from_state_plan(0.05, sigma, state=state)
+        assert answer.swing_height == 0.03
+        assert answer.offset == plain.solve_from_state_plan(0.05, sigma, state=state).offset
+
+
 def test_choose_swing_at_the_eq5_offset_is_plan_mode(config):
     """At eq. 5's own ẑ, choose_swing_at and plan-mode choose_swing agree."""
     solver = Solver(config.replace(solver={'swing_heights': [0.03, 0.04, 0.05, 0.06]}),

@@ -9,7 +9,8 @@ latency (estimate published -> corrected_surface received), the node's own
 ``solve_ms`` and the process CPU time per estimate (node, its lane-pool helper and
 the small probe), for ``periodic`` (cached curve), ``state`` and ``state_plan``, side by
 side. ``--swing-heights H1,H2,...`` adds periodic and state_plan rows with those
-solver.swing_heights (the look-ahead then also chooses the swing height).
+solver.swing_heights (the look-ahead then also chooses the swing height), and a
+state_plan row with ``solver.plan_swing`` (the look-ahead over offset and swing pairs).
 
     python doc/state_aware/node_speed.py --estimates 200 [--swing-heights 0.03,0.04,0.05,0.06]
 """
@@ -33,7 +34,7 @@ import numpy as np  # noqa: E402 - after the ROS environment above
 
 
 def run(prediction: str, estimates: int, threads: int, period: float,
-        swing_heights=()) -> dict:
+        swing_heights=(), plan_swing: bool = False) -> dict:
     """Time ``estimates`` answers of a node with ``node.prediction = prediction``."""
     import rclpy
     from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -51,7 +52,8 @@ def run(prediction: str, estimates: int, threads: int, period: float,
         Parameter('solver.num_threads', value=threads),
         Parameter('node.robot_state_max_age', value=1.0),
         *([Parameter('solver.swing_heights', value=list(swing_heights))]
-          if swing_heights else [])])
+          if swing_heights else []),
+        *([Parameter('solver.plan_swing', value='look_ahead')] if plan_swing else [])])
     probe = rclpy.create_node('state_speed_probe', context=context)
     states = probe.create_publisher(Float64MultiArray, 'robot_state', 10)
     estimates_pub = probe.create_publisher(PoseWithCovarianceStamped, 'surface_estimate', 10)
@@ -113,7 +115,7 @@ def run(prediction: str, estimates: int, threads: int, period: float,
     node.destroy_node()
     probe.destroy_node()
     rclpy.try_shutdown(context=context)
-    label = prediction + (' + swing' if swing_heights else '')
+    label = prediction + (' + swing' if swing_heights else '') + (' pairs' if plan_swing else '')
     return {'prediction': label, 'latency_p50': np.median(latency),
             'latency_p99': np.percentile(latency, 99), 'solve_p50': values['solve_ms_p50'],
             'solve_p99': values['solve_ms_p99'], 'cpu_p50': np.median(cpu),
@@ -135,11 +137,12 @@ def main(argv=None):
     swing = tuple(float(h) for h in args.swing_heights.split(',') if h.strip())
     print(f'{"prediction":18} {"e2e p50":>8} {"e2e p99":>8} {"solve p50":>9} '
           f'{"solve p99":>9} {"CPU/est":>8}  [ms]')
-    rows = [(p, ()) for p in ('periodic', 'state', 'state_plan')]
+    rows = [(p, (), False) for p in ('periodic', 'state', 'state_plan')]
     if swing:
-        rows += [('periodic', swing), ('state_plan', swing)]
-    for prediction, heights in rows:
-        r = run(prediction, args.estimates, args.threads, args.period, heights)
+        rows += [('periodic', swing, False), ('state_plan', swing, False),
+                 ('state_plan', swing, True)]
+    for prediction, heights, *pairs in rows:
+        r = run(prediction, args.estimates, args.threads, args.period, heights, *pairs)
         print(f'{r["prediction"]:18} {r["latency_p50"]:8.2f} {r["latency_p99"]:8.2f} '
               f'{r["solve_p50"]:9.2f} {r["solve_p99"]:9.2f} {r["cpu_p50"]:8.2f}  '
               f'{r["answers"]} {r["fallbacks"]}', flush=True)

@@ -190,8 +190,14 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'plan_min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this: the periodic answer '
                                'instead of the look-ahead (0: look ahead at every σ)'),
         'plan_refine': Spec(bool, doc='the look-ahead answers the vertex of the parabola '
-                            'through its best candidate and their neighbours (no fall '
+                            'through its best candidate and its neighbours (no fall '
                             'probability step among them) instead of the grid point'),
+        'plan_swing': Spec(str, doc='with swing_heights and node.prediction state_plan: '
+                           'periodic: h chosen on the periodic K(z̃; h) at the look-ahead\'s ẑ; '
+                           'look_ahead: every offset walked at every swing height, the best '
+                           'pair; both: that pair\'s ẑ, and the higher of its h and the '
+                           'periodic choice there',
+                           choices=('periodic', 'look_ahead', 'both')),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
@@ -520,6 +526,10 @@ def advisories(config: Config) -> list[str]:
         notes.append(f'solver.swing_heights with node.prediction {config.node.prediction!r}: '
                      f'only {" and ".join(SWING_PREDICTIONS)} answers choose a swing height; '
                      'these carry the nominal walking.swing_height and no risk prediction')
+    if config.solver.plan_swing != 'periodic' and (not config.solver.swing_heights
+                                     or config.node.prediction != 'state_plan'):
+        notes.append('solver.plan_swing needs solver.swing_heights and node.prediction '
+                     "'state_plan' (the look-ahead): without both it changes nothing")
     return notes
 
 

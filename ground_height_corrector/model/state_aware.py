@@ -41,7 +41,8 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
-from ground_height_corrector.model.pattern import PlanSampler, build_pattern, plan_rows
+from ground_height_corrector.model.pattern import (GAIT_SWING_HEIGHT, PlanSampler,
+                                                   build_pattern, plan_rows)
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import ground_schedule
 
@@ -142,28 +143,54 @@ class StatePredictor:
         """
         return 2 * n0, min(2 * self.end[c] + 1, self.table.shape[0])
 
-    def table_for(self, plans: np.ndarray | None, n0: int, c: int) -> np.ndarray:
+    def table_for(self, plans: np.ndarray | None, n0: int, c: int,
+                  swing_height: float | None = None) -> np.ndarray:
         """Pattern table of the plan (the flat one if None or level).
 
         A planned table has only the rows ``rows_read(n0, c)`` filled; the others are
-        not initialised.
+        not initialised. ``swing_height``: the apex of the swing onto foothold c
+        (``swing_rows``) instead of the gait's; every other swing keeps the gait's.
         """
-        if plans is None or not np.any(plans):
+        raised = swing_height is not None and swing_height != self.gait.swing_height
+        if (plans is None or not np.any(plans)) and not raised:
             return self.table
+        rows = self.rows_read(n0, c)
         table = np.empty_like(self.table)
-        self._plan_tables.fill(table, plans, *self.rows_read(n0, c))
+        if plans is None or not np.any(plans):
+            plans = self._heights
+            table[rows[0]:rows[1]] = self.table[rows[0]:rows[1]]
+        else:
+            self._plan_tables.fill(table, plans, *rows)
+        if raised:
+            lo, hi = self.swing_rows(c)
+            lo, hi = max(lo, rows[0]), min(hi, rows[1])
+            if hi > lo:
+                self._plan_tables.fill(table, plans, lo, hi, swing_height=swing_height)
         return table
 
-    def prefix(self, state: RobotState, next_plan: float | None = None):
+    def swing_rows(self, c: int) -> tuple[int, int]:
+        """Half-sample rows (lo, hi) of the swing onto foothold c: from its lift-off at
+        (c − 1) T to its touchdown t_ss later, rounded outwards (as ``swing.SwingTables``).
+
+        Only these rows depend on that swing's apex; the body and the stance foot do not.
+        """
+        start = (c - 1) * self.gait.step_duration
+        half_dt = 0.5 * self.dt
+        lo = int(np.floor(start / half_dt))
+        hi = int(np.ceil((start + self.gait.t_ss) / half_dt)) + 1
+        return lo, min(hi, self.table.shape[0])
+
+    def prefix(self, state: RobotState, next_plan: float | None = None,
+               swing_height: float | None = None):
         """Run ``state`` up to the first changed-plate sample.
 
         Returns (c, start sample of the batch, ground, state (4,), accumulators (N_ACC,),
-        table).
+        table). ``swing_height``: see ``table_for``.
         """
         n0 = self.phase_sample(state.phase)
         c = self.changed_foothold(n0)
         plans = self.plans(state, c, next_plan)
-        table = self.table_for(plans, n0, c)
+        table = self.table_for(plans, n0, c, swing_height)
         ground = self.ground(state, c, plans)
         vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
         acc = self.normal_acc.copy()
@@ -202,17 +229,18 @@ class StatePredictor:
 
     # -- batches ---------------------------------------------------------------------------
     def batch_many(self, states, offsets: np.ndarray, parallel: bool = True,
-                   n_threads: int | None = None, next_plan: float | None = None
-                   ) -> dict[str, np.ndarray]:
+                   n_threads: int | None = None, next_plan: float | None = None,
+                   swing_height: float | None = None) -> dict[str, np.ndarray]:
         """Raw indicators, shape (len(states), len(offsets)), of every state at every z̃.
 
         All states must reach the batch at the same sample on the same ground (same
         phase group and contact heights, or phases past the plate switch are not
         mixed with earlier ones); all their lanes then run as one batch. With
-        ``next_plan`` and states that carry their plan, the runs walk that plan.
+        ``next_plan`` and states that carry their plan, the runs walk that plan;
+        ``swing_height``: the apex of the swing onto the changed foothold (``table_for``).
         """
         offsets = np.ascontiguousarray(offsets, dtype=np.float64)
-        prefixes = [self.prefix(s, next_plan) for s in states]
+        prefixes = [self.prefix(s, next_plan, swing_height) for s in states]
         c, split, ground = prefixes[0][:3]
         table = prefixes[0][5]
         for other in prefixes[1:]:
@@ -235,9 +263,10 @@ class StatePredictor:
         return {name: v.reshape(len(prefixes), n) for name, v in raw.items()}
 
     def cost_many(self, states, offsets: np.ndarray, indicator=None, parallel: bool = True,
-                  n_threads: int | None = None, next_plan: float | None = None):
+                  n_threads: int | None = None, next_plan: float | None = None,
+                  swing_height: float | None = None):
         """(K, raw) of ``batch_many``, K with ``indicator`` (default: the config's)."""
-        raw = self.batch_many(states, offsets, parallel, n_threads, next_plan)
+        raw = self.batch_many(states, offsets, parallel, n_threads, next_plan, swing_height)
         indicator = self.config.indicator if indicator is None else indicator
         flat = {name: v.reshape(-1) for name, v in raw.items()}
         k = ind.cost(flat, self.reference, indicator, self.half_sole)
@@ -245,18 +274,20 @@ class StatePredictor:
 
     def cost(self, state: RobotState, offsets: np.ndarray, indicator=None,
              parallel: bool = True, n_threads: int | None = None,
-             next_plan: float | None = None):
+             next_plan: float | None = None, swing_height: float | None = None):
         """(K(z̃), raw indicators) over ``offsets`` from one state.
 
         ``next_plan``: the planned height of the next foothold, in the frame of the
         state's ``stance_plan`` (ignored for a state without its plan: flat plan).
+        ``swing_height``: the apex of the swing onto that foothold (default: the gait's).
         """
-        k, raw = self.cost_many([state], offsets, indicator, parallel, n_threads, next_plan)
+        k, raw = self.cost_many([state], offsets, indicator, parallel, n_threads, next_plan,
+                                swing_height)
         return k[0], {name: v[0] for name, v in raw.items()}
 
     def expected_costs(self, state: RobotState, mu: float, candidates, nodes, weights,
                        indicator=None, parallel: bool = True, n_threads: int | None = None,
-                       with_falls: bool = False):
+                       with_falls: bool = False, swing_heights=None):
         """J(δ) = Σ_q w_q K(e_q − δ) for each candidate offset δ, each walking its own plan.
 
         The K of one z̃ depends on the plan too (the swing apex is h above the higher
@@ -264,9 +295,10 @@ class StatePredictor:
         its plan each candidate plans the next foothold at μ + δ and its runs meet
         the real ground at μ + e_q (error nodes e_q, weights w_q, relative to μ).
         ``with_falls``: return (J, P) with P(δ) = Σ_q w_q fell_q, the fall probability.
+        ``swing_heights``: per candidate, the apex of its swing onto that foothold.
         """
         nodes = np.asarray(nodes, dtype=np.float64)
-        raw = self.plan_batch(state, mu, candidates, nodes, parallel, n_threads)
+        raw = self.plan_batch(state, mu, candidates, nodes, parallel, n_threads, swing_heights)
         indicator = self.config.indicator if indicator is None else indicator
         out = np.empty(len(candidates))
         falls = np.empty(len(candidates))
@@ -277,31 +309,46 @@ class StatePredictor:
         return (out, falls) if with_falls else out
 
     def plan_batch(self, state: RobotState, mu: float, candidates, nodes: np.ndarray,
-                   parallel: bool = True, n_threads: int | None = None) -> list[dict]:
+                   parallel: bool = True, n_threads: int | None = None,
+                   swing_heights=None) -> list[dict]:
         """Raw indicators per candidate δ of the runs at z̃ = nodes − δ on the plan μ + δ.
 
         One job of the lane pool whose work unit is a whole candidate (``_plan_units``):
         its pattern table, its prefix from the state and its lanes from the prefix, so
         the helper thread shares the tables and prefixes instead of waiting for them.
-        Every lane is bit for bit the run ``cost(state, nodes − δ, next_plan=μ + δ)``
-        makes (tested).
+        Every lane is bit for bit the run ``cost(state, nodes − δ, next_plan=μ + δ,
+        swing_height=h)`` makes (tested). ``swing_heights``: candidate i swings onto the
+        changed foothold at apex ``swing_heights[i]`` (default: the gait's, every one).
         """
         n0 = self.phase_sample(state.phase)
         c = self.changed_foothold(n0)
         split = max(n0, self.split[c])
         n, count = nodes.size, len(candidates)
+        h0 = self.gait.swing_height
+        apexes = np.full(count, h0) if swing_heights is None else np.asarray(
+            swing_heights, dtype=np.float64)
+        if apexes.shape != (count,):
+            raise ValueError('one swing height per candidate')
         plans = [self.plans(state, c, mu + delta) for delta in candidates]
         flat = np.array([p is None or not np.any(p) for p in plans])
         heights = np.stack([self._heights if p is None else p for p in plans])
         grounds = np.stack([self.ground(state, c, p) for p in plans])
         rows = self.rows_read(n0, c)
         self._plan_tables.check(*rows, heights.shape[1])
+        # The swing rows of a candidate at another apex are sampled again with it.
+        gait = self._plan_tables.kernel_arrays()[-1]
+        gaits = np.repeat(gait.reshape(1, -1), count, axis=0)
+        gaits[:, GAIT_SWING_HEIGHT] = apexes
+        raised = apexes != h0
+        swing_lo, swing_hi = self.swing_rows(c)
+        swing_lo, swing_hi = max(swing_lo, rows[0]), min(swing_hi, rows[1])
         state_lanes = np.empty((4, count * n))
         acc = np.empty((dyn.N_ACC, count * n))
         offsets = np.ascontiguousarray(
             np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
         args = (self._table_buffers(count), self.table, flat, heights, grounds, *rows,
-                *self._plan_tables.kernel_arrays(), self.changed[c], self.arm,
+                *self._plan_tables.kernel_arrays(), gaits, raised, swing_lo, swing_hi,
+                self.changed[c], self.arm,
                 self.arm_from(c, split), n0, split, self.end[c], self.dt, self.prm,
                 np.array(state.vector, dtype=np.float64), self.normal_acc[:, 0].copy(),
                 offsets, state_lanes, acc, n)
@@ -378,12 +425,14 @@ def representative_states(states: list[RobotState], count: int) -> list[RobotSta
 
 @numba.njit(**dyn.KERNEL)
 def _plan_units(tables, flat_table, flat, heights, grounds, row_lo, row_hi, body, body_k,
-                feet, foot_j, swinging, gait, changed, arm_prefix, arm_batch, n0, split, end,
-                dt, prm, start, start_acc, offsets, state, acc, n_nodes, order, sync, slot):
+                feet, foot_j, swinging, gait, gaits, raised, swing_lo, swing_hi, changed,
+                arm_prefix, arm_batch, n0, split, end, dt, prm, start, start_acc, offsets,
+                state, acc, n_nodes, order, sync, slot):
     """Run the look-ahead's work units: candidate ``order[u]`` for each u this thread claims.
 
     Unit i: table i (rows row_lo … row_hi − 1: the flat table's, or ``plan_rows`` of
-    plan ``heights[i]``), the single-lane prefix from ``start`` from sample n0 to
+    plan ``heights[i]``; if ``raised[i]``, rows swing_lo … swing_hi − 1 again with
+    ``gaits[i]``, its swing apex), the single-lane prefix from ``start`` from sample n0 to
     split on it, then lanes i·n_nodes … (i + 1)·n_nodes − 1 of ``state``/``acc`` from
     the prefix's end to ``end``, in chunks. The same kernels, in the same order, as
     ``StatePredictor.prefix`` followed by a lane batch, so bit for bit their result.
@@ -406,6 +455,9 @@ def _plan_units(tables, flat_table, flat, heights, grounds, row_lo, row_hi, body
         else:
             plan_rows(table, row_lo, row_hi, body, body_k, feet, foot_j, swinging,
                       heights[i], gait)
+        if raised[i] and swing_hi > swing_lo:
+            plan_rows(table, swing_lo, swing_hi, body, body_k, feet, foot_j, swinging,
+                      heights[i], gaits[i])
         vec = start.copy().reshape((4, 1))
         run_acc = start_acc.copy().reshape((dyn.N_ACC, 1))
         if split > n0:

@@ -1,0 +1,9 @@
+# Tuning variant: the look-ahead over (offset, swing height) pairs at a swing price of 0.25 per cm.
+ground_height_corrector:
+  ros__parameters:
+    node:
+      prediction: state_plan
+    solver:
+      swing_heights: [0.03, 0.04, 0.05, 0.06]
+      plan_swing: "look_ahead"
+      swing_cost: 0.25
