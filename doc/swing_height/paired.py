@@ -7,6 +7,9 @@ summary's own comparisons.
     python doc/swing_height/paired.py JSON SETTING BASE OTHER
     (e.g. doc/swing_height/report_state_plan_swing.json hard corrected_state_plan
     corrected_state_plan:state_plan_swing)
+
+JSON may list several summaries separated by commas (disjoint seed sets, e.g. two
+reporting sets): their runs are pooled and the seeds resampled together.
 """
 
 import argparse
@@ -16,13 +19,23 @@ from ground_height_corrector.sim import stats
 
 
 def compare(path: str, setting: str, base: str, other: str) -> dict:
-    """``paired_bootstrap_totals`` of ``other`` against ``base`` in ``setting`` of ``path``."""
-    with open(path, encoding='utf-8') as stream:
-        document = json.load(stream)
-    (found,) = [s for s in document['settings'] if s['name'] == setting]
-    runs = {}
-    for run in found['runs']:
-        runs.setdefault(run['mode'], []).append(run)
+    """``paired_bootstrap_totals`` of ``other`` against ``base`` in ``setting`` of ``path``.
+
+    ``path``: one summary, or several separated by commas whose runs are pooled (their
+    seeds must not overlap: a seed twice would be counted as two independent ones).
+    """
+    runs, seeds = {}, {}
+    for one in path.split(','):
+        with open(one, encoding='utf-8') as stream:
+            document = json.load(stream)
+        (found,) = [s for s in document['settings'] if s['name'] == setting]
+        for run in found['runs']:
+            if run['mode'] in (base, other):
+                if (run['mode'], run['seed']) in seeds:
+                    raise SystemExit(f'seed {run["seed"]} of {run["mode"]} in both '
+                                     f'{seeds[run["mode"], run["seed"]]} and {one}')
+                seeds[run['mode'], run['seed']] = one
+            runs.setdefault(run['mode'], []).append(run)
     return stats.paired_bootstrap_totals(stats.totals_from_json_runs(runs[base]),
                                          stats.totals_from_json_runs(runs[other]))
 
