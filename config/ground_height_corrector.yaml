@@ -91,9 +91,10 @@ ground_height_corrector:
       #                            look-ahead (0 = always look ahead; 8 mm: see README)
       plan_refine: false         # look-ahead: the parabola's vertex between the grid points
       #                            instead of the best grid point (see README)
-      plan_swing: "periodic"     # look-ahead with swing_heights: h from the periodic K(z̃; h)
-      #                            at its ẑ; "look_ahead": walk every (δ, h) pair from the
-      #                            robot's state; "both": that pair's ẑ, the higher h (README)
+      plan_swing: "both"         # look-ahead with swing_heights: walk every (δ, h) pair from the
+      #                            robot's state, its ẑ and the higher of its h and the periodic
+      #                            K(z̃; h)'s ("look_ahead": the pair's h; "periodic": h from
+      #                            the periodic K(z̃; h) at the look-ahead's ẑ; see README)
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"

@@ -788,7 +788,7 @@ class Solver:
     def _look_ahead_with_swing(self, predictor, state: RobotState, mu: float, sigma: float,
                                walking, candidates, e: np.ndarray, w: np.ndarray,
                                start: float, distribution) -> Solution:
-        """The look-ahead over pairs (δ, h): every offset walked at every swing apex.
+        """Answer from the look-ahead over pairs (δ, h): every offset at every swing apex.
 
         ``solver.plan_swing`` look_ahead: each candidate δ of ``solver.plan_offsets`` is
         walked from the state with the swing onto the changed foothold at each apex h of

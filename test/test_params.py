@@ -124,14 +124,3 @@ def test_swing_heights_with_a_prediction_that_cannot_choose_them_is_advised():
     (note,) = params.advisories(swing.replace(node={'prediction': 'ensemble'}))
     assert "'ensemble'" in note and 'nominal walking.swing_height' in note
     assert params.advisories(config.replace(node={'prediction': 'ensemble'})) == []
-
-
-def test_plan_swing_without_the_look_ahead_and_swing_heights_is_advised():
-    config = load_config()
-    pairs = config.replace(solver={'swing_heights': [0.03, 0.05], 'plan_swing': 'look_ahead'},
-                           node={'prediction': 'state_plan'})
-    assert params.advisories(pairs) == []
-    for lacking in (pairs.replace(solver={'swing_heights': []}),
-                    pairs.replace(node={'prediction': 'periodic'})):
-        (note,) = params.advisories(lacking)
-        assert 'solver.plan_swing' in note and 'changes nothing' in note

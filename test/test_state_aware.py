@@ -296,7 +296,8 @@ def test_look_ahead_with_swing_heights_chooses_h_at_its_own_z_exp(config):
     """solver.swing_heights with the look-ahead: ẑ is the look-ahead's, h chosen for it."""
     heights = [0.03, 0.04, 0.05, 0.06]
     plain = Solver(config, num_threads=2)
-    swing = Solver(config.replace(solver={'swing_heights': heights}), num_threads=2)
+    swing = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'periodic'}),
+                   num_threads=2)
     state = dataclasses.replace(plain.state_predictor().orbit_state(0.0), stance_plan=0.0,
                                 other_plan=0.0)
     assert math.isnan(plain.solve_from_state_plan(0.05, 0.02, state=state).swing_height)
@@ -326,8 +327,8 @@ def test_look_ahead_with_swing_heights_chooses_h_at_its_own_z_exp(config):
     # At σ = 3 cm the toe-stub cliff is inside p: a higher swing is worth its price.
     assert swing.solve_from_state_plan(0.05, 0.03, state=state).swing_height > 0.03
     # A prohibitive price keeps the nominal apex.
-    dear = Solver(config.replace(solver={'swing_heights': heights, 'swing_cost': 1e6}),
-                  num_threads=2)
+    dear = Solver(config.replace(solver={'swing_heights': heights, 'swing_cost': 1e6,
+                                         'plan_swing': 'periodic'}), num_threads=2)
     assert dear.solve_from_state_plan(0.05, 0.03, state=state).swing_height == 0.03
 
 
@@ -358,8 +359,12 @@ def test_the_look_ahead_walks_each_candidates_own_swing_apex_bit_for_bit(
 
 
 def test_a_higher_swing_apex_lifts_only_that_swing_and_clears_the_plate(predictor):
-    """Signs: a raised apex raises the swing foot, only in that swing's rows, and an
-    early contact that stubs the toe at the nominal 3 cm walks on at 5 cm."""
+    """Signs: a raised apex lifts only that swing, and clears a plate it stubbed at 3 cm.
+
+    The swing foot is higher in that swing's rows (2 cm at the apex for 5 cm against
+    3 cm), no row outside them changes, and an early contact of +30 mm that stubs the
+    toe at the nominal 3 cm walks on at 5 cm.
+    """
     from ground_height_corrector.model.pattern import F0Z, F1Z
     state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
     n0 = predictor.phase_sample(state.phase)
@@ -375,7 +380,7 @@ def test_a_higher_swing_apex_lifts_only_that_swing_and_clears_the_plate(predicto
     assert feet.min() >= -1e-12          # no foot goes lower
     mid = (swing_lo + swing_hi) // 2     # the apex: h − h₀ = 2 cm higher at mid swing
     assert feet[mid - swing_lo].max() == pytest.approx(0.02, abs=1e-3)
-    # An early contact of +30 mm stubs the toe at 3 cm (cliff about +25 mm), not at 5 cm.
+    # The toe-stub cliff is about +25 mm at 3 cm and about +45 mm at 5 cm.
     _, low = predictor.cost(state, np.array([0.03]), parallel=False)
     _, high = predictor.cost(state, np.array([0.03]), parallel=False, swing_height=0.05)
     assert low['fell'][0] and int(low['fall_reason'][0]) == 2        # toe_stub

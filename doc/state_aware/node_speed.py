@@ -10,7 +10,7 @@ latency (estimate published -> corrected_surface received), the node's own
 the small probe), for ``periodic`` (cached curve), ``state`` and ``state_plan``, side by
 side. ``--swing-heights H1,H2,...`` adds periodic and state_plan rows with those
 solver.swing_heights (the look-ahead then also chooses the swing height), and a
-state_plan row with ``solver.plan_swing`` (the look-ahead over offset and swing pairs).
+state_plan row with ``solver.plan_swing: both`` (the look-ahead over offset and swing pairs).
 
     python doc/state_aware/node_speed.py --estimates 200 [--swing-heights 0.03,0.04,0.05,0.06]
 """
@@ -53,7 +53,7 @@ def run(prediction: str, estimates: int, threads: int, period: float,
         Parameter('node.robot_state_max_age', value=1.0),
         *([Parameter('solver.swing_heights', value=list(swing_heights))]
           if swing_heights else []),
-        *([Parameter('solver.plan_swing', value='look_ahead')] if plan_swing else [])])
+        *([Parameter('solver.plan_swing', value='both')] if plan_swing else [])])
     probe = rclpy.create_node('state_speed_probe', context=context)
     states = probe.create_publisher(Float64MultiArray, 'robot_state', 10)
     estimates_pub = probe.create_publisher(PoseWithCovarianceStamped, 'surface_estimate', 10)

@@ -31,9 +31,9 @@ def main(argv=None):
     solver.warm_up()
     # The look-ahead's horizon: the configured one (solver.plan_further_steps) and two steps.
     two_steps = Solver(config.replace(solver={'plan_further_steps': 2}), num_threads=args.threads)
-    # The look-ahead over (offset, swing height) pairs: eleven offsets x four apexes.
+    # The look-ahead over (offset, swing height) pairs (plan_swing both): 11 offsets x 4 apexes.
     pairs = Solver(config.replace(solver={'swing_heights': [0.03, 0.04, 0.05, 0.06],
-                                          'plan_swing': 'look_ahead'}), num_threads=args.threads)
+                                          'plan_swing': 'both'}), num_threads=args.threads)
     predictor = solver.state_predictor()
     rng = np.random.default_rng(0)
 
@@ -50,7 +50,7 @@ def main(argv=None):
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
         'state plan, 2 steps after touchdown': lambda s: two_steps.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
-        'state plan, offsets x 4 swing heights': lambda s: pairs.solve_from_state_plan(
+        'state plan, offsets x 4 swing heights (both)': lambda s: pairs.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
     }
     for fn in variants.values():        # compile / fill caches

@@ -4,3 +4,4 @@ ground_height_corrector:
   ros__parameters:
     solver:
       swing_heights: [0.03, 0.04, 0.05, 0.06]
+      plan_swing: "periodic"   # h on the periodic K(z̃; h) at the look-ahead's ẑ, as studied

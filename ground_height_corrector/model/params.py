@@ -193,10 +193,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                             'through its best candidate and its neighbours (no fall '
                             'probability step among them) instead of the grid point'),
         'plan_swing': Spec(str, doc='with swing_heights and node.prediction state_plan: '
-                           'periodic: h chosen on the periodic K(z̃; h) at the look-ahead\'s ẑ; '
                            'look_ahead: every offset walked at every swing height, the best '
                            'pair; both: that pair\'s ẑ, and the higher of its h and the '
-                           'periodic choice there',
+                           'periodic choice there; periodic: h chosen on the periodic '
+                           'K(z̃; h) at the look-ahead\'s ẑ',
                            choices=('periodic', 'look_ahead', 'both')),
     },
     'node': {
@@ -526,10 +526,6 @@ def advisories(config: Config) -> list[str]:
         notes.append(f'solver.swing_heights with node.prediction {config.node.prediction!r}: '
                      f'only {" and ".join(SWING_PREDICTIONS)} answers choose a swing height; '
                      'these carry the nominal walking.swing_height and no risk prediction')
-    if config.solver.plan_swing != 'periodic' and (not config.solver.swing_heights
-                                     or config.node.prediction != 'state_plan'):
-        notes.append('solver.plan_swing needs solver.swing_heights and node.prediction '
-                     "'state_plan' (the look-ahead): without both it changes nothing")
     return notes
 
 

@@ -169,10 +169,11 @@ class StatePredictor:
         return table
 
     def swing_rows(self, c: int) -> tuple[int, int]:
-        """Half-sample rows (lo, hi) of the swing onto foothold c: from its lift-off at
-        (c − 1) T to its touchdown t_ss later, rounded outwards (as ``swing.SwingTables``).
+        """Half-sample rows (lo, hi) of the swing onto foothold c, rounded outwards.
 
-        Only these rows depend on that swing's apex; the body and the stance foot do not.
+        From its lift-off at (c − 1) T to its touchdown t_ss later, as
+        ``swing.SwingTables`` does. Only these rows depend on that swing's apex; the body
+        and the stance foot do not.
         """
         start = (c - 1) * self.gait.step_duration
         half_dt = 0.5 * self.dt
