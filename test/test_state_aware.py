@@ -415,6 +415,17 @@ def test_the_look_ahead_over_offsets_and_swing_heights(config):
         assert (answer.offset, answer.swing_height) == best[1:3]
         assert (answer.expected_cost, answer.fall_probability) == best[3:5]
         assert (answer.expected_cost_at_mu, answer.fall_probability_at_mu) == at_mu
+    # σ ≤ 5 mm (below solver.plan_min_sigma): the periodic answer, at the nominal apex.
+    both = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'both'}),
+                  num_threads=2)
+    for sigma in (0.003, 0.005):
+        small = both.solve_from_state_plan(0.05, sigma, state=state)
+        assert small.source != 'state_plan' and small.swing_height == 0.03
+    # 'both' keeps the pair's offset and raises h at least as far as the pair does.
+    for sigma in (0.01, 0.02, 0.03):
+        pair = pairs.solve_from_state_plan(0.05, sigma, state=state)
+        higher = both.solve_from_state_plan(0.05, sigma, state=state)
+        assert higher.offset == pair.offset and higher.swing_height >= pair.swing_height
     # A prohibitive price: the nominal apex and the plain look-ahead's offset.
     dear = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'look_ahead',
                                          'swing_cost': 1e6}), num_threads=2)
