@@ -268,13 +268,22 @@ def run_contention(duration, profile):
     assert all(any(seq > m for seq in answered) for m in missing), missing
     lost = len(loaded) - received
     assert lost <= max(1, len(loaded) // 100), (lost, missing)
-    # Idle: every estimate that reached the node is answered (the counters up to the end
-    # of the idle phase include the one round trip before it); best-effort input may lose
-    # a sample in the middleware, at most one here, and then the node never counted it.
+    # Idle: the same contract (the counters up to the end of the idle phase include the
+    # one round trip before it). Best-effort input may lose a sample in the middleware, at
+    # most one here, and then the node never counted it; two estimates the test process
+    # published back to back (its loop stalled) reach the node within one deadline, and
+    # the newer one supersedes the older.
     idle_lost = len(idle) + 1 - _int(first, 'estimates')
-    assert _int(first, 'published') == _int(first, 'estimates') - _int(first, 'superseded'), (
+    idle_superseded = _int(first, 'superseded')
+    assert _int(first, 'published') == _int(first, 'estimates') - idle_superseded, (
         idle, first)
-    assert sum(lat is None for lat in idle.values()) <= idle_lost <= 1, (idle_lost, idle)
+    idle_unanswered = sorted(seq for seq, lat in idle.items() if lat is None)
+    assert idle_lost <= 1 and len(idle_unanswered) <= idle_lost + idle_superseded, (
+        idle_lost, idle_unanswered, {k: first.get(k) for k in (
+            'estimates', 'published', 'superseded', 'fallbacks', 'deadline_misses',
+            'late_results', 'simulations')}, node.text[-3000:])
+    assert all(any(seq > m and idle[seq] is not None for seq in idle)
+               for m in idle_unanswered), idle_unanswered
     idle_max = max(lat for lat in idle.values() if lat is not None)
     bound = deadline + SLACK + idle_max
     late = {seq: lat for seq, lat in answered.items() if lat > bound}
