@@ -161,12 +161,6 @@ def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
     # Merging keeps the group's other overrides.
     both = specs[2].with_overrides('solver', plan_nodes=4).corrector_config(config).solver
     assert both.swing_heights == (0.03, 0.05) and both.plan_nodes == 4
-    three_mass = ev.settings_from_args(_args(setting='hard'))
-    ev.check_swing_plants(three_mass, specs, config)            # the three-mass plant: fine
-    mujoco = ev.settings_from_args(_args(setting='mujoco'))
-    ev.check_swing_plants(mujoco, specs[:1], config)            # no swing heights: fine
-    with pytest.raises(ConfigError, match='corrected_swing, corrected_state_plan:swing'):
-        ev.check_swing_plants(mujoco, specs, config)
     # A policy with swing heights in its file walks them; without, the nominal apex.
     from ground_height_corrector.sim.policies import PlantView, StepRequest
     plant = WalkingPlant(config, np.zeros(20))

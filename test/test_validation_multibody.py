@@ -245,6 +245,39 @@ def test_mujoco_plant_walks_step_by_step_like_the_three_mass_plant(config):
         mj.walk(0.0)
 
 
+def test_mujoco_plant_walks_a_recommended_swing_apex(config):
+    """A raised apex lifts the multibody's swing foot and clears an unplanned step up.
+
+    The terrain steps up 26 mm onto foothold 5, planned at 0: an early contact beyond the
+    multibody's EC cliff (+21.6 mm), a toe stub at the nominal 3 cm apex. At 6 cm the foot
+    passes over the plate edge (sign check: a lowered apex would stub as well).
+    """
+    from ground_height_corrector.validation.plant import MujocoWalkingPlant
+    heights = np.zeros(10)
+    heights[6:] = 0.026
+    runs = {}
+    for apex in (None, 0.06):
+        mj = MujocoWalkingPlant(config, heights, keep_trace_every=1)
+        runs[apex] = [mj.walk(0.0, apex if k == 4 else None) for k in range(5)]
+        # The swing foot's highest sole point: the flat step 3, the step onto the edge.
+        runs[apex, 'lift'] = [float(chunk[:, dyn.TR_FOOT0_Z:dyn.TR_FOOT0_Z + 2].max())
+                              for chunk in mj.trace_chunks[-2:]]
+    nominal, raised = runs[None], runs[0.06]
+    assert nominal[:4] == raised[:4]                  # the steps before: bit for bit
+    assert nominal[4].swing_height == config.walking.swing_height
+    assert raised[4].swing_height == 0.06
+    flat_lift = runs[None, 'lift'][0]
+    assert runs[0.06, 'lift'][0] == flat_lift
+    assert runs[0.06, 'lift'][1] - flat_lift == pytest.approx(0.03, abs=0.002)
+    assert runs[None, 'lift'][1] < flat_lift + 0.002   # stopped at the edge, never higher
+    assert nominal[4].fell and nominal[4].fall_reason == 'toe_stub'
+    assert not raised[4].fell
+    with pytest.raises(ValueError, match='swing height'):
+        mj.walk(0.0, 0.0)
+    with pytest.raises(ValueError, match='swing height'):
+        mj.walk(0.0, 0.6)
+
+
 @pytest.mark.slow
 def test_mujoco_plant_reports_its_gait_and_the_state_it_was_put_in(config):
     """robot_state: the multibody's trunk pitch and base height in the model's coordinates."""

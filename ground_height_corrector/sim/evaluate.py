@@ -294,21 +294,6 @@ def with_swing_heights(policies, heights) -> list:
             if p.kind == 'corrected_swing' else p for p in policies]
 
 
-def check_swing_plants(settings, policies, config) -> None:
-    """Refuse a policy that recommends swing heights on a plant that cannot walk them.
-
-    The MuJoCo biped's controller swings at its own nominal apex: a recommended h
-    would be ignored there, so such a comparison would not measure what it says.
-    """
-    swinging = [p.label for p in policies if p.kind == 'corrected_swing' or (
-        p.kind.startswith('corrected') and p.corrector_config(config).solver.swing_heights)]
-    plants = sorted({s.name for s in settings if s.plant != 'three-mass'})
-    if swinging and plants:
-        raise ConfigError(f'setting(s) {", ".join(plants)}: the MuJoCo plant walks the '
-                          f'nominal swing height only; policies with swing heights '
-                          f'({", ".join(swinging)}) need the three-mass plant')
-
-
 def parse_swing_heights(text: str) -> tuple[float, ...]:
     """'0.03,0.04,0.05' [m] -> the candidates, each checked like walking.swing_height."""
     heights = tuple(checks.numbers(text, '--swing-heights'))
@@ -424,7 +409,6 @@ def main(args) -> int:
         policies = parse_policies(args.policies, args.fixed_offset, config)
     if getattr(args, 'swing_heights', None):
         policies = with_swing_heights(policies, parse_swing_heights(args.swing_heights))
-    check_swing_plants(settings, policies, config)
     print(f'ground_height_corrector evaluate: {len(settings)} setting(s) × {len(policies)} '
           f'policies × {len(seeds)} seeds × {args.steps} steps, s = '
           f'{config.walking.step_length} m, {args.jobs} job(s)', flush=True)

@@ -24,6 +24,7 @@ from the base height against the pattern's trunk (derivation at the method).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -145,11 +146,15 @@ class MujocoWalkingPlant:
         return tuple((j, float(self.planned_mb[j + self.warmup + 1]),
                       float(self.real_mb[j + self.warmup + 1])) for j in (k - 1, k))
 
-    def _reference(self, step_mb: int, heights: np.ndarray):
-        """Write the references of multibody step ``step_mb`` (one sample before it too)."""
+    def _reference(self, step_mb: int, heights: np.ndarray, gait: Gait | None = None):
+        """Write the references of multibody step ``step_mb`` (one sample before it too).
+
+        ``gait``: this step's gait (its swing apex), default the plant's.
+        """
+        gait = self.gait if gait is None else gait
         n0 = step_mb * self.per_step
         n = np.arange(max(n0 - 1, 0), n0 + self.per_step + 1)
-        bodies, plate = bodies_at(self.gait, n * self.h, heights)
+        bodies, plate = bodies_at(gait, n * self.h, heights)
         ref = joint_reference(bodies, self.mb, self.h, clip=True)
         self.reach_clipped += ref.clipped
         ground = self.real_mb[plate + 1]
@@ -179,19 +184,32 @@ class MujocoWalkingPlant:
         d = self.sim.data
         self._periodic = (float(d.qpos[2]), float(d.qvel[2]))
 
-    def walk(self, planned_next: float) -> StepRecord:
-        """Simulate step k with foothold k + 1 planned at ``planned_next`` [m]."""
+    def walk(self, planned_next: float, swing_height: float | None = None) -> StepRecord:
+        """Simulate step k with foothold k + 1 planned at ``planned_next`` [m].
+
+        ``swing_height``: apex of this step's swing (onto foothold k + 1) [m], as the
+        three-mass plant walks it; None or NaN: the gait's. Only this step's reference
+        changes. The apex shapes the swing foot's path between lift-off and touchdown
+        only (``pattern.bodies_at``: both ends on their footholds, at zero height above
+        them), so the references of the steps before and after join it unchanged; the
+        trunk's pattern does not depend on it.
+        """
         k = self.step
         if k + 3 > self.real.size:
             raise IndexError('the terrain ends here')
         if not math.isfinite(planned_next):
             raise ValueError('planned height must be finite')
+        gait = self.gait
+        if swing_height is not None and math.isfinite(swing_height):
+            if not 0.0 < swing_height <= 0.5:
+                raise ValueError('swing height must be in (0, 0.5] m')
+            gait = dataclasses.replace(gait, swing_height=float(swing_height))
         big_k = k + self.warmup
         p = self.planned_mb
         self._reanchor(p, big_k)
         p[big_k + 2] = planned_next
         heights = np.nan_to_num(p, nan=planned_next)
-        bodies, ref = self._reference(big_k, heights)
+        bodies, ref = self._reference(big_k, heights, gait)
         n0 = big_k * self.per_step
         if self._restart:
             phi, phid = self._periodic
@@ -208,7 +226,8 @@ class MujocoWalkingPlant:
         record = StepRecord(k, k + 1, float(planned_next), float(self.real[k + 2]),
                             raw['phi_max'], raw['phi_min'], raw['abs_phi_max'], raw['t_sat'],
                             fell, dyn.FALL_REASONS[int(raw['fall_reason'])]
-                            if raw['fell'] else ('tilt' if fell else 'none'))
+                            if raw['fell'] else ('tilt' if fell else 'none'),
+                            gait.swing_height)
         if fell:
             self.falls += 1
             p[big_k + 1] = self.real_mb[big_k + 1]

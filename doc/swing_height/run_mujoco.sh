@@ -1,0 +1,11 @@
+#!/bin/sh
+# The swing height on the MuJoCo multibody biped, hard setting (σ 10–30 mm): the
+# periodic choice (corrected_swing) and the look-ahead's (plan_swing both) beside the
+# look-ahead with the nominal apex; seeds 2000-2009 × 100 steps, nothing tuned on it.
+set -e
+cd "$(dirname "$0")/../.."
+CLI=${CLI:-.venv/bin/ground-height-corrector}
+echo "\$ $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 ..."
+$CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 100 --jobs 2 \
+    --policies baseline,corrected_state_plan,corrected_state_plan=doc/swing_height/state_plan_both.yaml,corrected_swing \
+    --quiet --json doc/swing_height/report_mujoco_hard.json
