@@ -259,7 +259,6 @@ def _error_lines(capsys):
     ['evaluate', '--steps', '2'], ['evaluate', '--jobs', '0'],
     ['evaluate', '--search-fixed', '0:0.02'], ['evaluate', '--jobs', 'two'],
     ['evaluate', '--plant', 'robot'], ['evaluate', '--mismatch', 'mass=-1'],
-    ['evaluate', '--setting', 'mujoco', '--policies', 'baseline,corrected_swing'],
 ])
 def test_bad_arguments_are_one_error_line_and_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exit_info:
@@ -268,6 +267,18 @@ def test_bad_arguments_are_one_error_line_and_exit_2(argv, capsys):
     assert exit_info.value.code == 2
     lines = _error_lines(capsys)
     assert len(lines) == 1, lines
+
+
+def test_mujoco_plant_walks_the_swing_heights_a_policy_recommends(tmp_path, capsys):
+    """With σ = 3 cm corrected_swing raises the apex; the multibody walks it."""
+    pytest.importorskip('mujoco')
+    path = tmp_path / 'summary.json'
+    assert main(['evaluate', '--setting', 'mujoco', '--sigma-range', '0.03,0.03', '--seed',
+                 '1', '--steps', '5', '--policies', 'baseline,corrected_swing', '--jobs', '1',
+                 '--quiet', '--json', str(path)]) == 0
+    policies = json.loads(path.read_text())['settings'][0]['policies']
+    assert policies['baseline']['mean_swing_height_m'] == pytest.approx(0.03)
+    assert policies['corrected_swing']['mean_swing_height_m'] > 0.035
 
 
 def test_json_has_the_documented_keys(tmp_path, capsys):
