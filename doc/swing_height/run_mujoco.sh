@@ -1,5 +1,5 @@
 #!/bin/sh
-# The swing height on the MuJoCo multibody biped, hard setting (σ 10–30 mm): the
+# The swing height on the MuJoCo multibody biped, hard setting (σ 10–30 mm), then the default: the
 # periodic choice (corrected_swing) and the look-ahead's (plan_swing both) beside the
 # look-ahead with the nominal apex; seeds 2000-2009 × 100 steps, nothing tuned on it.
 set -e
@@ -9,3 +9,7 @@ echo "\$ $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 ..."
 $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 100 --jobs 2 \
     --policies baseline,corrected_state_plan,corrected_state_plan=doc/swing_height/state_plan_both.yaml,corrected_swing \
     --quiet --json doc/swing_height/report_mujoco_hard.json
+# The default setting (σ 2–15 mm): does a raised apex cost anything where σ is small?
+$CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 --jobs 2 \
+    --policies baseline,corrected_state_plan,corrected_state_plan=doc/swing_height/state_plan_both.yaml,corrected_swing \
+    --quiet --json doc/swing_height/report_mujoco_default.json
