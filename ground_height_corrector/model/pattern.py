@@ -79,6 +79,17 @@ class Gait:
         """Mean walking speed s/T [m/s]."""
         return self.step_length / self.step_duration
 
+    def with_swing(self, swing_height: float | None) -> 'Gait':
+        """Return the gait with one step's swing apex ``swing_height`` [m]; None, NaN: itself.
+
+        The plants walk a recommended apex step by step with it (model and multibody).
+        """
+        if swing_height is None or not np.isfinite(swing_height):
+            return self
+        if not 0.0 < swing_height <= 0.5:
+            raise ValueError('swing height must be in (0, 0.5] m')
+        return dataclasses.replace(self, swing_height=float(swing_height))
+
     @classmethod
     def from_config(cls, config) -> 'Gait':
         """Gait of a Config's walking and robot groups."""

@@ -188,11 +188,7 @@ class WalkingPlant:
         s = self.samples
         # One sample before the step too, to see a plate switch at its first sample.
         half = np.arange(2 * k * s - 2, 2 * (k + 1) * s + 1)
-        gait = self.gait
-        if swing_height is not None and math.isfinite(swing_height):
-            if not 0.0 < swing_height <= 0.5:
-                raise ValueError('swing height must be in (0, 0.5] m')
-            gait = dataclasses.replace(gait, swing_height=float(swing_height))
+        gait = self.gait.with_swing(swing_height)
         bodies, plate = _samples(gait, self.dt, half, heights, GRAVITY)
         bodies[:, :, 0] += self.pivot_shift
         table = pattern_table(bodies[2:], self.masses, self.config.robot.body_pitch_inertia)

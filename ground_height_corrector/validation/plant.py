@@ -24,7 +24,6 @@ from the base height against the pattern's trunk (derivation at the method).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -199,11 +198,7 @@ class MujocoWalkingPlant:
             raise IndexError('the terrain ends here')
         if not math.isfinite(planned_next):
             raise ValueError('planned height must be finite')
-        gait = self.gait
-        if swing_height is not None and math.isfinite(swing_height):
-            if not 0.0 < swing_height <= 0.5:
-                raise ValueError('swing height must be in (0, 0.5] m')
-            gait = dataclasses.replace(gait, swing_height=float(swing_height))
+        gait = self.gait.with_swing(swing_height)
         big_k = k + self.warmup
         p = self.planned_mb
         self._reanchor(p, big_k)
