@@ -98,6 +98,20 @@ class Gait:
                    config.robot.body_height)
 
 
+def swing_rows(gait: Gait, dt: float, foothold: int, n_rows: int) -> tuple[int, int]:
+    """Half-sample rows [first, stop) of the swing onto ``foothold``, rounded outwards.
+
+    The swing lifts off at (foothold − 1) T and touches down t_ss later; only these
+    rows of a pattern table (``n_rows`` rows at dt / 2) depend on that swing's apex,
+    the body and the stance foot do not (``_vertical``).
+    """
+    start = (foothold - 1) * gait.step_duration
+    half_dt = 0.5 * dt
+    first = int(np.floor(start / half_dt))
+    stop = int(np.ceil((start + gait.t_ss) / half_dt)) + 1
+    return first, min(stop, n_rows)
+
+
 def quintic(q):
     """Q(q) = 10q³ − 15q⁴ + 6q⁵ and its first two derivatives."""
     return (q**3 * (10.0 - 15.0 * q + 6.0 * q * q),

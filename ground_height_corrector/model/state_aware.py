@@ -43,6 +43,7 @@ from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
 from ground_height_corrector.model.pattern import (GAIT_SWING_HEIGHT, PlanSampler,
                                                    build_pattern, plan_rows)
+from ground_height_corrector.model.pattern import swing_rows as pattern_swing_rows
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import ground_schedule
 
@@ -162,24 +163,21 @@ class StatePredictor:
         else:
             self._plan_tables.fill(table, plans, *rows)
         if raised:
-            lo, hi = self.swing_rows(c)
-            lo, hi = max(lo, rows[0]), min(hi, rows[1])
+            lo, hi = self.swing_rows(c, within=rows)
             if hi > lo:
                 self._plan_tables.fill(table, plans, lo, hi, swing_height=swing_height)
         return table
 
-    def swing_rows(self, c: int) -> tuple[int, int]:
-        """Half-sample rows (lo, hi) of the swing onto foothold c, rounded outwards.
+    def swing_rows(self, c: int, within: tuple[int, int] | None = None) -> tuple[int, int]:
+        """Half-sample rows (lo, hi) of the swing onto foothold c (``pattern.swing_rows``).
 
-        From its lift-off at (c − 1) T to its touchdown t_ss later, as
-        ``swing.SwingTables`` does. Only these rows depend on that swing's apex; the body
-        and the stance foot do not.
+        Only these rows depend on that swing's apex. ``within``: clipped to these rows
+        (``rows_read``); empty (hi <= lo) if the swing lies outside them.
         """
-        start = (c - 1) * self.gait.step_duration
-        half_dt = 0.5 * self.dt
-        lo = int(np.floor(start / half_dt))
-        hi = int(np.ceil((start + self.gait.t_ss) / half_dt)) + 1
-        return lo, min(hi, self.table.shape[0])
+        lo, hi = pattern_swing_rows(self.gait, self.dt, c, self.table.shape[0])
+        if within is not None:
+            lo, hi = max(lo, within[0]), min(hi, within[1])
+        return lo, hi
 
     def prefix(self, state: RobotState, next_plan: float | None = None,
                swing_height: float | None = None):
@@ -341,8 +339,7 @@ class StatePredictor:
         gaits = np.repeat(gait.reshape(1, -1), count, axis=0)
         gaits[:, GAIT_SWING_HEIGHT] = apexes
         raised = apexes != h0
-        swing_lo, swing_hi = self.swing_rows(c)
-        swing_lo, swing_hi = max(swing_lo, rows[0]), min(swing_hi, rows[1])
+        swing_lo, swing_hi = self.swing_rows(c, within=rows)
         state_lanes = np.empty((4, count * n))
         acc = np.empty((dyn.N_ACC, count * n))
         offsets = np.ascontiguousarray(

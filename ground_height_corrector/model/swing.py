@@ -43,7 +43,7 @@ from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
 from ground_height_corrector.model.params import GRAVITY
-from ground_height_corrector.model.pattern import PlanSampler
+from ground_height_corrector.model.pattern import PlanSampler, swing_rows
 
 
 class SwingTables:
@@ -61,10 +61,9 @@ class SwingTables:
         self.scenario = scenario
         pattern = scenario.pattern
         gait = pattern.gait
-        start = (scenario.change_footstep - 1) * gait.step_duration
-        half_dt = 0.5 * scenario.dt
-        self.first = int(np.floor(start / half_dt))
-        self.last = min(int(np.ceil((start + gait.t_ss) / half_dt)), pattern.table.shape[0] - 1)
+        self.first, stop = swing_rows(gait, scenario.dt, scenario.change_footstep,
+                                      pattern.table.shape[0])
+        self.last = stop - 1
         r = scenario.config.robot
         self._sampler = PlanSampler(gait, scenario.dt, self.last + 1 - self.first,
                                     np.array([r.body_mass, r.foot_mass, r.foot_mass]),
