@@ -822,11 +822,10 @@ class Solver:
         offset = deltas[d]
         simulated = len(pair_d) * e.size
         if sol.plan_swing == 'both':
-            curve, more, _source = self.curve(walking, self.half_width(sigma, distribution))
-            surface, extra = self.ensure_swing_surface(curve)
-            h_tails = self.choose_swing_at(distribution, offset, surface, curve)[0]
+            h_tails, _cost, _p_fall, _curve, more = self._periodic_swing_at(
+                walking, sigma, distribution, offset)
             a = max(a, int(np.argmin([abs(h - h_tails) for h in apexes])))
-            simulated += more + extra
+            simulated += more
         if sol.plan_refine:
             offset = refined_offset(deltas, costs[a], falls[a], d)
         nominal = apexes.index(h0)
@@ -852,19 +851,27 @@ class Solver:
         periodic curve and surface are cached per walking-parameter set like every K
         curve; its eq.-5 optimum gives the risk at (μ, nominal h).
         """
-        # For a gait not seen before this simulates the periodic surface (a joint solve)
-        # on top of the look-ahead: about twice the answer's cost (doc/swing_height).
-        curve, simulated, _source = self.curve(walking, self.half_width(answer.sigma,
-                                                                        distribution))
-        surface, more = self.ensure_swing_surface(curve)
-        h, cost, p_fall = self.choose_swing_at(distribution, answer.offset, surface, curve)
+        h, cost, p_fall, curve, simulated = self._periodic_swing_at(
+            walking, answer.sigma, distribution, answer.offset)
         # The eq.-5 optimum on the periodic curve only for the risk at (μ, h₀); the answer
         # keeps no curve (the look-ahead's is not that one) and the last offset is untouched.
         optimum, _clipped = self._eq5(answer.mu, distribution, curve)
         return dataclasses.replace(
-            answer, simulated=answer.simulated + simulated + more,
+            answer, simulated=answer.simulated + simulated,
             compute_ms=1e3 * (time.perf_counter() - start), optimum=optimum,
             swing_height=h, swing_expected_cost=cost, swing_fall_probability=p_fall)
+
+    def _periodic_swing_at(self, walking, sigma: float, distribution, offset: float):
+        """(h, J, P_fall, curve, simulated): the periodic K(z̃; h)'s swing choice at ``offset``.
+
+        ``choose_swing_at`` on the cached periodic curve and swing surface of this gait.
+        For a gait not seen before this simulates the periodic surface (a joint solve) on
+        top of the look-ahead: about twice the answer's cost (doc/swing_height).
+        """
+        curve, simulated, _source = self.curve(walking, self.half_width(sigma, distribution))
+        surface, more = self.ensure_swing_surface(curve)
+        h, cost, p_fall = self.choose_swing_at(distribution, offset, surface, curve)
+        return h, cost, p_fall, curve, simulated + more
 
     def ensemble_band(self, sigma: float) -> tuple[int, float, float]:
         """(band index, centre σ, upper σ) of the ensemble band holding σ."""
