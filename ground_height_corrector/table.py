@@ -41,13 +41,14 @@ import zipfile
 
 import numpy as np
 
-from ground_height_corrector.model.params import ConfigError
+from ground_height_corrector.model.params import ConfigError, fingerprint_values
 
 FORMAT = 'ground_height_corrector K table'
 VERSION = 2                        # 2: the fall indicator beside K
 AXES = ('step_length', 'step_duration', 'swing_height')
 # Parameter groups K depends on (walking is a table axis, except the ratio).
-MODEL_GROUPS = ('robot', 'contact', 'stabilizer', 'simulation', 'falls', 'indicator')
+MODEL_GROUPS = ('robot', 'contact', 'stabilizer', 'calibration', 'simulation', 'falls',
+                'indicator')
 # The default grid: the smallest of the interpolation study that keeps z_exp within
 # 0.2 mm of the exact 161-point solve for σ = 5 and 10 mm over Table I's range.
 DEFAULT_AXES = {'step_length': (0.25, 0.45, 5), 'step_duration': (0.7, 0.9, 3),
@@ -66,7 +67,7 @@ def model_parameters(config) -> dict:
     values['indicator'] = {k: list(v) if isinstance(v, tuple) else v
                            for k, v in values['indicator'].items()}
     values['walking'] = {'double_support_ratio': config.walking.double_support_ratio}
-    return values
+    return fingerprint_values(values)
 
 
 def fingerprint(config) -> str:

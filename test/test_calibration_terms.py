@@ -133,6 +133,60 @@ def test_terms_move_the_cliffs_and_slopes_the_physical_way():
     assert np.all(raw3['phi_min'][ec] < raw0['phi_min'][ec])
 
 
+def test_roll_over_ends_late_contacts_earlier_and_changes_nothing_before():
+    base = load_config()
+    z = np.round(np.arange(-0.045, 0.035, 0.0005), 5)
+    lc0, ec0, raw0 = _cliffs(base, z)
+    assert not np.any(raw0['fall_reason'] == dyn.FALL_ROLL_OVER)
+    previous = lc0
+    for impulse in (150.0, 100.0, 60.0):      # a smaller threshold rolls the foot sooner
+        config = base.replace(calibration={'roll_over_impulse': impulse})
+        lc, ec, raw = _cliffs(config, z)
+        assert lc > previous, impulse
+        previous = lc
+        rolled = raw['fall_reason'] == dyn.FALL_ROLL_OVER
+        assert rolled.any() and np.all(z[rolled] < 0.0)
+        # Until a run rolls over, it is the same run: identical indicators where both stand.
+        stand = raw['fell'] == 0
+        for name in ('phi_max', 'phi_min', 't_sat'):
+            assert np.array_equal(raw[name][stand], raw0[name][stand]), (impulse, name)
+    # Early contacts saturate less and for shorter; a threshold this high leaves them alone.
+    assert ec == ec0
+
+
+def _logged_run(config, offset):
+    sc = Scenario(config)
+    state, acc = sc.initial_state.copy(), dyn.new_accumulators(1)
+    trace = np.empty((sc.n_steps, dyn.N_TRACE))
+    rows = dyn.simulate_trace(sc.pattern.table, sc.ground, sc.changed, sc.arm, 0, sc.n_steps,
+                              sc.dt, sc.prm, state, acc, offset, trace)
+    return trace[:rows], acc[:, 0], sc.dt
+
+
+def test_roll_over_impulse_is_the_integral_of_the_unmet_stabiliser_moment():
+    config = load_config()
+    trace, acc, dt = _logged_run(config, -0.02)
+    assert acc[dyn.A_FELL] == 0.0
+    # Independently of the kernel: the PD demand from the logged state, minus what the
+    # saturated stabiliser gave, while it was saturated.
+    demand = -config.stabilizer.kp * trace[:, dyn.TR_PHI] \
+        - config.stabilizer.kd * trace[:, dyn.TR_PHID]
+    unmet = np.where(trace[:, dyn.TR_SAT] > 0.0,
+                     np.abs(demand) - np.abs(trace[:, dyn.TR_T_STAB]), 0.0)
+    assert np.all(unmet >= 0.0) and unmet.max() > 0.0
+    impulse = np.cumsum(unmet * dt)
+    assert acc[dyn.A_UNMET] == pytest.approx(impulse[-1], rel=1e-12)
+    # With the threshold at half of it, the run ends as a roll-over on the sample after
+    # the one whose impulse passed it.
+    threshold = 0.5 * impulse[-1]
+    trace2, acc2, _ = _logged_run(
+        config.replace(calibration={'roll_over_impulse': threshold}), -0.02)
+    assert acc2[dyn.A_FELL] == 1.0 and acc2[dyn.A_REASON] == dyn.FALL_ROLL_OVER
+    passed = int(np.argmax(impulse > threshold))
+    assert trace2.shape[0] == passed + 2
+    assert np.array_equal(trace2[:passed + 1], trace[:passed + 1])
+
+
 def test_multibody_is_built_from_the_robot_without_calibration_terms():
     pytest.importorskip('mujoco')
     from ground_height_corrector.validation.plant import MujocoWalkingPlant

@@ -28,7 +28,7 @@ def test_run_and_policy_summaries_pool_standing_steps():
     b = _run('p', 2, [0.02, 0.04], [0, 0])
     row = stats.run_summary(a)
     assert row['steps'] == 4 and row['falls'] == 1
-    assert row['falls_by_reason'] == {'tilt': 0, 'toe_stub': 1, 'diverged': 0}
+    assert row['falls_by_reason'] == {'tilt': 0, 'toe_stub': 1, 'diverged': 0, 'roll_over': 0}
     assert row['mean_abs_phi'] == pytest.approx((0.1 + 0.2 + 0.05) / 3)   # the fall is left out
     assert row['mean_offset_m'] == pytest.approx(0.002)
     pooled = stats.policy_summary([a, b])

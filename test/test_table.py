@@ -133,6 +133,11 @@ def test_table_for_another_model_is_refused_naming_the_difference(config, saved)
     other = config.replace(contact={'stiffness': 90000.0})
     with pytest.raises(ktable.TableError, match='contact.stiffness'):
         ktable.load(saved, other)
+    # The calibration terms change K, so they are part of the model too.
+    calibrated = config.replace(calibration={'torque_limit_scale': 0.9})
+    with pytest.raises(ktable.TableError, match='calibration.torque_limit_scale'):
+        ktable.load(saved, calibrated)
+
     cost = config.replace(indicator={'fall_penalty': 2.0})
     with pytest.raises(ktable.TableError, match='indicator.fall_penalty'):
         ktable.load(saved, cost)
@@ -180,6 +185,14 @@ def test_bad_table_files_are_clear_errors(config, saved, tmp_path, damage):
     with pytest.raises(ktable.TableError) as info:
         ktable.load(path, config)
     assert 'K table' in str(info.value) or 'not a K table' in str(info.value)
+
+def test_a_switched_off_late_term_leaves_the_fingerprints_alone(config):
+    from ground_height_corrector.model import walked
+    rolled = config.replace(calibration={'roll_over_impulse': 100.0})
+    assert ktable.fingerprint(rolled) != ktable.fingerprint(config)
+    assert walked.fingerprint(rolled) != walked.fingerprint(config)
+    assert 'roll_over_impulse' not in ktable.model_parameters(config)['calibration']
+    assert ktable.model_parameters(rolled)['calibration']['roll_over_impulse'] == 100.0
 
 
 def test_configured_table_required_or_warned(config, saved, tmp_path):

@@ -75,6 +75,23 @@ kernels are then bit for bit the paper's model, which a test asserts):
   the swing is lower, and its sole has a thickness: the stub test becomes
   δ_j + c_t > 0 with c_t = ``toe_clearance`` [m] (c_t > 0: stubs at a smaller
   early contact).
+* Foot roll-over. While T_stab is saturated the stabiliser asks for T_raw =
+  −K_p φ − K_d φ̇ and the point feet deliver only the limit, however long that
+  lasts. A real foot cannot keep that up: the part of the moment its sole cannot
+  carry, |T_raw| − |T_stab|, turns it about its loaded edge, and the longer and
+  harder that goes on, the further it has rolled. As a lumped criterion the roll
+  is measured by the impulse of the unmet moment (the angular momentum the foot
+  would have taken up about its edge with nothing else to stop it),
+      Λ(t) = ∫ (|T_raw| − |T_stab|) [saturated] dt   [N m s],
+  and the stance is lost (the robot pivots over the rolled foot, with no moment
+  left to recover) once Λ exceeds Λ_r = ``roll_over_impulse``: a fall with reason
+  'roll_over'. Without it the model's late-contact margin can only be shortened
+  by a lower limit κ, which steepens the whole LC branch as well. The test changes
+  no dynamics, only when a run counts as fallen. Λ accumulates over the whole run
+  (one ground change is one disturbance) and grows only while the stabiliser is
+  saturated, so normal walking adds nothing. Λ_r = 0 switches it off (the kernel
+  compares with +inf). Sign: a smaller Λ_r can only end a run earlier, so it moves
+  the late-contact cliff towards z̃ = 0 (a test checks it).
 
 Angular momentum about the ground point under P (fixed in the co-moving inertial
 frame):  L0 = Σ m (Z Ẋ − X Ż) + Θ φ̇ = z (A_t + φ̇ B) + S_l + φ̇ J − ż A, and
@@ -97,17 +114,18 @@ from ground_height_corrector.model.params import GRAVITY
 
 # Parameter vector (float64) handed to every kernel.
 (P_MASS, P_G, P_K, P_D, P_KP, P_KD, P_TLIM, P_FORCE_MODE, P_HALF_SOLE, P_PHI_LIM,
- P_ZMAX, P_PHDMAX, P_LIMIT_SOLE, P_SLIP_ARM, P_SLIP_GAIN, P_SPEED, P_TOE_CLEARANCE) = range(17)
-N_PARAMS = 17
+ P_ZMAX, P_PHDMAX, P_LIMIT_SOLE, P_SLIP_ARM, P_SLIP_GAIN, P_SPEED, P_TOE_CLEARANCE,
+ P_ROLL_OVER) = range(18)
+N_PARAMS = 18
 
 # Per-lane accumulators (rows of the (N_ACC, lanes) array), the raw indicators.
 (A_PHI_MAX, A_PHI_MIN, A_CON1, A_CON2, A_L0_MIN, A_L0_MAX, A_TSAT, A_COP_MIN, A_T_MIN,
- A_T_MAX, A_FELL, A_REASON, A_FALL_TIME, A_EVENTS, A_ARMED0, A_ARMED1) = range(16)
-N_ACC = 16
+ A_T_MAX, A_FELL, A_REASON, A_FALL_TIME, A_EVENTS, A_ARMED0, A_ARMED1, A_UNMET) = range(17)
+N_ACC = 17
 
 # Fall reasons stored in A_REASON.
-FALL_NONE, FALL_TILT, FALL_TOE_STUB, FALL_DIVERGED = 0, 1, 2, 3
-FALL_REASONS = ('none', 'tilt', 'toe_stub', 'diverged')
+FALL_NONE, FALL_TILT, FALL_TOE_STUB, FALL_DIVERGED, FALL_ROLL_OVER = 0, 1, 2, 3, 4
+FALL_REASONS = ('none', 'tilt', 'toe_stub', 'diverged', 'roll_over')
 
 # Columns of a trace (one row per integrator sample).
 (TR_T, TR_Z, TR_ZD, TR_PHI, TR_PHID, TR_F0, TR_F1, TR_T_STAB, TR_L0, TR_FOOT0_Z,
@@ -172,6 +190,8 @@ def parameter_vector(config) -> np.ndarray:
     prm[P_SLIP_GAIN] = 1.0 / config.calibration.slip_speed
     prm[P_SPEED] = config.walking.step_length / config.walking.step_duration
     prm[P_TOE_CLEARANCE] = config.calibration.toe_clearance
+    roll_over = config.calibration.roll_over_impulse     # 0 switches the test off
+    prm[P_ROLL_OVER] = roll_over if roll_over > 0.0 else np.inf
     return prm
 
 
@@ -228,7 +248,7 @@ def pattern_row(table, i):
 def param_tuple(prm):
     """Return the parameter vector as a tuple."""
     return (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9],
-            prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16])
+            prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16], prm[17])
 
 
 @njit(**INLINE)
@@ -345,7 +365,15 @@ def record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p):
     clear = p[P_TOE_CLEARANCE]
     stub = (arm0 & (k1[7] + clear > 0.0)) | (arm1 & (k1[8] + clear > 0.0))
     tilt = abs(ph) > p[P_PHI_LIM]
+    # Roll-over: the impulse of the moment the stabiliser asked for and the sole could
+    # not give, |T_raw| − |T_stab| while saturated (module docstring). It only grows,
+    # so the comparison with the threshold (inf when off) is a fall from then on.
+    t_raw = -p[P_KP] * ph - p[P_KD] * phd
+    unmet = abs(t_raw) - abs(t_stab)
+    unmet = unmet if k1[5] > 0.0 else 0.0
+    rolled = buf[at(A_UNMET)] > p[P_ROLL_OVER]
     reason = FALL_TILT if tilt else FALL_NONE
+    reason = FALL_ROLL_OVER if rolled else reason
     reason = FALL_TOE_STUB if stub else reason
     reason = FALL_DIVERGED if diverged else reason
     falls = active & (reason != FALL_NONE)
@@ -360,6 +388,7 @@ def record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p):
     buf[at(A_T_MAX)] = _raise(buf[at(A_T_MAX)], t_stab, keep)
     buf[at(A_T_MIN)] = _lower(buf[at(A_T_MIN)], t_stab, keep)
     buf[at(A_TSAT)] += k1[5] * dt if keep else 0.0
+    buf[at(A_UNMET)] += unmet * dt if keep else 0.0
     f_sum = f0 + f1
     margin = p[P_HALF_SOLE] - abs(t_stab) / (f_sum if f_sum > 1e-300 else 1e-300)
     buf[at(A_COP_MIN)] = _lower(buf[at(A_COP_MIN)], margin, keep & (f_sum > 0.0))

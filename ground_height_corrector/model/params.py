@@ -124,6 +124,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                            low_open=True),
         'toe_clearance': Spec(float, -0.1, 0.1, 'm',
                               'swing-foot clearance lost to the real toe at the plate edge'),
+        'roll_over_impulse': Spec(float, 0.0, 1e4, 'N m s',
+                                  'unmet T_stab impulse that rolls a real foot over its '
+                                  'edge (0: off)'),
     },
     'walking': {
         'step_length': Spec(float, 0.0, 1.5, 'm', 'step length s'),
@@ -370,6 +373,19 @@ class Config:
     def flat_items(self) -> dict[str, Any]:
         """``{'group.name': value}``, the ROS parameter names."""
         return {f'{g}.{k}': v for g, d in self.as_dict().items() for k, v in d.items()}
+
+
+# Parameters added after files fingerprinted with the configuration were shipped (the
+# walked offsets). At these values they change nothing, so fingerprints leave them out
+# and such files still match; at any other value they are part of the fingerprint.
+LATE_NEUTRAL = {('calibration', 'roll_over_impulse'): 0.0}
+
+
+def fingerprint_values(groups: dict) -> dict:
+    """``groups`` (group -> {name: value}) without LATE_NEUTRAL parameters at their value."""
+    return {group: {k: v for k, v in values.items()
+                    if LATE_NEUTRAL.get((group, k), object()) != v}
+            for group, values in groups.items()}
 
 
 def uncalibrated(config: Config) -> Config:

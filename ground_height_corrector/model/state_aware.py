@@ -83,13 +83,15 @@ class StatePredictor:
         self.touchdown_sample = self.gait.t_ss / self.dt
         robot = self.config.robot
         self.masses = np.array([robot.body_mass, robot.foot_mass, robot.foot_mass])
-        # Accumulators of normal walking: one step of the periodic orbit, t_sat from now on.
+        # Accumulators of normal walking: one step of the periodic orbit, t_sat and the
+        # unmet-moment impulse counted from now on.
         flat = np.zeros((s + 1, 2))
         orbit = self.periodic.reshape(4, 1).copy()
         self.normal_acc = dyn.new_accumulators(1)
         dyn.simulate_lanes_serial(self.table, flat, flat, flat, 0, s, self.dt, self.prm, orbit,
                                   self.normal_acc, np.zeros(1))
         self.normal_acc[dyn.A_TSAT] = 0.0
+        self.normal_acc[dyn.A_UNMET] = 0.0
         self._local = threading.local()
 
     # -- where a state sits in the pattern ---------------------------------------------

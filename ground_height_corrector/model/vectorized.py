@@ -71,9 +71,13 @@ def _record(acc, t, dt, z, zd, ph, phd, k1, arm0, arm1, prm):
     diverged = ~finite | (np.abs(z) > prm[dyn.P_ZMAX]) | (np.abs(phd) > prm[dyn.P_PHDMAX])
     stub = (arm0 & (pen0 > 0.0)) | (arm1 & (pen1 > 0.0))
     tilt = np.abs(ph) > prm[dyn.P_PHI_LIM]
+    t_raw = -prm[dyn.P_KP] * ph - prm[dyn.P_KD] * phd
+    unmet = np.where(sat > 0.0, np.abs(t_raw) - np.abs(t_stab), 0.0)
+    rolled = acc[dyn.A_UNMET] > prm[dyn.P_ROLL_OVER]
     reason = np.where(diverged, dyn.FALL_DIVERGED,
                       np.where(stub, dyn.FALL_TOE_STUB,
-                               np.where(tilt, dyn.FALL_TILT, dyn.FALL_NONE)))
+                               np.where(rolled, dyn.FALL_ROLL_OVER,
+                                        np.where(tilt, dyn.FALL_TILT, dyn.FALL_NONE))))
     falls = active & (reason != dyn.FALL_NONE)
     keep = active & (reason == dyn.FALL_NONE)
     acc[dyn.A_FELL] = np.where(falls, 1.0, acc[dyn.A_FELL])
@@ -85,6 +89,7 @@ def _record(acc, t, dt, z, zd, ph, phd, k1, arm0, arm1, prm):
         better = value > acc[row] if upper else value < acc[row]
         acc[row] = np.where(keep & better, value, acc[row])
     acc[dyn.A_TSAT] += np.where(keep, sat * dt, 0.0)
+    acc[dyn.A_UNMET] += np.where(keep, unmet * dt, 0.0)
     f_sum = f0 + f1
     margin = prm[dyn.P_HALF_SOLE] - np.abs(t_stab) / np.where(f_sum > 1e-300, f_sum, 1e-300)
     lower = keep & (f_sum > 0.0) & (margin < acc[dyn.A_COP_MIN])

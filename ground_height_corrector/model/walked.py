@@ -40,7 +40,7 @@ import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
-from ground_height_corrector.model.params import ConfigError, from_dict
+from ground_height_corrector.model.params import ConfigError, fingerprint_values, from_dict
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.model.walker import WalkingPlant, stepped_terrain
 
@@ -203,8 +203,8 @@ def walked_parameters(config) -> dict:
     Every group of the configuration except the node's, the sensor model's and the
     solver's (of which only ``n_sigma``, the truncation of the errors, matters).
     """
-    values = {group: v for group, v in config.as_dict().items()
-              if group not in IGNORED_GROUPS}
+    values = fingerprint_values({group: v for group, v in config.as_dict().items()
+                                 if group not in IGNORED_GROUPS})
     values['n_sigma'] = config.solver.n_sigma
     return json.loads(json.dumps(values))
 
