@@ -16,17 +16,26 @@ Fitted, and why (the multibody validation measured each gap):
   branch (and lowers φ_min of normal walking, where every foot lands a little early).
 * ``toe_clearance`` c_t: the real toe reaches the plate edge lower than the point
   foot's mid swing; it places the EC toe-stub cliff.
+* ``roll_over_impulse`` Λ_r: a real foot rolls over its edge once the stabiliser
+  has asked for more moment than the sole carries for long enough; the point foot
+  never does, so without it a lower κ is the only way to bring the LC cliff in,
+  and κ bends the whole LC branch with it. With Λ_r the cliff and the slope are
+  fitted apart.
 
 Robot properties (masses, inertia, sole, contact, stabiliser gains) are not
 fitted: they are what the multibody validation shares with the reduced model.
 
 The objective, in normalised units, sums (a) the φ_max and φ_min residuals at the
 reference points where neither model falls (scale 5 mrad, the group weighted as
-one term per point over the root of the point count) and (b) the cliff errors
+one term per point over the root of the point count), (b) the cliff errors
 (scale 1 mm; where the reference does not fall on a side, only a model cliff
-inside its stable range is penalised). A coarse grid start, then Nelder–Mead
-(scipy.optimize) in coordinates scaled to the bounds; every evaluation is one
-numba batch per step length.
+inside its stable range is penalised), (c) the log of the EC and LC slope ratios
+(scale 5 %) and (d) the eq.-5 offsets against the reference's own, σ = 5/10/20 mm
+(scale 0.25 mm). (a) alone is dominated by the few points next to the cliffs,
+where no three-mass curve follows the multibody's; (c) and (d) weigh what the
+corrector uses: how fast K grows on each side, and the answer eq. 5 gives. A
+coarse grid start, then Nelder–Mead (scipy.optimize) in coordinates scaled to the
+bounds; every evaluation is one numba batch per step length.
 
 Outputs, written to a temporary directory and moved into place only when the fit
 converged: calibrated.yaml (a complete params file, ROS params-file format),
@@ -59,6 +68,7 @@ BOUNDS = {
     'torque_limit_scale': (0.3, 1.5),
     'slip_moment_arm': (-0.1, 0.3),
     'toe_clearance': (-0.02, 0.03),
+    'roll_over_impulse': (20.0, 500.0),
 }
 FITTED = tuple(BOUNDS)
 PHI_SCALE = 0.005      # [rad] one unit of φ residual
@@ -67,6 +77,8 @@ CLIFF_STEP = 0.00025   # [m] reduced-model grid that locates its cliffs
 CLIFF_MARGIN = 0.015   # [m] that grid extends this far beyond the reference's range
 MIN_SIDE_POINTS = 3    # stable reference points needed on each side of z_real = 0
 SIGMAS = (0.005, 0.01, 0.02)
+SLOPE_SCALE = 0.05     # [-] one unit of log slope-ratio error (5 %)
+OFFSET_SCALE = 0.00025  # [m] one unit of eq.-5 offset error
 
 
 class CalibrationError(ConfigError):
@@ -354,13 +366,17 @@ def residuals(reference: Reference, curves) -> dict:
         m = curves[s]
         lo, hi = b.stable_range()
         ok = ~b.fell & (b.z >= lo) & (b.z <= hi)
-        # A reference point where the model falls costs like φ at the fall limit.
+        # A reference point where the model falls costs like φ at the fall limit on the
+        # reference's larger extreme (the one heading for the limit); its other extreme
+        # says nothing about a run that ended early, so it costs nothing.
         limit = 0.2
+        fell = m.at_ref['fell'][ok] > 0
+        forward = b.phi_max[ok] >= -b.phi_min[ok]
         r = []
-        for name in ('phi_max', 'phi_min'):
-            model = np.where(m.at_ref['fell'][ok] > 0, np.sign(getattr(b, name)[ok]) * limit,
-                             m.at_ref[name][ok])
-            r.append((model - getattr(b, name)[ok]) / PHI_SCALE)
+        for name, sign, leading in (('phi_max', 1.0, forward), ('phi_min', -1.0, ~forward)):
+            ref = getattr(b, name)[ok]
+            model = np.where(fell, np.where(leading, sign * limit, ref), m.at_ref[name][ok])
+            r.append((model - ref) / PHI_SCALE)
         r = np.concatenate(r)
         phi.append(r)
         cost += float(np.sum(r * r)) / math.sqrt(max(1, r.size))
@@ -379,13 +395,30 @@ def residuals(reference: Reference, curves) -> dict:
     return {'cost': cost, 'phi': np.concatenate(phi), 'cliff': cliff_err}
 
 
-def _to_unit(values):
-    return np.array([(values[k] - BOUNDS[k][0]) / (BOUNDS[k][1] - BOUNDS[k][0]) for k in FITTED])
+def objective(model: Model, values: dict, curves) -> float:
+    """Return the fit's objective: ``residuals`` plus the slope-ratio and eq.-5 offset terms."""
+    res = residuals(model.reference, curves)
+    if curves is None:
+        return res['cost']
+    cost = res['cost']
+    for s, f in figures_of_merit(model, values, curves).items():
+        for name in ('slope_ratio_ec', 'slope_ratio_lc'):
+            ratio = f[name]
+            cost += ((math.log(ratio) / SLOPE_SCALE) ** 2 if math.isfinite(ratio) and ratio > 0
+                     else 1e4)
+        for row in f['offsets'].values():
+            if row['multibody_support_simulated']:
+                cost += ((row['reduced'] - row['multibody']) / OFFSET_SCALE) ** 2
+    return cost
 
 
-def _from_unit(x, base):
+def _to_unit(values, terms):
+    return np.array([(values[k] - BOUNDS[k][0]) / (BOUNDS[k][1] - BOUNDS[k][0]) for k in terms])
+
+
+def _from_unit(x, base, terms):
     out = dict(base)
-    for k, u in zip(FITTED, x):
+    for k, u in zip(terms, x):
         lo, hi = BOUNDS[k]
         out[k] = float(lo + (hi - lo) * min(max(u, 0.0), 1.0))
     return out
@@ -403,11 +436,22 @@ class FitResult:
     converged: bool
     message: str
     seconds: float
+    terms: tuple = FITTED
 
 
-def fit(model: Model, max_evaluations=250, progress=None) -> FitResult:
-    """Fit the calibration terms to the model's reference (coarse grid, then Nelder–Mead)."""
+# Coarse start values of the terms with no better first guess (the toe clearance is
+# placed from the EC cliff instead, ``_shift_toe``).
+COARSE = {'torque_limit_scale': (0.6, 0.8, 1.0), 'slip_moment_arm': (0.0, 0.06, 0.12),
+          'roll_over_impulse': (60.0, 120.0, 500.0)}
+
+
+def fit(model: Model, max_evaluations=250, progress=None, terms=FITTED) -> FitResult:
+    """Fit the calibration ``terms`` to the model's reference (coarse grid, Nelder–Mead).
+
+    Terms not fitted keep the model config's values.
+    """
     from scipy.optimize import minimize
+    terms = tuple(t for t in FITTED if t in terms)
     start = time.perf_counter()
     base = dataclasses.asdict(model.config.calibration)
     cache, best = {}, {'cost': math.inf, 'values': base}
@@ -415,8 +459,8 @@ def fit(model: Model, max_evaluations=250, progress=None) -> FitResult:
     def cost_of(x):
         key = tuple(np.round(np.clip(x, 0.0, 1.0), 6))
         if key not in cache:
-            values = _from_unit(key, base)
-            c = residuals(model.reference, model.curves(values))['cost']
+            values = _from_unit(key, base, terms)
+            c = objective(model, values, model.curves(values))
             cache[key] = c
             if c < best['cost']:
                 best.update(cost=c, values=values)
@@ -424,19 +468,24 @@ def fit(model: Model, max_evaluations=250, progress=None) -> FitResult:
                 progress.advance(1, f'cost {best["cost"]:.3g}')
         return cache[key]
 
-    cost_before = residuals(model.reference, model.curves(base))['cost']
-    # Coarse start over the two moment terms; the toe clearance from the EC cliff offset.
+    cost_before = objective(model, base, model.curves(base))
+    # Coarse start over the fitted terms of COARSE; the toe clearance from the EC cliff.
+    # A term outside its bounds in the base (a switched-off roll-over) starts inside.
+    start_values = {k: min(max(base[k], BOUNDS[k][0]), BOUNDS[k][1]) for k in terms}
+    grid = [COARSE[k] for k in terms if k in COARSE]
+    names = [k for k in terms if k in COARSE]
     starts = []
-    for kappa, arm in itertools.product((0.55, 0.7, 0.85, 1.0), (0.0, 0.06, 0.12)):
-        values = dict(base, torque_limit_scale=kappa, slip_moment_arm=arm)
-        x = _to_unit(values)
+    for combo in itertools.product(*grid):
+        x = _to_unit({**base, **start_values, **dict(zip(names, combo))}, terms)
         starts.append((cost_of(x), x))
     x0 = min(starts, key=lambda item: item[0])[1]
-    x0 = _shift_toe(model, x0, base)
+    if 'toe_clearance' in terms:
+        x0 = _shift_toe(model, x0, base, terms)
     step = 0.08
-    simplex = np.vstack([x0] + [np.clip(x0 + step * np.eye(len(FITTED))[i], 0.0, 1.0)
-                                if x0[i] + step <= 1.0 else x0 - step * np.eye(len(FITTED))[i]
-                                for i in range(len(FITTED))])
+    eye = np.eye(len(terms))
+    simplex = np.vstack([x0] + [np.clip(x0 + step * eye[i], 0.0, 1.0)
+                                if x0[i] + step <= 1.0 else x0 - step * eye[i]
+                                for i in range(len(terms))])
     budget = max(10, max_evaluations - len(cache))
     result = minimize(cost_of, x0, method='Nelder-Mead',
                       options={'initial_simplex': simplex, 'maxfev': budget,
@@ -444,12 +493,12 @@ def fit(model: Model, max_evaluations=250, progress=None) -> FitResult:
     converged = bool(result.success)
     message = str(result.message)
     return FitResult(best['values'], base, best['cost'], cost_before, len(cache) + 1,
-                     converged, message, time.perf_counter() - start)
+                     converged, message, time.perf_counter() - start, terms)
 
 
-def _shift_toe(model, x, base):
+def _shift_toe(model, x, base, terms):
     """Move the toe clearance so the model's EC cliff sits on the reference's (mean offset)."""
-    values = _from_unit(x, base)
+    values = _from_unit(x, base, terms)
     curves = model.curves(values)
     if curves is None:
         return x
@@ -459,7 +508,7 @@ def _shift_toe(model, x, base):
     if offsets:
         values['toe_clearance'] = float(np.clip(values['toe_clearance'] + np.mean(offsets),
                                                 *BOUNDS['toe_clearance']))
-    return _to_unit(values)
+    return _to_unit(values, terms)
 
 
 # -- evaluation against the reference (shared with ``validate``) -------------------------
@@ -573,14 +622,16 @@ def write_report(path, result: FitResult, reference: Reference, before, after, r
         lines += ['Warnings:', ''] + [f'- {w}' for w in reference.warnings] + ['']
     lines += ['## Fitted values', '', '| parameter | before | fitted | search bounds |',
               '|---|---|---|---|']
-    for k in FITTED:
+    for k in result.terms:
         lines.append(f'| `calibration.{k}` | {result.before[k]:.4g} | {result.values[k]:.4g} | '
                      f'{BOUNDS[k][0]:g} … {BOUNDS[k][1]:g} |')
     lines += ['', 'torque_limit_scale: share of the stabiliser limit the real feet deliver '
               '(late-contact margin); slip_moment_arm: friction moment of a foot landing '
               'while still moving forward (early-contact slope); toe_clearance: clearance the '
-              'real toe loses at a plate edge (toe-stub cliff). Robot properties are '
-              'unchanged.', '', '## Before / after', ''] + report_table(before, after)
+              'real toe loses at a plate edge (toe-stub cliff); roll_over_impulse: unmet '
+              'stabiliser impulse at which a real foot rolls over its edge (late-contact '
+              'cliff). Robot properties are unchanged.', '', '## Before / after',
+              ''] + report_table(before, after)
     lines += ['', 'Slopes by least squares over the z_real where both walk on (EC: z ≥ 0, '
               'LC: z ≤ 0), as `validate` computes them; z_exp,opt − μ for K = max|φ| with a '
               'truncated Gaussian, the reference from its own K curve.', '',
@@ -654,7 +705,7 @@ def plot(path, reference: Reference, before_curves, after_curves, result, after)
         if col == 0:
             axr.legend(fontsize=6, ncol=2)
     fig.suptitle('Calibrated three-mass model vs reference\n' + ', '.join(
-        f'{k} = {result.values[k]:.4g}' for k in FITTED), fontsize=9)
+        f'{k} = {result.values[k]:.4g}' for k in result.terms), fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -689,6 +740,9 @@ def add_arguments(parser) -> None:
                         help='multibody runs in parallel processes')
     parser.add_argument('--max-evaluations', type=int, default=250,
                         help='model evaluations the fit may use')
+    parser.add_argument('--terms', default=','.join(FITTED),
+                        help='calibration terms to fit, comma separated (the others keep '
+                             f"--config's values); default: all of {', '.join(FITTED)}")
     parser.add_argument('--out', required=True, help='output directory')
 
 
@@ -702,6 +756,11 @@ def main(args) -> int:
     config = load_config(getattr(args, 'config', None))
     if args.max_evaluations < 20:
         raise CalibrationError('--max-evaluations must be at least 20')
+    terms = tuple(t.strip().removeprefix('calibration.') for t in args.terms.split(',')
+                  if t.strip())
+    unknown = [t for t in terms if t not in FITTED]
+    if unknown or not terms:
+        raise CalibrationError(f'--terms {args.terms}: choose from {", ".join(FITTED)}')
     step_lengths = (checks.numbers(args.step_lengths, '--step-lengths')
                     if args.step_lengths else None)
     if args.reference == 'mujoco':
@@ -728,7 +787,7 @@ def main(args) -> int:
         say(f'warning: {w}')
     model = Model(config, reference)
     progress = Progress(args.max_evaluations, 'fitting')
-    result = fit(model, args.max_evaluations, progress)
+    result = fit(model, args.max_evaluations, progress, terms)
     if not result.converged:
         say(f'the fit did not converge after {result.evaluations} evaluations '
             f'({result.message}); nothing written. Raise --max-evaluations or check the '
@@ -769,6 +828,7 @@ def main(args) -> int:
              result, after)
         with open(os.path.join(tmp, 'fit.json'), 'w', encoding='utf-8') as stream:
             json.dump(_jsonable({'values': result.values, 'before': result.before,
+                                 'terms': list(result.terms),
                                  'evaluations': result.evaluations,
                                  'fit_seconds': result.seconds,
                                  'total_seconds': time.perf_counter() - start,
@@ -781,7 +841,8 @@ def main(args) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     for line in report_table(before, after):
         print(line)
-    print('fitted: ' + ', '.join(f'calibration.{k} = {result.values[k]:.4g}' for k in FITTED))
+    print('fitted: ' + ', '.join(f'calibration.{k} = {result.values[k]:.4g}'
+                                 for k in result.terms))
     print(f'wrote {os.path.join(args.out, "calibrated.yaml")}, report.md, calibration.png in '
           f'{time.perf_counter() - start:.1f} s')
     return 0

@@ -176,3 +176,20 @@ def test_node_starts_with_a_calibrated_params_file(tmp_path, client):
             time.sleep(0.01)
         got = [v.double_value for v in future.result().values]
         assert got == pytest.approx(list(values.values()))
+
+
+def test_fit_recovers_a_known_roll_over_threshold(tmp_path):
+    # A reference whose late-contact cliff comes from the foot rolling over its edge,
+    # not from κ: the fit has to find the threshold, and the cliff with it.
+    truth = {'torque_limit_scale': 0.9, 'slip_moment_arm': 0.1, 'toe_clearance': 0.003,
+             'roll_over_impulse': 90.0}
+    ref = cal.read_reference_csv(_write(tmp_path / 'ref.csv', _model_rows(truth)))
+    model = cal.Model(load_config(), ref)
+    result = cal.fit(model, 250)
+    assert result.converged, result.message
+    got = result.values
+    assert got['roll_over_impulse'] == pytest.approx(90.0, rel=0.1)
+    assert got['torque_limit_scale'] == pytest.approx(0.9, abs=0.04)
+    curves = model.curves(got)
+    assert curves[0.35].cliffs['lc'] == pytest.approx(ref.branches[0.35].cliffs()['lc'],
+                                                      abs=0.001)
