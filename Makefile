@@ -69,28 +69,38 @@ $(STAMP): $(REQUIREMENTS) setup.py setup.cfg package.xml
 
 venv: $(STAMP)
 
-test: $(STAMP)
+# numba checks a cached kernel against its own source file only, not against the
+# modules it inlines: a kernel of lanes.py or state_aware.py would keep running the
+# dynamics.py it was compiled with. So every cached kernel is dropped whenever a
+# kernel module changes (a fresh clone has none to drop).
+KERNEL_SOURCES := $(wildcard ground_height_corrector/model/*.py) ground_height_corrector/optimize.py
+JIT_STAMP := ground_height_corrector/__pycache__/.kernel_sources.stamp
+$(JIT_STAMP): $(KERNEL_SOURCES)
+	@find ground_height_corrector -name '*.nbi' -delete -o -name '*.nbc' -delete
+	@mkdir -p '$(@D)' && touch '$@'
+
+test: $(STAMP) $(JIT_STAMP)
 	ROS_DOMAIN_ID=$(TEST_ROS_DOMAIN_ID) '$(VPY)' -m pytest $(PYTEST_FLAGS) -m 'not stress' test
 
 lint: $(STAMP)
 	'$(VPY)' -m flake8 $(LINT_PATHS)
 
-demo: $(STAMP)
+demo: $(STAMP) $(JIT_STAMP)
 	'$(CLI)' demo --setting default,hard --record out/demo/demo.mcap
 
-replay: $(STAMP)
+replay: $(STAMP) $(JIT_STAMP)
 	'$(CLI)' replay out/demo/demo.mcap --out out/replay
 
-bench: $(STAMP)
+bench: $(STAMP) $(JIT_STAMP)
 	'$(VPY)' -m ground_height_corrector.bench
 
-stress: $(STAMP)
+stress: $(STAMP) $(JIT_STAMP)
 	ROS_DOMAIN_ID=$(TEST_ROS_DOMAIN_ID) '$(VPY)' -m pytest $(PYTEST_FLAGS) -m stress test
 
-analyze: $(STAMP)
+analyze: $(STAMP) $(JIT_STAMP)
 	'$(CLI)' analyze --out out/analyze
 
-validate: $(STAMP)
+validate: $(STAMP) $(JIT_STAMP)
 	'$(CLI)' validate --out out/validate
 
 clean:
