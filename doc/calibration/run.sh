@@ -1,0 +1,28 @@
+#!/bin/sh
+# Calibration to the multibody biped and what it gives in closed loop (the README's
+# "Calibrating to your robot" figures). About 35 min on 2 cores; run from anywhere.
+set -e
+cd "$(dirname "$0")/../.."
+CLI=${CLI:-.venv/bin/ground-height-corrector}
+PY=${PY:-.venv/bin/python}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-61}
+# The fit at the step length the corrector walks (s = 0.35 m), then the same values at
+# s = 0.25 and 0.40 m without a refit, and one fit over all three step lengths.
+$CLI calibrate --reference mujoco --out doc/calibration/mujoco
+$PY doc/calibration/other_step_lengths.py > doc/calibration/other_step_lengths.txt
+$CLI calibrate --reference mujoco --step-lengths 0.25,0.35,0.40 \
+    --out doc/calibration/mujoco_step_lengths
+# Closed loop on the multibody: the periodic corrector with and without calibration
+# (default setting), and baseline / periodic / look-ahead with the calibrated model in
+# the hard setting (the uncalibrated look-ahead of the same seeds is in
+# doc/swing_height/report_mujoco_hard.json).
+CAL=doc/calibration/mujoco/calibrated.yaml
+$CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 --jobs 2 \
+    --policies baseline,corrected,corrected=$CAL \
+    --quiet --json doc/calibration/mujoco/evaluate_mujoco.json
+$CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 100 --jobs 2 \
+    --policies baseline,corrected=$CAL,corrected_state_plan=$CAL \
+    --quiet --json doc/calibration/mujoco/evaluate_mujoco_hard.json
+$PY doc/swing_height/paired.py \
+    doc/swing_height/report_mujoco_hard.json,doc/calibration/mujoco/evaluate_mujoco_hard.json \
+    'mujoco*' corrected_state_plan corrected_state_plan:calibrated
