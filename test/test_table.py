@@ -186,6 +186,7 @@ def test_bad_table_files_are_clear_errors(config, saved, tmp_path, damage):
         ktable.load(path, config)
     assert 'K table' in str(info.value) or 'not a K table' in str(info.value)
 
+
 def test_a_switched_off_late_term_leaves_the_fingerprints_alone(config):
     from ground_height_corrector.model import walked
     rolled = config.replace(calibration={'roll_over_impulse': 100.0})

@@ -382,7 +382,7 @@ LATE_NEUTRAL = {('calibration', 'roll_over_impulse'): 0.0}
 
 
 def fingerprint_values(groups: dict) -> dict:
-    """``groups`` (group -> {name: value}) without LATE_NEUTRAL parameters at their value."""
+    """Return ``groups`` (group -> {name: value}) minus the LATE_NEUTRAL terms left neutral."""
     return {group: {k: v for k, v in values.items()
                     if LATE_NEUTRAL.get((group, k), object()) != v}
             for group, values in groups.items()}
