@@ -65,6 +65,24 @@ def test_single_z_real_and_missing_file_are_errors(tmp_path, capsys, synthetic_r
     assert code == 2 and 'cannot read reference' in err
 
 
+def test_unknown_terms_are_named(tmp_path, capsys, synthetic_rows):
+    path = _write(tmp_path / 'ref.csv', synthetic_rows)
+    code, _, err = _run(capsys, 'calibrate', '--reference', path, '--terms', 'kappa',
+                        '--out', str(tmp_path / 'o'))
+    assert code == 2 and '--terms kappa' in err and 'roll_over_impulse' in err
+    assert not (tmp_path / 'o').exists()
+
+
+def test_a_subset_of_terms_leaves_the_others_at_the_config_values(tmp_path, synthetic_rows):
+    ref = cal.read_reference_csv(_write(tmp_path / 'ref.csv', synthetic_rows))
+    base = load_config().replace(calibration={'slip_speed': 0.07, 'roll_over_impulse': 0.0})
+    result = cal.fit(cal.Model(base, ref), 120, terms=('torque_limit_scale', 'toe_clearance'))
+    assert result.terms == ('torque_limit_scale', 'toe_clearance')
+    assert result.values['slip_moment_arm'] == 0.0 and result.values['slip_speed'] == 0.07
+    assert result.values['roll_over_impulse'] == 0.0
+    assert result.values['torque_limit_scale'] != 1.0
+
+
 def test_bad_values_are_named_with_their_line(tmp_path, capsys, synthetic_rows):
     rows = [dict(r) for r in synthetic_rows]
     rows[4]['fell'] = 'maybe'

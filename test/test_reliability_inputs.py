@@ -36,6 +36,7 @@ from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from hypothesis import HealthCheck, given, note, seed, settings, strategies as st
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
 
 from ground_height_corrector.model import params
 from ground_height_corrector.model.params import WALKING_FIELDS
@@ -44,7 +45,7 @@ from ground_height_corrector.ros import parameters as rosparams
 from ground_height_corrector import sensor_model
 from ground_height_corrector.runtime import feedback
 from support.figures import FIGURES, register_figures
-from support.inprocess import graph
+from support.inprocess import call_service, graph
 from support.messages import MU, assert_finite, estimate, walking
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -550,6 +551,11 @@ def session(request):
         # The node still answers a valid estimate, with the default walking parameters.
         g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03,
                       double_support_ratio=0.2)
+        assert_finite(s.answer())
+        # The hostile touchdowns may have taught the sensor model any bias in bounds (that
+        # is its job); forgotten, the answer is the model's correction above μ again.
+        assert call_service(g, Trigger, '/ground_height_corrector/reset_sensor_model',
+                            Trigger.Request()).success
         out = s.answer()
         assert out.pose.pose.position.z > MU
         for _, msg in g.probe.outputs:
