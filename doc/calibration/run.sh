@@ -12,6 +12,7 @@ $CLI calibrate --reference mujoco --out doc/calibration/mujoco
 $PY doc/calibration/other_step_lengths.py > doc/calibration/other_step_lengths.txt
 $CLI calibrate --reference mujoco --step-lengths 0.25,0.35,0.40 \
     --out doc/calibration/mujoco_step_lengths
+$PY doc/calibration/roll_over_by_step_length.py > doc/calibration/roll_over_by_step_length.txt
 # Closed loop on the multibody: the periodic corrector with and without calibration
 # (default setting), and baseline / periodic / look-ahead with the calibrated model in
 # the hard setting (the uncalibrated look-ahead of the same seeds is in
