@@ -472,10 +472,9 @@ def fit(model: Model, max_evaluations=250, progress=None, terms=FITTED) -> FitRe
     # Coarse start over the fitted terms of COARSE; the toe clearance from the EC cliff.
     # A term outside its bounds in the base (a switched-off roll-over) starts inside.
     start_values = {k: min(max(base[k], BOUNDS[k][0]), BOUNDS[k][1]) for k in terms}
-    grid = [COARSE[k] for k in terms if k in COARSE]
     names = [k for k in terms if k in COARSE]
     starts = []
-    for combo in itertools.product(*grid):
+    for combo in itertools.product(*(COARSE[k] for k in names)):
         x = _to_unit({**base, **start_values, **dict(zip(names, combo))}, terms)
         starts.append((cost_of(x), x))
     x0 = min(starts, key=lambda item: item[0])[1]

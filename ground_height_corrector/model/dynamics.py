@@ -205,6 +205,12 @@ def new_accumulators(n_lanes: int) -> np.ndarray:
 
 
 @njit(**INLINE)
+def stabiliser_demand(ph, phd, p):
+    """T_raw = −K_p φ − K_d φ̇: the PD moment before saturation (evaluate and record)."""
+    return -p[P_KP] * ph - p[P_KD] * phd
+
+
+@njit(**INLINE)
 def sincos(x):
     """Return sin x and cos x from Taylor polynomials (< 3e-16 error for |x| <= 1 rad).
 
@@ -288,7 +294,7 @@ def evaluate(z, zd, ph, phd, r, g0, g1, p):
     f1, a1, pen1, h1, q1 = _contact(z, zd, phd, s, c, r[pt.F1X], r[pt.F1Z], r[pt.F1VX],
                                     r[pt.F1VZ], g1, p)
     f_sum = f0 + f1
-    t_raw = -p[P_KP] * ph - p[P_KD] * phd
+    t_raw = stabiliser_demand(ph, phd, p)
     weight_limit = p[P_TLIM] if f_sum > 0.0 else 0.0
     limit = p[P_LIMIT_SOLE] * f_sum if p[P_FORCE_MODE] > 0.0 else weight_limit
     t_stab = t_raw if t_raw < limit else limit
@@ -368,7 +374,7 @@ def record(buf, j, t, dt, z, zd, ph, phd, k1, arm0, arm1, p):
     # Roll-over: the impulse of the moment the stabiliser asked for and the sole could
     # not give, |T_raw| − |T_stab| while saturated (module docstring). It only grows,
     # so the comparison with the threshold (inf when off) is a fall from then on.
-    t_raw = -p[P_KP] * ph - p[P_KD] * phd
+    t_raw = stabiliser_demand(ph, phd, p)
     unmet = abs(t_raw) - abs(t_stab)
     unmet = unmet if k1[5] > 0.0 else 0.0
     rolled = buf[at(A_UNMET)] > p[P_ROLL_OVER]
