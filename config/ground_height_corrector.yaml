@@ -90,6 +90,9 @@ ground_height_corrector:
       #                            give the same closed-loop results; 1 is faster)
       plan_min_sigma: 0.008      # [m] σ below this: the periodic answer instead of the
       #                            look-ahead (0 = always look ahead; 8 mm: see README)
+      plan_min_risk: 0.0         # [-] the look-ahead answers only where it predicts that
+      #                            planning at μ falls with at least this probability; below,
+      #                            the periodic answer (0 = always the look-ahead's answer)
       plan_refine: false         # look-ahead: the parabola's vertex between the grid points
       #                            instead of the best grid point (see README)
       plan_swing: "both"         # look-ahead with swing_heights: walk every (δ, h) pair from the

@@ -231,6 +231,7 @@ class Solver:
             collections.OrderedDict())
         self._ensembles: collections.OrderedDict[tuple, KCurve] = collections.OrderedDict()
         self.state_rejections: collections.Counter = collections.Counter()
+        self.plan_calm = 0      # look-aheads answered periodically (solver.plan_min_risk)
         # Swing heights chosen with the ground height (model/swing.py): the candidates,
         # a SwingSurface (tables, prefixes) per gait and a K surface per gait.
         self.swing_heights = tuple(float(h) for h in sol.swing_heights)
@@ -773,6 +774,10 @@ class Solver:
                                                candidates, e, w, start, distribution)
         costs, falls = predictor.expected_costs(state, mu, candidates, e, w,
                                                 n_threads=self.num_threads, with_falls=True)
+        zero = [i for i, d in enumerate(candidates) if d == 0.0]
+        if zero and falls[zero[0]] < sol.plan_min_risk:
+            return self._calm_answer(mu, sigma, walking, distribution,
+                                     len(candidates) * e.size, start)
         best = costs.min()
         ties = [i for i, c in enumerate(costs) if c <= best + 1e-12 * max(1.0, abs(best))]
         i = min(ties, key=lambda i: abs(candidates[i]))
@@ -784,6 +789,20 @@ class Solver:
         if self.swing_heights:
             answer = self._with_swing_height(answer, walking, distribution, start)
         return answer
+
+    def _calm_answer(self, mu: float, sigma: float, walking, distribution, simulated: int,
+                     start: float) -> Solution:
+        """Answer periodically where the look-ahead saw too little risk at μ to override it.
+
+        ``solver.plan_min_risk``: below it the state is taken as calm, and the periodic
+        curve, which integrates all of p, answers (as below ``solver.plan_min_sigma``, but
+        decided by the state's risk, not by σ alone). ``simulated`` counts the look-ahead.
+        """
+        with self._lock:
+            self.plan_calm += 1
+        answer = self.solve(mu, sigma, walking, distribution=distribution)
+        return dataclasses.replace(answer, simulated=answer.simulated + simulated,
+                                   compute_ms=1e3 * (time.perf_counter() - start))
 
     def _look_ahead_with_swing(self, predictor, state: RobotState, mu: float, sigma: float,
                                walking, candidates, e: np.ndarray, w: np.ndarray,
@@ -812,6 +831,11 @@ class Solver:
                                                 swing_heights=pair_h)
         costs = costs.reshape(len(apexes), len(deltas))
         falls = falls.reshape(len(apexes), len(deltas))
+        nominal = apexes.index(h0)
+        zero = deltas.index(0.0) if 0.0 in deltas else None
+        if zero is not None and falls[nominal, zero] < sol.plan_min_risk:
+            return self._calm_answer(mu, sigma, walking, distribution, len(pair_d) * e.size,
+                                     start)
         price = np.array([sol.swing_cost * abs(h - h0) / 0.01 for h in apexes])
         total = costs + price[:, None]
         best = total.min()
@@ -828,8 +852,6 @@ class Solver:
             simulated += more
         if sol.plan_refine:
             offset = refined_offset(deltas, costs[a], falls[a], d)
-        nominal = apexes.index(h0)
-        zero = deltas.index(0.0) if 0.0 in deltas else None
         at_mu = (math.nan, math.nan) if zero is None else (
             float(costs[nominal, zero]), float(falls[nominal, zero]))
         optimum = Optimum(mu + offset, offset, float(costs[a, d]), at_mu[0],

@@ -245,6 +245,46 @@ def test_state_plan_and_ensemble_answers(config):
     assert math.isfinite(first.z_exp) and abs(first.offset) < 3 * 0.02
 
 
+@pytest.mark.parametrize('swing', [False, True])
+def test_the_look_ahead_answers_only_where_it_sees_a_risk_at_mu(config, swing):
+    """``solver.plan_min_risk``: the look-ahead answers only where it sees a risk at μ.
+
+    A calm state (planning at μ falls on no node) gets the periodic answer; one where μ
+    falls on a node gets the look-ahead's, as without the gate.
+    """
+    extra = {'swing_heights': [0.03, 0.04, 0.05, 0.06], 'plan_swing': 'both'} if swing else {}
+    open_ = Solver(config.replace(solver={'plan_min_sigma': 0.0, **extra}), num_threads=2)
+    gated = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.1,
+                                          **extra}), num_threads=2)
+    predictor = open_.state_predictor(further_steps=config.solver.plan_further_steps)
+    state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
+
+    def risk_at_mu(sigma):
+        e, w = quantile_nodes(open_.distribution(sigma), config.solver.plan_nodes)
+        return predictor.expected_costs(state, 0.05, [0.0], e, w, with_falls=True)[1][0]
+
+    calm, risky = 0.012, 0.02          # σ at which μ falls on none / one of the five nodes
+    assert risk_at_mu(calm) == 0.0 and risk_at_mu(risky) == pytest.approx(0.2)
+    answer = gated.solve_from_state_plan(0.05, calm, state=state)
+    periodic = gated.solve(0.05, calm)
+    assert answer.source != 'state_plan' and answer.z_exp == periodic.z_exp
+    assert answer.swing_height == periodic.swing_height or not swing
+    assert answer.simulated >= open_.solve_from_state_plan(0.05, calm, state=state).simulated
+    assert gated.plan_calm == 1
+    looked = gated.solve_from_state_plan(0.05, risky, state=state)
+    expected = open_.solve_from_state_plan(0.05, risky, state=state)
+    assert looked.source == 'state_plan' and looked.z_exp == expected.z_exp
+    assert looked.swing_height == expected.swing_height or not swing
+    # "At least": a threshold equal to the risk still looks ahead, one above it does not.
+    at = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.2, **extra}),
+                num_threads=2)
+    assert at.solve_from_state_plan(0.05, risky, state=state).source == 'state_plan'
+    above = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.21,
+                                          **extra}), num_threads=2)
+    assert above.solve_from_state_plan(0.05, risky, state=state).source != 'state_plan'
+    assert open_.plan_calm == 0
+
+
 def test_the_refined_look_ahead_answers_between_its_grid_points(config):
     """``solver.plan_refine``: the vertex of J's parabola around the best candidate."""
     grid = Solver(config, num_threads=2)

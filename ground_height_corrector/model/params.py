@@ -192,6 +192,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                    'the touchdown'),
         'plan_min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this: the periodic answer '
                                'instead of the look-ahead (0: look ahead at every σ)'),
+        'plan_min_risk': Spec(float, 0.0, 1.0, '-', 'the look-ahead\'s answer only where it '
+                              'predicts that planning at μ falls with at least this '
+                              'probability; below, the periodic answer (0: always)'),
         'plan_refine': Spec(bool, doc='the look-ahead answers the vertex of the parabola '
                             'through its best candidate and its neighbours (no fall '
                             'probability step among them) instead of the grid point'),

@@ -1,0 +1,41 @@
+#!/bin/sh
+# The look-ahead answering only where it sees a risk at μ (solver.plan_min_risk), as run
+# for the README: thresholds on the tuning seeds 1000-1029 (hard, default, flat terrain),
+# the chosen one (the fewest falls in all three: 0.1, any of the five error nodes falls at
+# μ) on both reporting sets, on flat terrain and with the touchdown feedback. The
+# ungated look-ahead (doc/swing_height/state_plan_both.yaml) on the reporting seeds is in
+# doc/swing_height/report_state_plan_both_*.json and doc/sensor_model/evaluation_both_*.json
+# (runs are deterministic per policy and seed: the tuning run below reproduces its figures).
+set -e
+cd "$(dirname "$0")/../.."
+CLI=${CLI:-.venv/bin/ground-height-corrector}
+D=doc/state_aware
+V=$D/variants
+step() { echo "\$ $*"; "$@"; }
+case "${1:-all}" in
+tune|all)
+    step $CLI evaluate --setting hard,default --seed 1000:1030 --steps 300 --jobs 2 --quiet \
+        --policies baseline,corrected_state_plan=doc/swing_height/state_plan_both.yaml,corrected_state_plan=$V/both_risk_s0.yaml,corrected_state_plan=$V/both_risk_s8.yaml,corrected_state_plan=$V/both_risk2_s0.yaml \
+        --json $D/tuning_risk_gate.json
+    step $CLI evaluate --setting hard --max-step 0 --seed 1000:1030 --steps 300 --jobs 2 --quiet \
+        --policies baseline,corrected_state_plan=doc/swing_height/state_plan_both.yaml,corrected_state_plan=$V/both_risk_s0.yaml,corrected_state_plan=$V/both_risk2_s0.yaml \
+        --json $D/tuning_risk_gate_flat.json
+    ;;
+esac
+case "${1:-all}" in
+report|all)
+    for seeds in 2000:2030 3000:3030; do
+        step $CLI evaluate --setting hard,default --seed $seeds --steps 300 --jobs 2 --quiet \
+            --policies baseline,corrected_state_plan=$V/both_risk_s0.yaml \
+            --json $D/report_risk_gate_${seeds%%:*}.json
+    done
+    step $CLI evaluate --setting hard --max-step 0 --seed 2000:2030,3000:3030 --steps 300 \
+        --jobs 2 --quiet --policies baseline,corrected_state_plan=$V/both_risk_s0.yaml \
+        --json $D/report_risk_gate_flat.json
+    for seeds in 2000:2030 3000:3030; do
+        step $CLI evaluate --setting bias+5,bias-5,noise2 --seed $seeds --steps 300 --jobs 2 \
+            --quiet --policies baseline,corrected_state_plan=$V/both_risk_s0.yaml,corrected_feedback=doc/sensor_model/state_plan_gated_feedback.yaml \
+            --json $D/report_risk_gate_feedback_${seeds%%:*}.json
+    done
+    ;;
+esac

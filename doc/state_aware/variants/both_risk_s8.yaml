@@ -1,0 +1,12 @@
+# The look-ahead with swing heights (as doc/swing_height/state_plan_both.yaml) above
+# σ = 8 mm, answering only where it predicts that planning at μ can fall; elsewhere the
+# periodic answer.
+ground_height_corrector:
+  ros__parameters:
+    node:
+      prediction: state_plan
+    solver:
+      swing_heights: [0.03, 0.04, 0.05, 0.06]
+      plan_swing: "both"
+      plan_min_sigma: 0.008
+      plan_min_risk: 0.1
