@@ -769,15 +769,19 @@ class Solver:
         predictor = self.state_predictor(walking, sol.plan_further_steps)
         self.prepare()
         numba.set_num_threads(self.num_threads)
+        if sol.plan_min_risk > 0.0 and 0.0 in candidates:
+            # The gate reads P_fall at δ = 0 (the nominal apex) from one unit first, bit for
+            # bit its run in the batch: a calm state then costs that unit and the (usually
+            # cached) periodic answer instead of the whole look-ahead.
+            _, at_mu = predictor.expected_costs(state, mu, [0.0], e, w,
+                                                n_threads=self.num_threads, with_falls=True)
+            if at_mu[0] < sol.plan_min_risk:
+                return self._calm_answer(mu, sigma, walking, distribution, e.size, start)
         if self.swing_heights and sol.plan_swing != 'periodic':
             return self._look_ahead_with_swing(predictor, state, mu, sigma, walking,
                                                candidates, e, w, start, distribution)
         costs, falls = predictor.expected_costs(state, mu, candidates, e, w,
                                                 n_threads=self.num_threads, with_falls=True)
-        zero = [i for i, d in enumerate(candidates) if d == 0.0]
-        if zero and falls[zero[0]] < sol.plan_min_risk:
-            return self._calm_answer(mu, sigma, walking, distribution,
-                                     len(candidates) * e.size, start)
         best = costs.min()
         ties = [i for i, c in enumerate(costs) if c <= best + 1e-12 * max(1.0, abs(best))]
         i = min(ties, key=lambda i: abs(candidates[i]))
@@ -796,7 +800,8 @@ class Solver:
 
         ``solver.plan_min_risk``: below it the state is taken as calm, and the periodic
         curve, which integrates all of p, answers (as below ``solver.plan_min_sigma``, but
-        decided by the state's risk, not by σ alone). ``simulated`` counts the look-ahead.
+        decided by the state's risk, not by σ alone): five error nodes cannot see a tail
+        risk where none of them falls. ``simulated``: the look-ahead's lanes run for it.
         """
         with self._lock:
             self.plan_calm += 1
@@ -833,9 +838,6 @@ class Solver:
         falls = falls.reshape(len(apexes), len(deltas))
         nominal = apexes.index(h0)
         zero = deltas.index(0.0) if 0.0 in deltas else None
-        if zero is not None and falls[nominal, zero] < sol.plan_min_risk:
-            return self._calm_answer(mu, sigma, walking, distribution, len(pair_d) * e.size,
-                                     start)
         price = np.array([sol.swing_cost * abs(h - h0) / 0.01 for h in apexes])
         total = costs + price[:, None]
         best = total.min()

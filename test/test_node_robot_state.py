@@ -82,6 +82,31 @@ def test_state_plan_answers_with_the_look_ahead_from_a_state_with_its_plan():
         assert z == pytest.approx(expected.z_exp, abs=1e-9)
 
 
+def test_state_plan_answers_a_calm_state_periodically_and_counts_it():
+    """solver.plan_min_risk: no error node falls at μ from the orbit → the periodic answer."""
+    with graph(overrides={'node.prediction': 'state_plan', 'node.robot_state_max_age': 5.0,
+                          'solver.plan_min_sigma': 0.0, 'solver.plan_min_risk': 0.1}) as g:
+        g.set_walking(**GAIT)
+        orbit = g.node.dispatcher.solver.state_predictor(
+            g.node.config.walking, g.node.config.solver.plan_further_steps).orbit_state(0.0)
+        state = dataclasses.replace(orbit, stance_plan=0.0, other_plan=0.0)
+        before = g.diag()['plan_calm']          # the warm-up's look-ahead may be one
+        send_state(g, state, stamp=now_s(g))
+        z = answer(g, (10, 0))
+        expected = Solver(g.node.config).solve_from_state_plan(MU, SIGMA,
+                                                               g.node.config.walking, state)
+        assert expected.source != 'state_plan'
+        assert z == pytest.approx(expected.z_exp, abs=1e-9)
+        assert z == pytest.approx(periodic_answer(g), abs=1e-12)
+        assert g.diag()['plan_calm'] == before + 1
+        # Pitched and rotating forward: μ falls on the nodes, so the look-ahead answers.
+        tipping = dataclasses.replace(state, phi=orbit.phi + 0.08, phi_rate=orbit.phi_rate + 0.5)
+        send_state(g, tipping, stamp=now_s(g))
+        answer(g, (11, 0))
+        d = g.diag()
+        assert d['plan_calm'] == before + 1 and d['answers.state_plan'] == 1
+
+
 @pytest.mark.parametrize('prediction', ['state', 'state_plan'])
 def test_stale_implausible_missing_or_unreadable_states_get_the_periodic_answer(prediction):
     with graph(overrides={'node.prediction': prediction,

@@ -265,11 +265,12 @@ def test_the_look_ahead_answers_only_where_it_sees_a_risk_at_mu(config, swing):
 
     calm, risky = 0.012, 0.02          # σ at which μ falls on none / one of the five nodes
     assert risk_at_mu(calm) == 0.0 and risk_at_mu(risky) == pytest.approx(0.2)
-    answer = gated.solve_from_state_plan(0.05, calm, state=state)
     periodic = gated.solve(0.05, calm)
-    assert answer.source != 'state_plan' and answer.z_exp == periodic.z_exp
+    answer = gated.solve_from_state_plan(0.05, calm, state=state)
+    assert answer.source == 'cache' and answer.z_exp == periodic.z_exp
     assert answer.swing_height == periodic.swing_height or not swing
-    assert answer.simulated >= open_.solve_from_state_plan(0.05, calm, state=state).simulated
+    # A calm state costs one candidate's lanes (δ = 0) and the cached periodic answer.
+    assert answer.simulated == config.solver.plan_nodes
     assert gated.plan_calm == 1
     looked = gated.solve_from_state_plan(0.05, risky, state=state)
     expected = open_.solve_from_state_plan(0.05, risky, state=state)
