@@ -9,7 +9,9 @@ summary's own comparisons.
     corrected_state_plan:state_plan_swing)
 
 JSON may list several summaries separated by commas (disjoint seed sets, e.g. two
-reporting sets): their runs are pooled and the seeds resampled together.
+reporting sets, or the same seeds with different policies): their runs are pooled and the
+seeds resampled together. A run (policy, seed) found in two files must be the same run
+(runs are deterministic per policy and seed); it is counted once.
 """
 
 import argparse
@@ -18,23 +20,35 @@ import json
 from ground_height_corrector.sim import stats
 
 
+def _outcome(run: dict) -> dict:
+    """A run's outcome: without its wall time, and falls by reason without zero counts.
+
+    (Files written before a fall reason existed lack its zero.)
+    """
+    out = {k: v for k, v in run.items() if k != 'seconds'}
+    out['falls_by_reason'] = {k: v for k, v in run['falls_by_reason'].items() if v}
+    return out
+
+
 def compare(path: str, setting: str, base: str, other: str) -> dict:
     """``paired_bootstrap_totals`` of ``other`` against ``base`` in ``setting`` of ``path``.
 
-    ``path``: one summary, or several separated by commas whose runs are pooled (their
-    seeds must not overlap: a seed twice would be counted as two independent ones).
+    ``path``: one summary, or several separated by commas whose runs are pooled (a
+    policy's seed in two files must be the same run there, and counts once).
     """
-    runs, seeds = {}, {}
+    runs, seen = {}, {}
     for one in path.split(','):
         with open(one, encoding='utf-8') as stream:
             document = json.load(stream)
         (found,) = [s for s in document['settings'] if s['name'] == setting]
         for run in found['runs']:
-            if run['mode'] in (base, other):
-                if (run['mode'], run['seed']) in seeds:
-                    raise SystemExit(f'seed {run["seed"]} of {run["mode"]} in both '
-                                     f'{seeds[run["mode"], run["seed"]]} and {one}')
-                seeds[run['mode'], run['seed']] = one
+            key = (run['mode'], run['seed'])
+            if key in seen:
+                if _outcome(seen[key][1]) != _outcome(run):
+                    raise SystemExit(f'seed {run["seed"]} of {run["mode"]} differs between '
+                                     f'{seen[key][0]} and {one}')
+                continue
+            seen[key] = (one, run)
             runs.setdefault(run['mode'], []).append(run)
     return stats.paired_bootstrap_totals(stats.totals_from_json_runs(runs[base]),
                                          stats.totals_from_json_runs(runs[other]))
