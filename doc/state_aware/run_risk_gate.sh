@@ -39,3 +39,25 @@ report|all)
     done
     ;;
 esac
+case "${1:-all}" in
+plain|all)
+    # The look-ahead without swing heights, gated the same way (tuning seeds).
+    step $CLI evaluate --setting hard,default --seed 1000:1030 --steps 300 --jobs 2 --quiet \
+        --policies baseline,corrected_state_plan,corrected_state_plan=$V/c11_n5_risk.yaml \
+        --json $D/tuning_risk_gate_plain.json
+    step $CLI evaluate --setting hard --max-step 0 --seed 1000:1030 --steps 300 --jobs 2 --quiet \
+        --policies baseline,corrected_state_plan,corrected_state_plan=$V/c11_n5_risk.yaml \
+        --json $D/tuning_risk_gate_plain_flat.json
+    ;;
+esac
+case "${1:-all}" in
+mujoco|all)
+    # The MuJoCo multibody (nothing tuned on it), as doc/swing_height/run_mujoco.sh.
+    step $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 100 \
+        --jobs 2 --quiet --policies baseline,corrected_state_plan=$V/both_risk_s0.yaml \
+        --json $D/report_risk_gate_mujoco_hard.json
+    step $CLI evaluate --setting mujoco --seed 2000:2010 --steps 100 --jobs 2 --quiet \
+        --policies baseline,corrected_state_plan=$V/both_risk_s0.yaml \
+        --json $D/report_risk_gate_mujoco_default.json
+    ;;
+esac

@@ -34,6 +34,10 @@ def main(argv=None):
     # The look-ahead over (offset, swing height) pairs (plan_swing both): 11 offsets x 4 apexes.
     pairs = Solver(config.replace(solver={'swing_heights': [0.03, 0.04, 0.05, 0.06],
                                           'plan_swing': 'both'}), num_threads=args.threads)
+    # The same, answering periodically where no error node falls at μ (solver.plan_min_risk).
+    gated = Solver(config.replace(solver={'swing_heights': [0.03, 0.04, 0.05, 0.06],
+                                          'plan_swing': 'both', 'plan_min_sigma': 0.0,
+                                          'plan_min_risk': 0.1}), num_threads=args.threads)
     predictor = solver.state_predictor()
     rng = np.random.default_rng(0)
 
@@ -52,6 +56,8 @@ def main(argv=None):
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
         'state plan, offsets x 4 swing heights (both)': lambda s: pairs.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
+        'the same, gated by the risk at μ': lambda s: gated.solve_from_state_plan(
+            0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
     }
     for fn in variants.values():        # compile / fill caches
         fn(state())
@@ -68,12 +74,13 @@ def main(argv=None):
             proc_cpu[name].append(1e3 * (time.process_time() - p))
     ref = np.median(wall['periodic full solve (new walking)'])
     print(f'{args.threads} threads, σ = {args.sigma} m, {args.repeat} estimates per variant')
-    print(f'{"variant":38} {"p50 ms":>7} {"p99 ms":>7} {"ratio":>6} {"thread CPU":>10} '
+    print(f'{"variant":44} {"p50 ms":>7} {"p99 ms":>7} {"ratio":>6} {"thread CPU":>10} '
           f'{"process CPU":>11}')
     for name in variants:
-        print(f'{name:38} {np.median(wall[name]):7.2f} {np.percentile(wall[name], 99):7.2f} '
+        print(f'{name:44} {np.median(wall[name]):7.2f} {np.percentile(wall[name], 99):7.2f} '
               f'{np.median(wall[name]) / ref:6.2f} {np.median(thread_cpu[name]):10.2f} '
               f'{np.median(proc_cpu[name]):11.2f}')
+    print(f'gated: {gated.plan_calm} of {args.repeat + 1} states calm (answered periodically)')
     return 0
 
 
