@@ -21,7 +21,7 @@ from ground_height_corrector.sim import stats
 
 
 def _outcome(run: dict) -> dict:
-    """A run's outcome: without its wall time, and falls by reason without zero counts.
+    """Return a run's outcome: no wall time, and falls by reason without zero counts.
 
     (Files written before a fall reason existed lack its zero.)
     """
