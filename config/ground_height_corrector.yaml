@@ -88,11 +88,14 @@ ground_height_corrector:
       #                            (5 and 3 mm steps: chosen in a closed-loop study, see README)
       plan_further_steps: 1      # [steps] the look-ahead simulates after the touchdown (1 and 2
       #                            give the same closed-loop results; 1 is faster)
-      plan_min_sigma: 0.008      # [m] σ below this: the periodic answer instead of the
-      #                            look-ahead (0 = always look ahead; 8 mm: see README)
-      plan_min_risk: 0.0         # [-] the look-ahead answers only where it predicts that
+      plan_min_sigma: 0.0        # [m] σ below this: the periodic answer instead of the
+      #                            look-ahead (0 = look ahead at every σ; the risk gate below
+      #                            decides instead, see README)
+      plan_min_risk: 0.1         # [-] the look-ahead answers only where it predicts that
       #                            planning at μ falls with at least this probability; below,
-      #                            the periodic answer (0 = always the look-ahead's answer)
+      #                            the periodic answer (0 = always the look-ahead's answer;
+      #                            0.1 = one of five error nodes falls, chosen in a closed-loop
+      #                            study, see README)
       plan_refine: false         # look-ahead: the parabola's vertex between the grid points
       #                            instead of the best grid point (see README)
       plan_swing: "both"         # look-ahead with swing_heights: walk every (δ, h) pair from the

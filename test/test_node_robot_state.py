@@ -67,7 +67,8 @@ def test_a_valid_state_changes_the_answer_to_the_one_from_that_state():
 
 
 def test_state_plan_answers_with_the_look_ahead_from_a_state_with_its_plan():
-    with graph(overrides={'node.prediction': 'state_plan',
+    # Without the risk gate, which may answer this state periodically (its own test below).
+    with graph(overrides={'node.prediction': 'state_plan', 'solver.plan_min_risk': 0.0,
                           'node.robot_state_max_age': 5.0}) as g:
         assert g.node.count_subscribers('robot_state') == 1
         g.set_walking(**GAIT)
@@ -176,7 +177,8 @@ def test_ensemble_prediction_answers_from_the_ensemble_curve():
 def test_a_state_plan_node_warms_the_look_ahead_below_its_sigma_threshold():
     # A warm-up σ below solver.plan_min_sigma gets the periodic answer; the node warms the
     # look-ahead at the threshold instead, so its first state_plan answer builds nothing.
-    with graph(overrides={'node.prediction': 'state_plan', 'node.warm_up_sigma': 0.004}) as g:
+    with graph(overrides={'node.prediction': 'state_plan', 'node.warm_up_sigma': 0.004,
+                          'solver.plan_min_sigma': 0.008}) as g:
         config = g.node.config
         assert config.node.warm_up_sigma < config.solver.plan_min_sigma
         predictor = g.node.dispatcher.solver.state_predictor(

@@ -22,7 +22,10 @@ Z = np.round(np.arange(-40, 41, 2) * 1e-3, 6)     # z̃ grid [m], 2 mm apart
 
 @pytest.fixture(scope='module')
 def config():
-    return load_config().replace(indicator={'fall_penalty': 1000.0})
+    # The look-ahead's own answers without its risk gate, which would hand the calm orbit
+    # states used here to the periodic answer (the gate has a test of its own).
+    return load_config().replace(indicator={'fall_penalty': 1000.0},
+                                 solver={'plan_min_risk': 0.0})
 
 
 @pytest.fixture(scope='module')
@@ -456,9 +459,10 @@ def test_the_look_ahead_over_offsets_and_swing_heights(config):
         assert (answer.offset, answer.swing_height) == best[1:3]
         assert (answer.expected_cost, answer.fall_probability) == best[3:5]
         assert (answer.expected_cost_at_mu, answer.fall_probability_at_mu) == at_mu
-    # σ ≤ 5 mm (below solver.plan_min_sigma): the periodic answer, at the nominal apex.
-    both = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'both'}),
-                  num_threads=2)
+    # σ ≤ 5 mm (below a solver.plan_min_sigma of 8 mm): the periodic answer, at the nominal
+    # apex.
+    both = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'both',
+                                         'plan_min_sigma': 0.008}), num_threads=2)
     for sigma in (0.003, 0.005):
         small = both.solve_from_state_plan(0.05, sigma, state=state)
         assert small.source != 'state_plan' and small.swing_height == 0.03

@@ -4,6 +4,8 @@
 set -e
 cd "$(dirname "$0")/../.."
 CLI=${CLI:-.venv/bin/ground-height-corrector}
+# Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
+CLI="$CLI --config doc/state_aware/ungated.yaml"
 PY=${PY:-.venv/bin/python}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-61}
 # The fit at the step length the corrector walks (s = 0.35 m), then the same values at

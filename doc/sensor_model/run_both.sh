@@ -5,6 +5,8 @@
 set -e
 cd "$(dirname "$0")/../.."
 CLI=${CLI:-.venv/bin/ground-height-corrector}
+# Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
+CLI="$CLI --config doc/state_aware/ungated.yaml"
 step() { echo "\$ $*"; "$@"; }
 for seeds in 2000:2030 3000:3030; do
     step $CLI evaluate --setting bias+5,bias-5,noise2 --seed $seeds --steps 300 --jobs 2 \

@@ -51,6 +51,19 @@ plain|all)
     ;;
 esac
 case "${1:-all}" in
+plain_report|all)
+    # ... and on the reporting seeds (its ungated runs: report_state_plan*.json).
+    for seeds in 2000:2030 3000:3030; do
+        step $CLI evaluate --setting hard,default --seed $seeds --steps 300 --jobs 2 --quiet \
+            --policies baseline,corrected_state_plan=$V/c11_n5_risk.yaml \
+            --json $D/report_risk_gate_plain_${seeds%%:*}.json
+    done
+    step $CLI evaluate --setting hard --max-step 0 --seed 2000:2030,3000:3030 --steps 300 \
+        --jobs 2 --quiet --policies baseline,corrected_state_plan=$V/c11_n5_risk.yaml \
+        --json $D/report_risk_gate_plain_flat.json
+    ;;
+esac
+case "${1:-all}" in
 mujoco|all)
     # The MuJoCo multibody (nothing tuned on it), as doc/swing_height/run_mujoco.sh.
     step $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 100 \

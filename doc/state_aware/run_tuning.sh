@@ -6,6 +6,8 @@
 set -e
 cd "$(dirname "$0")/../.."
 CLI=${CLI:-.venv/bin/ground-height-corrector}
+# Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
+CLI="$CLI --config doc/state_aware/ungated.yaml"
 V=doc/state_aware/variants
 OUT=doc/state_aware
 VARIANTS="baseline"

@@ -27,7 +27,11 @@ def main(argv=None):
     from ground_height_corrector.model.params import load_config
     from ground_height_corrector.solver import Solver
     config = load_config().replace(indicator={'fall_penalty': 1000.0})
+    # The look-ahead rows without the risk gate (its own rows below): the full batch.
+    config = config.replace(solver={'plan_min_risk': 0.0})
     solver = Solver(config, num_threads=args.threads)
+    plain_gated = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.1}),
+                         num_threads=args.threads)
     solver.warm_up()
     # The look-ahead's horizon: the configured one (solver.plan_further_steps) and two steps.
     two_steps = Solver(config.replace(solver={'plan_further_steps': 2}), num_threads=args.threads)
@@ -51,6 +55,8 @@ def main(argv=None):
                                                                     use_cache=False),
         'state-aware, 161 points': lambda s: solver.solve_from_state(0.1, args.sigma, state=s),
         'state plan, candidates x nodes': lambda s: solver.solve_from_state_plan(
+            0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
+        'state plan, gated by the risk at μ': lambda s: plain_gated.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
         'state plan, 2 steps after touchdown': lambda s: two_steps.solve_from_state_plan(
             0.1, args.sigma, state=dataclasses.replace(s, stance_plan=0.0, other_plan=0.0)),
@@ -80,7 +86,8 @@ def main(argv=None):
         print(f'{name:44} {np.median(wall[name]):7.2f} {np.percentile(wall[name], 99):7.2f} '
               f'{np.median(wall[name]) / ref:6.2f} {np.median(thread_cpu[name]):10.2f} '
               f'{np.median(proc_cpu[name]):11.2f}')
-    print(f'gated: {gated.plan_calm} of {args.repeat + 1} states calm (answered periodically)')
+    print(f'calm states (answered periodically) of {args.repeat + 1}: '
+          f'{plain_gated.plan_calm} without swing heights, {gated.plan_calm} with')
     return 0
 
 

@@ -11,11 +11,13 @@ summary's own comparisons.
 JSON may list several summaries separated by commas (disjoint seed sets, e.g. two
 reporting sets, or the same seeds with different policies): their runs are pooled and the
 seeds resampled together. A run (policy, seed) found in two files must be the same run
-(runs are deterministic per policy and seed); it is counted once.
+(runs are deterministic per policy and seed; floats may differ in the last digits where
+an older version summed in another order); it is counted once.
 """
 
 import argparse
 import json
+import math
 
 from ground_height_corrector.sim import stats
 
@@ -28,6 +30,15 @@ def _outcome(run: dict) -> dict:
     out = {k: v for k, v in run.items() if k != 'seconds'}
     out['falls_by_reason'] = {k: v for k, v in run['falls_by_reason'].items() if v}
     return out
+
+
+def _same(a: dict, b: dict) -> bool:
+    """Return whether two outcomes agree: equal counts, floats to 1e-9 (summation order)."""
+    if a.keys() != b.keys():
+        return False
+    return all(math.isclose(a[k], b[k], rel_tol=1e-9, abs_tol=1e-12)
+               if isinstance(a[k], float) and isinstance(b[k], float) else a[k] == b[k]
+               for k in a)
 
 
 def compare(path: str, setting: str, base: str, other: str) -> dict:
@@ -44,7 +55,7 @@ def compare(path: str, setting: str, base: str, other: str) -> dict:
         for run in found['runs']:
             key = (run['mode'], run['seed'])
             if key in seen:
-                if _outcome(seen[key][1]) != _outcome(run):
+                if not _same(_outcome(seen[key][1]), _outcome(run)):
                     raise SystemExit(f'seed {run["seed"]} of {run["mode"]} differs between '
                                      f'{seen[key][0]} and {one}')
                 continue

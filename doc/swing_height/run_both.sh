@@ -5,6 +5,8 @@
 set -e
 cd "$(dirname "$0")/../.."
 CLI=${CLI:-.venv/bin/ground-height-corrector}
+# Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
+CLI="$CLI --config doc/state_aware/ungated.yaml"
 D=doc/swing_height
 step() { echo "\$ $*"; "$@"; }
 case "${1:-all}" in

@@ -5,6 +5,8 @@
 set -e
 cd "$(dirname "$0")/../.."
 CLI=${CLI:-.venv/bin/ground-height-corrector}
+# Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
+CLI="$CLI --config doc/state_aware/ungated.yaml"
 echo "\$ $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 ..."
 $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 100 --jobs 2 \
     --policies baseline,corrected_state_plan,corrected_state_plan=doc/swing_height/state_plan_both.yaml,corrected_swing \

@@ -40,6 +40,7 @@ ground_height_corrector:
       plan_nodes: 5
       plan_further_steps: 1
       plan_min_sigma: 0.008
+      plan_min_risk: 0.0
       plan_refine: false
       plan_swing: both
     node: {surface_topic: surface_estimate, walking_topic: walking_parameters, output_topic: corrected_surface,

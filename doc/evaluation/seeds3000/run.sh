@@ -4,6 +4,8 @@
 set -e
 cd "$(dirname "$0")/../../.."
 CLI=${CLI:-.venv/bin/ground-height-corrector}
+# Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
+CLI="$CLI --config doc/state_aware/ungated.yaml"
 OUT=doc/evaluation/seeds3000
 step() { echo "\$ $*"; "$@"; }
 step $CLI evaluate --setting hard,default --seed 3000:3030 --steps 300 --jobs 2 \
