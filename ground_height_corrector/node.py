@@ -324,10 +324,12 @@ class GroundHeightCorrector(LifecycleNode):
                 predictor = solver.state_predictor(
                     walking, self._config.solver.plan_further_steps)
                 state = predictor.orbit_state(0.0)
-                # At a σ that looks ahead (below solver.plan_min_sigma the periodic answer).
+                # At a σ that looks ahead (below solver.plan_min_sigma the periodic answer),
+                # past the risk gate: the whole batch, so that its kernels and the lane
+                # pool start here, on this thread, not in the worker's first answer.
                 solver.solve_from_state_plan(
                     0.0, max(sigma, self._config.solver.plan_min_sigma), walking,
-                    dataclasses.replace(state, stance_plan=0.0, other_plan=0.0))
+                    dataclasses.replace(state, stance_plan=0.0, other_plan=0.0), gate=False)
             elif prediction == 'ensemble':
                 solver.solve_ensemble(0.0, sigma, walking)
 

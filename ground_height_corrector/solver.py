@@ -738,7 +738,8 @@ class Solver:
     def solve_from_state_plan(self, mu: float, sigma: float, walking=None,
                               state: RobotState | None = None, candidates=None,
                               nodes: int | None = None, now: float | None = None,
-                              max_age: float | None = None, distribution=None) -> Solution:
+                              max_age: float | None = None, distribution=None,
+                              gate: bool = True) -> Solution:
         """Best of ``candidates`` offsets [m], each walking its own plan (source 'state_plan').
 
         ``candidates``, ``nodes``: default ``solver.plan_offsets``, ``solver.plan_nodes``.
@@ -748,7 +749,8 @@ class Solver:
         (``StatePredictor.expected_costs``).
         Otherwise, or for an invalid state, ``solve_from_state``; for σ below
         ``solver.plan_min_sigma``, the periodic ``solve``. ``distribution``: p to
-        plan with instead of the configured family for σ.
+        plan with instead of the configured family for σ. ``gate``: False skips the risk
+        gate (``solver.plan_min_risk``): the whole batch runs (the node's warm-up).
         """
         start = time.perf_counter()
         walking = self.config.walking if walking is None else walking
@@ -769,7 +771,7 @@ class Solver:
         predictor = self.state_predictor(walking, sol.plan_further_steps)
         self.prepare()
         numba.set_num_threads(self.num_threads)
-        if sol.plan_min_risk > 0.0 and 0.0 in candidates:
+        if gate and sol.plan_min_risk > 0.0 and 0.0 in candidates:
             # The gate reads P_fall at δ = 0 (the nominal apex) from one unit first, bit for
             # bit its run in the batch: a calm state then costs that unit and the (usually
             # cached) periodic answer instead of the whole look-ahead.
