@@ -325,8 +325,9 @@ class GroundHeightCorrector(LifecycleNode):
                     walking, self._config.solver.plan_further_steps)
                 state = predictor.orbit_state(0.0)
                 # At a σ that looks ahead (below solver.plan_min_sigma the periodic answer),
-                # past the risk gate: the whole batch, so that its kernels and the lane
-                # pool start here, on this thread, not in the worker's first answer.
+                # past the risk gate: the whole batch starts its kernels and the lane pool
+                # here, not in the worker's first answer (warming the probe only was
+                # followed by an abort at exit in doc/state_aware/node_speed.py).
                 solver.solve_from_state_plan(
                     0.0, max(sigma, self._config.solver.plan_min_sigma), walking,
                     dataclasses.replace(state, stance_plan=0.0, other_plan=0.0), gate=False)

@@ -6,6 +6,7 @@ found through ``ament_index_python.get_package_prefix`` like ``ros2 run`` does.
 The test process talks to it with its own rclpy Context (``support.process``).
 """
 
+import dataclasses
 import math
 import os
 import pathlib
@@ -19,7 +20,7 @@ import pytest
 from std_msgs.msg import Float64MultiArray
 
 from support.inprocess import LifecycleClient
-from support.messages import MU, SIGMA
+from support.messages import MU, SIGMA, robot_state
 from support.process import (
     BAD_FILES, CONFIG, EXECUTABLE, FAULTS_ENV, PACKAGE, READY_TIMEOUT, REPO_ROOT, TIMEOUT,
     assert_clean_exit, assert_start_fails, module_cmd, running, source_env)
@@ -54,6 +55,46 @@ def test_module_contract_diagnostics_and_sigint(client):
         ready = node.wait_line('ready', READY_TIMEOUT)
         assert 'warmed up in' in ready
         check_contract(client, node)
+        assert_clean_exit(node, signal.SIGINT)
+
+
+def test_the_look_ahead_in_the_worker_then_sigint_exits_cleanly(client):
+    """Run the look-ahead batch in the worker (a state with a risk), then SIGINT: exit 0.
+
+    The process tests otherwise run the periodic prediction only. (The abort at exit seen
+    in doc/state_aware/node_speed.py, node and probe in one process, when the warm-up ran
+    only the gate's probe does not show here either way: this guards the exit, it does
+    not reproduce that abort.)
+    """
+    from ground_height_corrector.model.params import load_config
+    from ground_height_corrector.solver import Solver
+    config = load_config()
+    orbit = Solver(config, num_threads=1).state_predictor(
+        config.walking, config.solver.plan_further_steps).orbit_state(0.0)
+    # Pitched and rotating forward: planning at μ falls, so the gate lets the batch run.
+    tipping = dataclasses.replace(orbit, phi=orbit.phi + 0.08, phi_rate=orbit.phi_rate + 0.5,
+                                  stance_plan=0.0, other_plan=0.0)
+    states = client.node.create_publisher(Float64MultiArray, 'robot_state', 10)
+    cmd = module_cmd('-p', 'node.prediction:=state_plan', '-p', 'node.robot_state_max_age:=5.0')
+    with running(cmd, source_env()) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        client.wait_matched()
+
+        def looked_ahead():
+            return next((s for s in reversed(client.statuses)
+                         if int({kv.key: kv.value for kv in s.values}.get(
+                             'answers.state_plan', '0')) >= 1), None)
+
+        for second in range(1, 20):
+            states.publish(robot_state(tipping))
+            time.sleep(0.2)
+            client.roundtrip((second, 0))
+            try:
+                client.wait_for(looked_ahead, 1.5)
+                break
+            except AssertionError:
+                continue
+        assert looked_ahead() is not None, node.text
         assert_clean_exit(node, signal.SIGINT)
 
 
