@@ -771,19 +771,21 @@ class Solver:
         predictor = self.state_predictor(walking, sol.plan_further_steps)
         self.prepare()
         numba.set_num_threads(self.num_threads)
+        probe = None
         if gate and sol.plan_min_risk > 0.0 and 0.0 in candidates:
             # The gate reads P_fall at δ = 0 (the nominal apex) from one unit first, bit for
             # bit its run in the batch: a calm state then costs that unit and the (usually
-            # cached) periodic answer instead of the whole look-ahead.
-            _, at_mu = predictor.expected_costs(state, mu, [0.0], e, w,
-                                                n_threads=self.num_threads, with_falls=True)
-            if at_mu[0] < sol.plan_min_risk:
+            # cached) periodic answer instead of the whole look-ahead; a risky one keeps
+            # the unit's result, so the batch does not walk it again.
+            probe = predictor.expected_costs(state, mu, [0.0], e, w,
+                                             n_threads=self.num_threads, with_falls=True)
+            if probe[1][0] < sol.plan_min_risk:
                 return self._calm_answer(mu, sigma, walking, distribution, e.size, start)
         if self.swing_heights and sol.plan_swing != 'periodic':
             return self._look_ahead_with_swing(predictor, state, mu, sigma, walking,
-                                               candidates, e, w, start, distribution)
-        costs, falls = predictor.expected_costs(state, mu, candidates, e, w,
-                                                n_threads=self.num_threads, with_falls=True)
+                                               candidates, e, w, start, distribution, probe)
+        known = None if probe is None else (list(candidates).index(0.0), probe)
+        costs, falls = self._expected_costs(predictor, state, mu, candidates, e, w, known)
         best = costs.min()
         ties = [i for i, c in enumerate(costs) if c <= best + 1e-12 * max(1.0, abs(best))]
         i = min(ties, key=lambda i: abs(candidates[i]))
@@ -795,6 +797,27 @@ class Solver:
         if self.swing_heights:
             answer = self._with_swing_height(answer, walking, distribution, start)
         return answer
+
+    def _expected_costs(self, predictor, state: RobotState, mu: float, deltas, e, w,
+                        known=None, swing_heights=None) -> tuple[np.ndarray, np.ndarray]:
+        """(J, P_fall) of each candidate δ (at its swing apex), all in one batch.
+
+        ``known``: (index, (J, P_fall) arrays of one entry) of a candidate already walked
+        (the risk gate's probe), spliced in instead of walked again: each candidate's
+        lanes are bit for bit its own run (``StatePredictor.plan_batch``).
+        """
+        if known is None:
+            return predictor.expected_costs(state, mu, deltas, e, w, n_threads=self.num_threads,
+                                            with_falls=True, swing_heights=swing_heights)
+        index, (cost, fall) = known
+        rest = [k for k in range(len(deltas)) if k != index]
+        if not rest:
+            return cost, fall
+        costs, falls = predictor.expected_costs(
+            state, mu, [deltas[k] for k in rest], e, w, n_threads=self.num_threads,
+            with_falls=True,
+            swing_heights=None if swing_heights is None else [swing_heights[k] for k in rest])
+        return np.insert(costs, index, cost[0]), np.insert(falls, index, fall[0])
 
     def _calm_answer(self, mu: float, sigma: float, walking, distribution, simulated: int,
                      start: float) -> Solution:
@@ -813,7 +836,7 @@ class Solver:
 
     def _look_ahead_with_swing(self, predictor, state: RobotState, mu: float, sigma: float,
                                walking, candidates, e: np.ndarray, w: np.ndarray,
-                               start: float, distribution) -> Solution:
+                               start: float, distribution, probe=None) -> Solution:
         """Answer from the look-ahead over pairs (δ, h): every offset at every swing apex.
 
         ``solver.plan_swing`` look_ahead: each candidate δ of ``solver.plan_offsets`` is
@@ -825,7 +848,8 @@ class Solver:
         choice at that δ (``choose_swing_at``): the few error nodes see the state, the
         periodic surface integrates all of p, its tails too. The risks are the
         look-ahead's own: J and P_fall at (δ, h), and at (μ, h₀) the pair (0, h₀)
-        (δ = 0 is a candidate) or, without one, NaN.
+        (δ = 0 is a candidate) or, without one, NaN. ``probe``: the risk gate's (J, P_fall)
+        of that pair, not walked again.
         """
         sol = self.config.solver
         h0 = float(walking.swing_height)
@@ -833,13 +857,12 @@ class Solver:
         deltas = [float(d) for d in candidates]
         pair_d = deltas * len(apexes)
         pair_h = [h for h in apexes for _ in deltas]
-        costs, falls = predictor.expected_costs(state, mu, pair_d, e, w,
-                                                n_threads=self.num_threads, with_falls=True,
-                                                swing_heights=pair_h)
-        costs = costs.reshape(len(apexes), len(deltas))
-        falls = falls.reshape(len(apexes), len(deltas))
         nominal = apexes.index(h0)
         zero = deltas.index(0.0) if 0.0 in deltas else None
+        known = None if probe is None else (nominal * len(deltas) + zero, probe)
+        costs, falls = self._expected_costs(predictor, state, mu, pair_d, e, w, known, pair_h)
+        costs = costs.reshape(len(apexes), len(deltas))
+        falls = falls.reshape(len(apexes), len(deltas))
         price = np.array([sol.swing_cost * abs(h - h0) / 0.01 for h in apexes])
         total = costs + price[:, None]
         best = total.min()

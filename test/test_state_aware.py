@@ -279,6 +279,14 @@ def test_the_look_ahead_answers_only_where_it_sees_a_risk_at_mu(config, swing):
     expected = open_.solve_from_state_plan(0.05, risky, state=state)
     assert looked.source == 'state_plan' and looked.z_exp == expected.z_exp
     assert looked.swing_height == expected.swing_height or not swing
+    # The probe's lanes are spliced into the batch, not walked again: the same risks, and
+    # as many lanes as the ungated look-ahead (with swing heights the count also holds the
+    # periodic surface, simulated once per solver: not comparable here).
+    for name in ('expected_cost', 'fall_probability', 'expected_cost_at_mu',
+                 'fall_probability_at_mu'):
+        a, b = getattr(looked, name), getattr(expected, name)
+        assert a == b or (math.isnan(a) and math.isnan(b)), name
+    assert looked.simulated == expected.simulated or swing
     # "At least": a threshold equal to the risk still looks ahead, one above it does not.
     at = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.2, **extra}),
                 num_threads=2)
