@@ -62,6 +62,9 @@ def test_user_file_overrides_only_what_it_names(tmp_path):
     ('solver: {plan_min_sigma: -0.001}', 'solver.plan_min_sigma = -0.001 must be >= 0'),
     ('solver: {plan_min_sigma: 0.5}', 'solver.plan_min_sigma = 0.5 must be <= 0.1'),
     ('solver: {plan_min_sigma: .nan}', 'must be finite'),
+    ('solver: {plan_min_risk: -0.1}', 'solver.plan_min_risk = -0.1 must be >= 0'),
+    ('solver: {plan_min_risk: 1.5}', 'solver.plan_min_risk = 1.5 must be <= 1'),
+    ('solver: {plan_min_risk: .nan}', 'must be finite'),
 ])
 def test_invalid_values_are_rejected_with_the_reason(tmp_path, text, message):
     path = _write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n    ' + text + '\n')
