@@ -103,7 +103,7 @@ class StartupError(lifecycle.TransitionFailure):
     """The node cannot start (bad parameter file or value); the message says why."""
 
 
-def _qos_in(depth: int) -> QoSProfile:
+def input_qos(depth: int) -> QoSProfile:
     # Best effort + volatile: matches reliable and best-effort publishers alike. The
     # schema keeps node.input_qos_depth >= 5.
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -276,20 +276,20 @@ class GroundHeightCorrector(LifecycleNode):
         # message by up to several hundred ms. The requested QoS (best effort, volatile)
         # is compatible with every publisher anyway.
         self.create_subscription(PoseWithCovarianceStamped, node.surface_topic,
-                                 self._on_estimate, _qos_in(node.input_qos_depth),
+                                 self._on_estimate, input_qos(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
         self.create_subscription(Float64MultiArray, node.walking_topic, self._on_walking,
-                                 _qos_in(node.input_qos_depth),
+                                 input_qos(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
         self.create_subscription(PointStamped, node.touchdown_topic, self._on_touchdown,
-                                 _qos_in(node.input_qos_depth),
+                                 input_qos(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
         if node.prediction in params.STATE_PREDICTIONS:    # otherwise no subscription, no cost
             self.create_subscription(Float64MultiArray, node.robot_state_topic,
-                                     self._on_robot_state, _qos_in(node.input_qos_depth),
+                                     self._on_robot_state, input_qos(node.input_qos_depth),
                                      callback_group=MutuallyExclusiveCallbackGroup(),
                                      event_callbacks=no_event_handlers())
         self.create_service(Trigger, '~/reset_sensor_model', self._on_reset_sensor_model,

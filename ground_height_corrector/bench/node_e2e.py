@@ -60,6 +60,7 @@ def varying_table(config, opts, directory):
 def bench_varying(config, opts) -> dict:
     """Item 7: walking parameters varying a little every estimate, with and without a table."""
     from ground_height_corrector.bench.new_gait import random_walk
+    from ground_height_corrector.bench.rclpy_floor import RclpyFloorNode
     blocks = 2 if opts.quick else VARYING_BLOCKS
     per_block = max(1, opts.estimates // blocks)
     with tempfile.TemporaryDirectory(prefix='ghc-bench-table-') as directory:
@@ -69,10 +70,12 @@ def bench_varying(config, opts) -> dict:
         table, path = varying_table(config, opts, directory)
         build_s = time.perf_counter() - start
         gaits = random_walk(table, blocks * (per_block + opts.node_warmup), seed=11)
-        variants = {'exact': {}, 'table': {'solver.table_file': path}}
+        # 'floor': the same contract in rclpy alone (bench/rclpy_floor.py), so that the
+        # node's CPU per estimate can be read against what rclpy costs without it.
+        variants = {'exact': {}, 'table': {'solver.table_file': path}, 'floor': {}}
         with NodeBench(config, opts) as bench:
             merged = run_alternating(bench, variants, blocks, per_block, opts, 'varying',
-                                     gaits)
+                                     gaits, node_classes={'floor': RclpyFloorNode})
     # Both variants answered the same estimates (gaits and μ) in the same order.
     error = np.abs(np.asarray(merged['table']['z_exp']) - np.asarray(merged['exact']['z_exp']))
     error = error[np.isfinite(error)]
@@ -90,14 +93,16 @@ def bench_varying(config, opts) -> dict:
 
 
 def run_alternating(bench, variants: dict, blocks: int, per_block: int, opts, mode: str,
-                    gaits=None, label: str = 'node') -> dict:
+                    gaits=None, label: str = 'node', node_classes=None) -> dict:
     """Each variant (name -> parameter overrides) in ``blocks`` alternating blocks.
 
     Every block is a fresh node (``NodeBench.run``, single-threaded executor) measuring
     ``per_block`` estimates, the variants' order reversed every other block so that
     both see the same machine load; ``gaits``: the walking parameters, block after
-    block (warm-up included), or None for unchanged ones. Returns name -> merged figures.
+    block (warm-up included), or None for unchanged ones; ``node_classes``: name -> the
+    node class of that variant (default: the corrector). Returns name -> merged figures.
     """
+    node_classes = node_classes or {}
     runs = {name: [] for name in variants}
     span = per_block + opts.node_warmup
     for block in range(blocks):
@@ -105,7 +110,7 @@ def run_alternating(bench, variants: dict, blocks: int, per_block: int, opts, mo
         for name in list(variants)[::1 if block % 2 == 0 else -1]:
             log(f'  {label}: block {block + 1}/{blocks}, {name}')
             runs[name].append(bench.run('single', mode, chunk, variants[name],
-                                        Blocked(opts, per_block)))
+                                        Blocked(opts, per_block), node_classes.get(name)))
     return {name: merge_blocks(parts) for name, parts in runs.items()}
 
 
@@ -197,8 +202,11 @@ class NodeBench:
             self.heights[stamp] = msg.pose.pose.position.z
             self.cond.notify_all()
 
-    def run(self, kind, mode, gaits=None, overrides=None, opts=None) -> dict:
-        """Measure one node: ``gaits`` (one per estimate, warm-up included) or unchanged."""
+    def run(self, kind, mode, gaits=None, overrides=None, opts=None, node_class=None) -> dict:
+        """Measure one node: ``gaits`` (one per estimate, warm-up included) or unchanged.
+
+        ``node_class``: the node under test (default: the corrector).
+        """
         import rclpy
         from geometry_msgs.msg import PoseWithCovarianceStamped
         from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
@@ -209,8 +217,7 @@ class NodeBench:
         config, opts = self.config, opts or self.opts
         topics = config.node
         est_pub, walk_pub, probe, context = self.est_pub, self.walk_pub, self.probe, self.context
-        node_class = getattr(node_module, 'GroundHeightCorrector', None) or getattr(
-            node_module, 'GroundHeightCorrectorNode')
+        node_class = node_class or node_module.GroundHeightCorrector
 
         def estimate(mu):
             self.stamp_counter += 1

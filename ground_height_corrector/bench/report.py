@@ -151,7 +151,8 @@ def targets(results) -> list:
                      f"{_f(v['node_cpu_per_estimate_ms'])} ms, whole process with the probe "
                      f"{_f(v['cpu_per_estimate_ms'])} ms (without the table: p99 "
                      f"{_f(varying['variants']['exact']['latency']['p99'])} ms, node CPU "
-                     f"{_f(varying['variants']['exact']['node_cpu_per_estimate_ms'])} ms)",
+                     f"{_f(varying['variants']['exact']['node_cpu_per_estimate_ms'])} ms)"
+                     + _floor_text(varying['variants']),
                      v['latency']['p99'] <= TARGETS['varying_table_p99_ms']
                      and v['node_cpu_per_estimate_ms'] <= TARGETS['varying_table_cpu_ms']))
         z = varying.get('z_error') or {}
@@ -483,7 +484,11 @@ def _md_varying(r):
            'publishing and waiting thread and its executor), so the node\'s executor, worker '
            'and helper, and the DDS threads, which serve both ends (an upper bound); process '
            '= the probe included. With the table it includes any exact refinement the free '
-           'worker runs for the cache.', '',
+           'worker runs for the cache. The rclpy floor, in the same alternation: a bare '
+           'lifecycle node with the corrector\'s parameters, subscriptions, publishers, '
+           'services and timers that mirrors each walking message into its parameters and '
+           'answers each estimate at once with the same two messages '
+           '(`bench/rclpy_floor.py`): what any rclpy node with this contract costs.', '',
            '| node | estimates | p50 [ms] | p99 [ms] | max [ms] | node CPU per estimate [ms] | '
            'process CPU per estimate [ms] | node solve_ms p50 | answers |',
            '|---|---|---|---|---|---|---|---|---|']
@@ -493,7 +498,7 @@ def _md_varying(r):
                             if k.startswith(('answers.', 'fallback', 'deadline', 'table_',
                                              'simulations')))
         lost = f"; **{v['lost']} lost**" if v['lost'] else ''
-        out.append(f"| {'with table' if name == 'table' else 'without table'} | {lat['n']} | "
+        out.append(f"| {VARYING_LABELS.get(name, name)} | {lat['n']} | "
                    f"{_f(lat['median'], 3)} | {_f(lat['p99'], 3)} | {_f(lat['max'], 2)} | "
                    f"{_f(v['node_cpu_per_estimate_ms'])} | {_f(v['cpu_per_estimate_ms'])} | "
                    f"{_f(v['node_solve_p50'], 3)} | {answers}{lost} |")
@@ -503,6 +508,21 @@ def _md_varying(r):
                 f'estimates (no table): {_z_error_text(z)}.']
     out.append('')
     return out
+
+
+VARYING_LABELS = {'table': 'with table', 'exact': 'without table',
+                  'floor': 'rclpy floor (the same contract, no corrector)'}
+
+
+def _floor_text(variants) -> str:
+    """Item 7's node CPU against the rclpy floor measured beside it, if it was."""
+    floor = variants.get('floor')
+    if not floor:
+        return ''
+    table, base = variants['table'], floor['node_cpu_per_estimate_ms']
+    return (f"; the rclpy floor (the same topics, services, parameters and messages, no "
+            f"corrector) {_f(base)} ms, p99 {_f(floor['latency']['p99'])} ms: the table "
+            f"answer adds {_f(table['node_cpu_per_estimate_ms'] - base)} ms")
 
 
 def _z_error_text(z) -> str:

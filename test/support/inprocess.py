@@ -134,14 +134,15 @@ class Probe:
 class Graph:
     """The node under test in its own executor, a probe in another, one Context."""
 
-    def __init__(self, faults=None, overrides=None, wait_matched=True):
+    def __init__(self, faults=None, overrides=None, wait_matched=True, node_class=None):
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = None
         self.threads = []
         try:
-            self.node = GroundHeightCorrector(
-                context=self.context, faults=faults or FaultInjection(),
+            extra = {} if node_class else {'faults': faults or FaultInjection()}
+            self.node = (node_class or GroundHeightCorrector)(
+                context=self.context, **extra,
                 parameter_overrides=[Parameter(k, value=v) for k, v in
                                      {**DEFAULT_OVERRIDES, **(overrides or {})}.items()])
             self.probe = Probe(self.context)
