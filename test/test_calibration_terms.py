@@ -20,27 +20,16 @@ def _unhex(values):
     return np.array([float.fromhex(v) for v in values])
 
 
-def _host_has_avx512() -> bool:
-    """Whether numba's host CPU has AVX-512 (the golden file's CPU had it)."""
-    import llvmlite.binding as llvm
-    try:
-        return '+avx512f' in llvm.get_host_cpu_features().flatten()
-    except RuntimeError:          # features unknown: be strict
-        return True
-
-
-_HOST_HAS_AVX512 = _host_has_avx512()
-
-
-def test_default_k_curve_is_bit_identical_to_the_kernel_before_calibration_terms():
+def test_default_k_curve_matches_the_kernel_before_calibration_terms():
     # The file holds K, φ_max, φ_min, t_sat and fell over 161 offsets for three step
     # lengths, written (as float.hex) by the kernel of the commit it names, before the
-    # calibration terms existed, on a CPU with AVX-512. With the packaged (neutral)
-    # calibration every bit agrees there. numba compiles for the host CPU, and on one
-    # without AVX-512 LLVM vectorises (and contracts into FMAs) differently: there the
-    # same kernel differs from the file by a few units in the last place (measured: at
-    # most 4.5e-15 relative), while t_sat and fell agree exactly. Anything a calibration
-    # term would leak into the default is many orders of magnitude larger.
+    # calibration terms existed, on a CPU with AVX-512; on that CPU every bit agreed with
+    # the packaged (neutral) calibration. numba compiles for the host CPU, and LLVM
+    # vectorises and contracts into FMAs differently from one CPU to another, with or
+    # without AVX-512: the same kernel then differs from the file by a few units in the
+    # last place (measured: at most 4.5e-15 relative on an AVX2 CPU, 5.6e-15 on a Zen 5
+    # with AVX-512), while t_sat and fell agree exactly. Anything a calibration term would
+    # leak into the default is many orders of magnitude larger than the tolerance.
     with open(GOLDEN, encoding='utf-8') as stream:
         golden = json.load(stream)
     z = _unhex(golden['z_real'])
@@ -53,7 +42,7 @@ def test_default_k_curve_is_bit_identical_to_the_kernel_before_calibration_terms
                't_sat': raw['t_sat'], 'fell': raw['fell']}
         for name, values in curves.items():
             expected = _unhex(values)
-            if name in ('t_sat', 'fell') or _HOST_HAS_AVX512:
+            if name in ('t_sat', 'fell'):
                 assert np.array_equal(got[name], expected), (s, name)
             else:
                 np.testing.assert_allclose(got[name], expected, rtol=1e-13, atol=1e-16,
