@@ -1,11 +1,11 @@
 #!/bin/sh
 # Calibration to the multibody biped and what it gives in closed loop (the README's
-# "Calibrating to your robot" figures). About 35 min on 2 cores; run from anywhere.
+# "Calibrating to your robot" figures). About 50 min on 2 cores; run from anywhere.
 set -e
 cd "$(dirname "$0")/../.."
-CLI=${CLI:-.venv/bin/ground-height-corrector}
+BASE_CLI=${CLI:-.venv/bin/ground-height-corrector}
 # Measured before the look-ahead's risk gate became the default: the look-ahead as it was.
-CLI="$CLI --config doc/state_aware/ungated.yaml"
+CLI="$BASE_CLI --config doc/state_aware/ungated.yaml"
 PY=${PY:-.venv/bin/python}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-61}
 # The fit at the step length the corrector walks (s = 0.35 m), then the same values at
@@ -29,3 +29,18 @@ $CLI evaluate --setting mujoco --sigma-range 0.01,0.03 --seed 2000:2010 --steps 
 $PY doc/swing_height/paired.py \
     doc/swing_height/report_mujoco_hard.json,doc/calibration/mujoco/evaluate_mujoco_hard.json \
     'mujoco*' corrected_state_plan corrected_state_plan:calibrated
+# The same closed loop with the shipped look-ahead (gated by the state's risk, swing
+# heights on), uncalibrated and calibrated in one run, so that the two are paired.
+CLI=$BASE_CLI
+for SETTING in hard default; do
+    # A preset with an override is named with a star (mujoco*).
+    if [ "$SETTING" = hard ]; then RANGE="--sigma-range 0.01,0.03"; NAME='mujoco*'
+        OUT=evaluate_mujoco_hard_risk_gate
+    else RANGE=""; NAME=mujoco; OUT=evaluate_mujoco_risk_gate; fi
+    # shellcheck disable=SC2086
+    $CLI evaluate --setting mujoco $RANGE --seed 2000:2010 --steps 100 --jobs 2 \
+        --policies baseline,corrected_state_plan=doc/state_aware/variants/both_risk_s0.yaml,corrected_state_plan=doc/calibration/variants/calibrated_risk_both.yaml \
+        --quiet --json doc/calibration/mujoco/$OUT.json
+    $PY doc/swing_height/paired.py doc/calibration/mujoco/$OUT.json "$NAME" \
+        corrected_state_plan:both_risk_s0 corrected_state_plan:calibrated_risk_both
+done
