@@ -21,7 +21,6 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -63,10 +62,7 @@ class RclpyFloorNode(LifecycleNode):
         self._corrected = self.create_lifecycle_publisher(
             PoseWithCovarianceStamped, node.output_topic, outputs.output_qos())
         self._events = self.create_lifecycle_publisher(
-            DiagnosticArray, outputs.EVENTS_TOPIC,
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=outputs.EVENTS_QOS_DEPTH,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE))
+            DiagnosticArray, outputs.EVENTS_TOPIC, outputs.events_qos())
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, lambda: None, clock=steady, autostart=False,

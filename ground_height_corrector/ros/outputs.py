@@ -51,6 +51,13 @@ def output_qos() -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def events_qos() -> QoSProfile:
+    """Reliable, volatile, keep last 100: a burst of answers and solves is not lost."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EVENTS_QOS_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 def corrected_surface(estimate: PoseWithCovarianceStamped, z_exp: float
                       ) -> PoseWithCovarianceStamped:
     """Copy the estimate with ``position.z`` = ``z_exp`` (header, x/y, orientation, covariance)."""
@@ -102,11 +109,8 @@ class Outputs:
         # Lifecycle publishers: silent while the node is inactive.
         self.corrected = node.create_lifecycle_publisher(PoseWithCovarianceStamped, topic,
                                                          output_qos())
-        self.events = node.create_lifecycle_publisher(
-            DiagnosticArray, EVENTS_TOPIC,
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EVENTS_QOS_DEPTH,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE))
+        self.events = node.create_lifecycle_publisher(DiagnosticArray, EVENTS_TOPIC,
+                                                      events_qos())
         self.risk = None
         if risk_topic is not None:
             from sensor_msgs.msg import JointState
