@@ -62,7 +62,8 @@ class RclpyFloorNode(LifecycleNode):
         self._corrected = self.create_lifecycle_publisher(
             PoseWithCovarianceStamped, node.output_topic, outputs.output_qos())
         self._events = self.create_lifecycle_publisher(
-            DiagnosticArray, outputs.EVENTS_TOPIC, outputs.events_qos())
+            DiagnosticArray, outputs.EVENTS_TOPIC,
+            outputs.output_qos(outputs.EVENTS_QOS_DEPTH))
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, lambda: None, clock=steady, autostart=False,

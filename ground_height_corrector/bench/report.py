@@ -463,6 +463,10 @@ def _md_new_gait(r):
             render({'this tree': r['report']}, r['threads'], r['reps']).rstrip('\n'), '']
 
 
+VARYING_LABELS = {'table': 'with table', 'exact': 'without table',
+                  'floor': 'rclpy floor (the same contract, no corrector)'}
+
+
 def _md_varying(r):
     if not _ok(r):
         return []
@@ -508,10 +512,6 @@ def _md_varying(r):
                 f'estimates (no table): {_z_error_text(z)}.']
     out.append('')
     return out
-
-
-VARYING_LABELS = {'table': 'with table', 'exact': 'without table',
-                  'floor': 'rclpy floor (the same contract, no corrector)'}
 
 
 def _floor_text(variants) -> str:

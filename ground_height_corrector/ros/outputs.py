@@ -44,16 +44,12 @@ RISK_NAMES = ('swing_height', 'fall_probability', 'fall_probability_at_mu_nomina
               'expected_cost', 'expected_cost_at_mu_nominal')
 
 
-def output_qos() -> QoSProfile:
-    """Reliable, volatile, keep last 10."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_QOS_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+def output_qos(depth: int = OUTPUT_QOS_DEPTH) -> QoSProfile:
+    """Reliable, volatile, keep last ``depth``.
 
-
-def events_qos() -> QoSProfile:
-    """Reliable, volatile, keep last 100: a burst of answers and solves is not lost."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=EVENTS_QOS_DEPTH,
+    10 for the answers; the solver events keep 100, so that a burst is not lost.
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
@@ -110,7 +106,7 @@ class Outputs:
         self.corrected = node.create_lifecycle_publisher(PoseWithCovarianceStamped, topic,
                                                          output_qos())
         self.events = node.create_lifecycle_publisher(DiagnosticArray, EVENTS_TOPIC,
-                                                      events_qos())
+                                                      output_qos(EVENTS_QOS_DEPTH))
         self.risk = None
         if risk_topic is not None:
             from sensor_msgs.msg import JointState
