@@ -36,6 +36,7 @@ ground_height_corrector:
       slip_speed: 0.05           # [m/s] sliding speed at which friction is fully developed
       toe_clearance: 0.0         # [m] swing clearance the real toe loses at a plate edge
       roll_over_impulse: 0.0     # [N m s] unmet T_stab impulse that rolls a foot over (0: off)
+      load_limit: 0.0            # [-] T_stab cap per newton of foot load, in half soles (0: off)
     walking:
       step_length: 0.35          # [m] s, 0.25…0.45 in the paper
       step_duration: 0.8         # [s] T, one footstep period

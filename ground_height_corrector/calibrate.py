@@ -21,6 +21,9 @@ Fitted, and why (the multibody validation measured each gap):
   never does, so without it a lower κ is the only way to bring the LC cliff in,
   and κ bends the whole LC branch with it. With Λ_r the cliff and the slope are
   fitted apart.
+* ``load_limit`` λ (only with ``--terms``): the soles carry at most λ (sole/2) ΣF,
+  less than the weight limit while a stance foot unloads in a late contact; the
+  multibody's foot controller caps each foot's share this way.
 
 Robot properties (masses, inertia, sole, contact, stabiliser gains) are not
 fitted: they are what the multibody validation shares with the reduced model.
@@ -63,14 +66,19 @@ from ground_height_corrector.model.params import ConfigError, NODE_NAME, load_co
 from ground_height_corrector.model.scenario import Scenario
 
 REQUIRED_COLUMNS = ('step_length', 'z_real', 'phi_max', 'phi_min', 'fell')
-# Fitted terms and their search bounds (inside the schema's ranges).
+# Terms the fit can use and their search bounds (inside the schema's ranges).
 BOUNDS = {
     'torque_limit_scale': (0.3, 1.5),
     'slip_moment_arm': (-0.1, 0.3),
     'toe_clearance': (-0.02, 0.03),
     'roll_over_impulse': (20.0, 500.0),
+    'load_limit': (0.3, 1.2),
 }
-FITTED = tuple(BOUNDS)
+FITTABLE = tuple(BOUNDS)
+# Fitted unless --terms says otherwise. The load cap is opt-in: against the multibody it
+# lowers the φ residual of a fit over several step lengths but does not make the
+# s = 0.35 m fit carry over to other step lengths (doc/calibration/load_limit.txt).
+FITTED = tuple(k for k in FITTABLE if k != 'load_limit')
 PHI_SCALE = 0.005      # [rad] one unit of φ residual
 CLIFF_SCALE = 0.001    # [m] one unit of cliff error
 CLIFF_STEP = 0.00025   # [m] reduced-model grid that locates its cliffs
@@ -442,7 +450,7 @@ class FitResult:
 # Coarse start values of the terms with no better first guess (the toe clearance is
 # placed from the EC cliff instead, ``_shift_toe``).
 COARSE = {'torque_limit_scale': (0.6, 0.8, 1.0), 'slip_moment_arm': (0.0, 0.06, 0.12),
-          'roll_over_impulse': (60.0, 120.0, 500.0)}
+          'roll_over_impulse': (60.0, 120.0, 500.0), 'load_limit': (0.8, 1.0)}
 
 
 def fit(model: Model, max_evaluations=250, progress=None, terms=FITTED) -> FitResult:
@@ -451,7 +459,7 @@ def fit(model: Model, max_evaluations=250, progress=None, terms=FITTED) -> FitRe
     Terms not fitted keep the model config's values.
     """
     from scipy.optimize import minimize
-    terms = tuple(t for t in FITTED if t in terms)
+    terms = tuple(t for t in FITTABLE if t in terms)
     start = time.perf_counter()
     base = dataclasses.asdict(model.config.calibration)
     cache, best = {}, {'cost': math.inf, 'values': base}
@@ -607,6 +615,20 @@ def report_table(before: dict, after: dict) -> list:
     return lines
 
 
+# What each term stands for, in the report's words.
+TERM_MEANINGS = {
+    'torque_limit_scale': 'share of the stabiliser limit the real feet deliver '
+                          '(late-contact margin)',
+    'slip_moment_arm': 'friction moment of a foot landing while still moving forward '
+                       '(early-contact slope)',
+    'toe_clearance': 'clearance the real toe loses at a plate edge (toe-stub cliff)',
+    'roll_over_impulse': 'unmet stabiliser impulse at which a real foot rolls over its edge '
+                         '(late-contact cliff)',
+    'load_limit': 'stabiliser moment per newton of foot load, in half soles (a stance foot '
+                  'that unloads)',
+}
+
+
 def write_report(path, result: FitResult, reference: Reference, before, after, res_before,
                  res_after, command: str) -> None:
     """report.md: what was fitted, the before/after table, residuals, eq.-5 offsets."""
@@ -624,12 +646,8 @@ def write_report(path, result: FitResult, reference: Reference, before, after, r
     for k in result.terms:
         lines.append(f'| `calibration.{k}` | {result.before[k]:.4g} | {result.values[k]:.4g} | '
                      f'{BOUNDS[k][0]:g} … {BOUNDS[k][1]:g} |')
-    lines += ['', 'torque_limit_scale: share of the stabiliser limit the real feet deliver '
-              '(late-contact margin); slip_moment_arm: friction moment of a foot landing '
-              'while still moving forward (early-contact slope); toe_clearance: clearance the '
-              'real toe loses at a plate edge (toe-stub cliff); roll_over_impulse: unmet '
-              'stabiliser impulse at which a real foot rolls over its edge (late-contact '
-              'cliff). Robot properties are unchanged.', '', '## Before / after',
+    legend = '; '.join(f'{k}: {TERM_MEANINGS[k]}' for k in result.terms)
+    lines += ['', f'{legend}. Robot properties are unchanged.', '', '## Before / after',
               ''] + report_table(before, after)
     lines += ['', 'Slopes by least squares over the z_real where both walk on (EC: z ≥ 0, '
               'LC: z ≤ 0), as `validate` computes them; z_exp,opt − μ for K = max|φ| with a '
@@ -741,7 +759,8 @@ def add_arguments(parser) -> None:
                         help='model evaluations the fit may use')
     parser.add_argument('--terms', default=','.join(FITTED),
                         help='calibration terms to fit, comma separated (the others keep '
-                             f"--config's values); default: all of {', '.join(FITTED)}")
+                             f"--config's values); default: {', '.join(FITTED)}; also: "
+                             f"{', '.join(k for k in FITTABLE if k not in FITTED)}")
     parser.add_argument('--out', required=True, help='output directory')
 
 
@@ -757,9 +776,9 @@ def main(args) -> int:
         raise CalibrationError('--max-evaluations must be at least 20')
     terms = tuple(t.strip().removeprefix('calibration.') for t in args.terms.split(',')
                   if t.strip())
-    unknown = [t for t in terms if t not in FITTED]
+    unknown = [t for t in terms if t not in FITTABLE]
     if unknown or not terms:
-        raise CalibrationError(f'--terms {args.terms}: choose from {", ".join(FITTED)}')
+        raise CalibrationError(f'--terms {args.terms}: choose from {", ".join(FITTABLE)}')
     step_lengths = (checks.numbers(args.step_lengths, '--step-lengths')
                     if args.step_lengths else None)
     if args.reference == 'mujoco':

@@ -83,6 +83,18 @@ def test_a_subset_of_terms_leaves_the_others_at_the_config_values(tmp_path, synt
     assert result.values['torque_limit_scale'] != 1.0
 
 
+def test_the_load_cap_is_fitted_only_when_asked_for(tmp_path, synthetic_rows):
+    assert 'load_limit' in cal.FITTABLE and 'load_limit' not in cal.FITTED
+    ref = cal.read_reference_csv(_write(tmp_path / 'ref.csv', synthetic_rows))
+    model = cal.Model(load_config(), ref)
+    result = cal.fit(model, 60, terms=('load_limit', 'torque_limit_scale'))
+    assert result.terms == ('torque_limit_scale', 'load_limit')
+    lo, hi = cal.BOUNDS['load_limit']
+    assert lo <= result.values['load_limit'] <= hi
+    assert result.values['slip_moment_arm'] == 0.0
+    assert cal.fit(model, 30, terms=('torque_limit_scale',)).values['load_limit'] == 0.0
+
+
 def test_bad_values_are_named_with_their_line(tmp_path, capsys, synthetic_rows):
     rows = [dict(r) for r in synthetic_rows]
     rows[4]['fell'] = 'maybe'

@@ -100,6 +100,45 @@ def test_torque_limit_scale_lowers_the_stabiliser_limit():
     assert out[4] == pytest.approx(-0.6 * 0.5 * base.robot.sole_length * (out[2] + out[3]))
 
 
+def test_load_limit_caps_the_stabiliser_at_the_soles_load_and_never_raises_it():
+    base = load_config()
+    half_sole = 0.5 * base.robot.sole_length
+    capped = base.replace(calibration={'load_limit': 0.8})
+    # Standing (ΣF = M g) and pitched far forward: saturated at the lower of the two caps.
+    state = (-0.004, 0.0, 0.1, 0.0)
+    out = _evaluate(capped, state)
+    load = out[2] + out[3]
+    assert load > 0.0 and out[5] == 1.0
+    assert out[4] == pytest.approx(-min(base.torque_limit, 0.8 * half_sole * load))
+    # A stance foot that unloads (lifted 16 mm out of its squeeze): the weight limit
+    # stays, the load cap falls with the load, and it opposes φ > 0.
+    light = _evaluate(capped, (0.012, 0.0, 0.1, 0.0))
+    assert 0.0 < light[2] + light[3] < 0.5 * load
+    assert light[4] == pytest.approx(-0.8 * half_sole * (light[2] + light[3]))
+    assert _evaluate(base, (0.012, 0.0, 0.1, 0.0))[4] == pytest.approx(-base.torque_limit)
+    # A cap above the weight limit changes nothing, bit for bit.
+    loose = base.replace(calibration={'load_limit': 2.0})
+    assert _evaluate(loose, state) == _evaluate(base, state)
+    # In flight there is no moment either way.
+    assert _evaluate(capped, (0.05, 0.0, 0.1, 0.0))[4] == 0.0
+
+
+def test_load_limit_moves_the_late_contact_cliff_in_and_is_off_at_zero():
+    base = load_config()
+    z = np.round(np.arange(-0.045, 0.035, 0.0005), 5)
+    lc0, _, raw0 = _cliffs(base, z)
+    off = Scenario(base.replace(calibration={'load_limit': 0.0})).batch(z)
+    for name in ('phi_max', 'phi_min', 't_sat', 'fell'):
+        assert np.array_equal(off[name], raw0[name]), name
+    previous, phi = lc0, raw0['phi_max']
+    for share in (0.95, 0.85):          # less moment per newton: φ grows faster, falls sooner
+        lc, _, raw = _cliffs(base.replace(calibration={'load_limit': share}), z)
+        assert lc > previous, share
+        walks = (raw['fell'] == 0) & (z < -0.01)
+        assert np.all(raw['phi_max'][walks] > phi[walks]), share
+        previous, phi = lc, raw['phi_max']
+
+
 def _cliffs(config, z):
     raw = Scenario(config).batch(z)
     fell = raw['fell'] > 0

@@ -92,6 +92,17 @@ kernels are then bit for bit the paper's model, which a test asserts):
   saturated, so normal walking adds nothing. Λ_r = 0 switches it off (the kernel
   compares with +inf). Sign: a smaller Λ_r can only end a run earlier, so it moves
   the late-contact cliff towards z̃ = 0 (a test checks it).
+* Load cap. A sole of half length l can only push, so about the foot point it carries
+  at most the moment of its load at the sole edge, l F_j; a foot controller that keeps
+  the CoP inside a share λ of the half sole (a CoP margin, the shift −h_a F_x / F_z
+  of a horizontal force) caps the soles' total at λ l ΣF. The "weight" limit
+  κ l (m_b + 2 m_f) g is that cap only while the soles carry the weight: it overrates
+  a stance foot that unloads (the late contact, while the pattern hands the load to a
+  foot not yet down) and underrates an impact (ΣF > M g). With λ =
+  ``load_limit`` > 0 the limit is the lower of the two, min(κ T_w, λ l ΣF) (λ = 0:
+  off, bit for bit the limit without it). Sign: a smaller λ can only lower the limit,
+  so after a late contact φ grows further and the LC cliff moves towards z̃ = 0 (a
+  test checks it). The multibody biped's controller caps each foot's share this way.
 
 Angular momentum about the ground point under P (fixed in the co-moving inertial
 frame):  L0 = Σ m (Z Ẋ − X Ż) + Θ φ̇ = z (A_t + φ̇ B) + S_l + φ̇ J − ż A, and
@@ -115,8 +126,8 @@ from ground_height_corrector.model.params import GRAVITY
 # Parameter vector (float64) handed to every kernel.
 (P_MASS, P_G, P_K, P_D, P_KP, P_KD, P_TLIM, P_FORCE_MODE, P_HALF_SOLE, P_PHI_LIM,
  P_ZMAX, P_PHDMAX, P_LIMIT_SOLE, P_SLIP_ARM, P_SLIP_GAIN, P_SPEED, P_TOE_CLEARANCE,
- P_ROLL_OVER) = range(18)
-N_PARAMS = 18
+ P_ROLL_OVER, P_LOAD_REACH) = range(19)
+N_PARAMS = 19
 
 # Per-lane accumulators (rows of the (N_ACC, lanes) array), the raw indicators.
 (A_PHI_MAX, A_PHI_MIN, A_CON1, A_CON2, A_L0_MIN, A_L0_MAX, A_TSAT, A_COP_MIN, A_T_MIN,
@@ -192,6 +203,8 @@ def parameter_vector(config) -> np.ndarray:
     prm[P_TOE_CLEARANCE] = config.calibration.toe_clearance
     roll_over = config.calibration.roll_over_impulse     # 0 switches the test off
     prm[P_ROLL_OVER] = roll_over if roll_over > 0.0 else np.inf
+    # CoP reach per newton of load (0 switches the load cap off).
+    prm[P_LOAD_REACH] = config.calibration.load_limit * prm[P_HALF_SOLE]
     return prm
 
 
@@ -254,7 +267,7 @@ def pattern_row(table, i):
 def param_tuple(prm):
     """Return the parameter vector as a tuple."""
     return (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9],
-            prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16], prm[17])
+            prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16], prm[17], prm[18])
 
 
 @njit(**INLINE)
@@ -297,6 +310,10 @@ def evaluate(z, zd, ph, phd, r, g0, g1, p):
     t_raw = stabiliser_demand(ph, phd, p)
     weight_limit = p[P_TLIM] if f_sum > 0.0 else 0.0
     limit = p[P_LIMIT_SOLE] * f_sum if p[P_FORCE_MODE] > 0.0 else weight_limit
+    # Load cap: the soles carry at most λ (sole/2) ΣF (module docstring). Off (λ = 0) the
+    # select keeps ``limit`` as it was, bit for bit.
+    load_cap = p[P_LOAD_REACH] * f_sum
+    limit = load_cap if ((p[P_LOAD_REACH] > 0.0) & (load_cap < limit)) else limit
     t_stab = t_raw if t_raw < limit else limit
     t_stab = t_stab if t_stab > -limit else -limit
     saturated = 1.0 if ((f_sum > 0.0) & (abs(t_raw) > limit)) else 0.0

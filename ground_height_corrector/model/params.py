@@ -127,6 +127,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'roll_over_impulse': Spec(float, 0.0, 1e4, 'N m s',
                                   'unmet T_stab impulse that rolls a real foot over its '
                                   'edge (0: off)'),
+        'load_limit': Spec(float, 0.0, 2.0, '-',
+                           'T_stab cap per newton of foot load, in half soles (0: off)'),
     },
     'walking': {
         'step_length': Spec(float, 0.0, 1.5, 'm', 'step length s'),
@@ -381,7 +383,8 @@ class Config:
 # Parameters added after files fingerprinted with the configuration were shipped (the
 # walked offsets). At these values they change nothing, so fingerprints leave them out
 # and such files still match; at any other value they are part of the fingerprint.
-LATE_NEUTRAL = {('calibration', 'roll_over_impulse'): 0.0}
+LATE_NEUTRAL = {('calibration', 'roll_over_impulse'): 0.0,
+                ('calibration', 'load_limit'): 0.0}
 
 
 def fingerprint_values(groups: dict) -> dict:
