@@ -75,10 +75,11 @@ BOUNDS = {
     'load_limit': (0.3, 1.2),
 }
 FITTABLE = tuple(BOUNDS)
-# Fitted unless --terms says otherwise. The load cap is opt-in: against the multibody it
-# lowers the φ residual of a fit over several step lengths but does not make the
-# s = 0.35 m fit carry over to other step lengths (doc/calibration/load_limit.txt).
-FITTED = tuple(k for k in FITTABLE if k != 'load_limit')
+# Fitted only when --terms names them. The load cap: against the multibody it lowers the
+# φ residual of a fit over several step lengths but does not make the s = 0.35 m fit
+# carry over to other step lengths (doc/calibration/load_limit.txt).
+OPT_IN = ('load_limit',)
+FITTED = tuple(k for k in FITTABLE if k not in OPT_IN)     # the default --terms
 PHI_SCALE = 0.005      # [rad] one unit of φ residual
 CLIFF_SCALE = 0.001    # [m] one unit of cliff error
 CLIFF_STEP = 0.00025   # [m] reduced-model grid that locates its cliffs
@@ -760,7 +761,7 @@ def add_arguments(parser) -> None:
     parser.add_argument('--terms', default=','.join(FITTED),
                         help='calibration terms to fit, comma separated (the others keep '
                              f"--config's values); default: {', '.join(FITTED)}; also: "
-                             f"{', '.join(k for k in FITTABLE if k not in FITTED)}")
+                             f"{', '.join(OPT_IN)}")
     parser.add_argument('--out', required=True, help='output directory')
 
 

@@ -84,7 +84,8 @@ def test_a_subset_of_terms_leaves_the_others_at_the_config_values(tmp_path, synt
 
 
 def test_the_load_cap_is_fitted_only_when_asked_for(tmp_path, synthetic_rows):
-    assert 'load_limit' in cal.FITTABLE and 'load_limit' not in cal.FITTED
+    assert 'load_limit' in cal.FITTABLE and 'load_limit' in cal.OPT_IN
+    assert 'load_limit' not in cal.FITTED
     ref = cal.read_reference_csv(_write(tmp_path / 'ref.csv', synthetic_rows))
     model = cal.Model(load_config(), ref)
     result = cal.fit(model, 60, terms=('load_limit', 'torque_limit_scale'))

@@ -123,13 +123,12 @@ def test_load_limit_caps_the_stabiliser_at_the_soles_load_and_never_raises_it():
     assert _evaluate(capped, (0.05, 0.0, 0.1, 0.0))[4] == 0.0
 
 
-def test_load_limit_moves_the_late_contact_cliff_in_and_is_off_at_zero():
+def test_load_limit_moves_the_late_contact_cliff_in():
+    # λ = 0 (the packaged value) is off, not a zero cap: the golden K-curve test and the
+    # unloading-foot case above check that.
     base = load_config()
     z = np.round(np.arange(-0.045, 0.035, 0.0005), 5)
     lc0, _, raw0 = _cliffs(base, z)
-    off = Scenario(base.replace(calibration={'load_limit': 0.0})).batch(z)
-    for name in ('phi_max', 'phi_min', 't_sat', 'fell'):
-        assert np.array_equal(off[name], raw0[name]), name
     previous, phi = lc0, raw0['phi_max']
     for share in (0.95, 0.85):          # less moment per newton: φ grows faster, falls sooner
         lc, _, raw = _cliffs(base.replace(calibration={'load_limit': share}), z)
