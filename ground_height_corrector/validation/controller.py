@@ -33,6 +33,7 @@ import dataclasses
 import numpy as np
 
 from ground_height_corrector.model.params import ConfigError
+from ground_height_corrector.validation import control_kernels
 
 
 def leg_ik(dx, dz, thigh: float, shank: float):
@@ -128,7 +129,10 @@ def joint_reference(bodies: np.ndarray, mb, step: float, clip: bool = False) -> 
 
 @dataclasses.dataclass
 class Stabilizer:
-    """T_stab = sat(-Kp φ - Kd φ̇), saturated exactly as the three-mass kernel does."""
+    """T_stab = sat(-Kp φ - Kd φ̇), saturated exactly as the three-mass kernel does.
+
+    The gains and the limit; ``control_kernels.control_update`` evaluates it.
+    """
 
     kp: float
     kd: float
@@ -142,16 +146,6 @@ class Stabilizer:
         st = config.stabilizer
         return cls(st.kp, st.kd, config.torque_limit, 0.5 * config.robot.sole_length,
                    st.limit_mode == 'force')
-
-    def __call__(self, phi: float, phid: float, force_sum: float):
-        """(T_stab, saturated) for pitch φ, rate φ̇ and total normal force ΣF."""
-        raw = -self.kp * phi - self.kd * phid
-        if self.force_mode:
-            limit = self.half_sole * force_sum
-        else:
-            limit = self.torque_limit if force_sum > 0.0 else 0.0   # none in flight
-        t_stab = min(max(raw, -limit), limit)
-        return t_stab, (force_sum > 0.0 and abs(raw) > limit)
 
 
 def planned_support(t, gait) -> np.ndarray:
@@ -196,9 +190,9 @@ class JointController:
     ankle_height: float = 0.0
     flat_kp: float = 0.0      # [N m/rad] foot-flat feedback of a loaded foot
     flat_kd: float = 0.0      # [N m s/rad]
-    loads: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
-    shears: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
-    ctrl: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(8))
+    # Filtered loads and shears (control_kernels.C_*), carried from period to period.
+    state: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(control_kernels.N_STATE))
 
     @classmethod
     def from_config(cls, mb, config) -> 'JointController':
@@ -213,69 +207,25 @@ class JointController:
 
     def reset(self, loads=(0.0, 0.0)) -> None:
         """Start the load filter at ``loads`` [N] (and no horizontal force)."""
-        self.loads = np.array(loads, dtype=float)
-        self.shears = np.zeros(2)
+        self.state[:] = 0.0
+        self.state[control_kernels.C_LOAD0:control_kernels.C_LOAD1 + 1] = loads
 
-    def _capacity(self, load: float, shear: float):
-        """Interval of T_stab shares a foot with this load and shear can take [N m]."""
-        if load <= 0.0:
-            return 0.0, 0.0
-        reach = self.cop_limit * self.half_sole * load
-        offset = -self.ankle_height * shear
-        # Zero torque stays allowed (a foot whose shear alone tips it gets no share).
-        return min(0.0, offset - reach), max(0.0, offset + reach)
+    def __post_init__(self):
+        self.parameters = control_kernels.controller_parameters(self)
 
-    def apply(self, data, q_ref, qd_ref, support, phi, phid, forces, shear, step,
+    def apply(self, ctrl, q_ref, qd_ref, support, phi, phid, forces, shear, step,
               foot_pitch=(0.0, 0.0), foot_rate=(0.0, 0.0)):
-        """Write ``data.ctrl``; return (T_stab applied, saturated).
+        """Write the eight controls into ``ctrl`` (MjData.ctrl); return (T_stab, saturated).
 
         ``support`` is the planned share of each foot (``planned_support``), ``forces``
         and ``shear`` the measured vertical and horizontal ground force on each foot
         [N], ``foot_pitch`` / ``foot_rate`` each foot's pitch to the world and its rate.
         Saturated means the PD demand was not met: by the three-mass model's
-        (sole/2)(m_b + 2 m_f) g limit or by the CoP capacity of the loaded feet.
+        (sole/2)(m_b + 2 m_f) g limit or by the CoP capacity of the loaded feet. The
+        law is ``control_kernels.control_update`` (compiled; derivation there).
         """
-        a = step / (self.force_filter + step) if self.force_filter > 0.0 else 1.0
-        loads = self.loads
-        loads += a * (np.maximum(forces, 0.0) - loads)
-        self.shears += a * (np.asarray(shear) - self.shears)
-        f0, f1 = float(loads[0]), float(loads[1])
-        t_stab, sat = self.stabilizer(phi, phid, f0 + f1)
-        grip0 = min(f0 / self.load_threshold, 1.0)
-        grip1 = min(f1 / self.load_threshold, 1.0)
-        w0, w1 = support[0] * grip0, support[1] * grip1
-        if w0 + w1 <= 0.0:                  # no planned foot loaded: whichever is
-            w0, w1 = grip0, grip1           # (e.g. the swing foot landing early in an LC)
-        total = w0 + w1
-        # Foot statics: ground force (F_x, F_z) at the CoP x_c (from the ankle's projection,
-        # h_a below the ankle) balances the ankle torque -share on the foot:
-        # x_c = (-share - h_a F_x) / F_z, kept within ±cop_limit (sole/2).
-        lo0, hi0 = self._capacity(f0, float(self.shears[0]))
-        lo1, hi1 = self._capacity(f1, float(self.shears[1]))
-        share0 = share1 = 0.0
-        if total > 0.0:
-            share0 = min(max(t_stab * w0 / total, lo0), hi0)
-            share1 = min(max(t_stab - share0, lo1), hi1)
-            share0 = min(max(t_stab - share1, lo0), hi0)   # give back what foot 1 can't
-        applied = share0 + share1
-        if abs(applied - t_stab) > 1e-9 * max(1.0, abs(t_stab)):
-            sat = True
-        ctrl = self.ctrl
-        ctrl[:6] = self.kp * q_ref + self.kd * qd_ref    # hips, knees: MuJoCo adds -kp q - kd q̇
-        for i, grip, share in ((0, grip0, share0), (1, grip1, share1)):
-            k = 3 * i + 2
-            servo = 1.0 - grip
-            # Ankle: the servo weighted by α = servo (actuator k: α (-kp q - kd q̇), the motor:
-            # α (kp q_ref + kd q̇_ref)) plus the T_stab share. Joint torque acts +τ on the foot
-            # and -τ on the shank: -share on a foot on the ground makes the ground push the
-            # robot with +share about y, the sign T_stab has on φ in the three-mass model.
-            # A loaded foot is also held flat on the ground (pitch 0 to the world): zero
-            # while it lies flat, this only acts when a foot starts to tip over an edge,
-            # and then caps the moment at what the ground can take, as a real foot
-            # controller does. The three-mass model's point feet need nothing like it.
-            flat = grip * (-self.flat_kp * foot_pitch[i] - self.flat_kd * foot_rate[i])
-            ctrl[k] = servo
-            ctrl[6 + i] = (servo * (self.kp[k] * q_ref[k] + self.kd[k] * qd_ref[k]) - share
-                           + flat)
-        data.ctrl[:] = ctrl
-        return applied, sat
+        return control_kernels.control_update(
+            self.parameters, self.state, q_ref, qd_ref, support, phi, phid,
+            np.asarray(forces, dtype=float), np.asarray(shear, dtype=float),
+            np.asarray(foot_pitch, dtype=float), np.asarray(foot_rate, dtype=float),
+            step, ctrl)

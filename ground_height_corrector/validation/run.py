@@ -42,6 +42,10 @@ from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model.params import GRAVITY, uncalibrated
 from ground_height_corrector.model.pattern import Gait, build_pattern
 from ground_height_corrector.model.scenario import integer_step_dt
+from ground_height_corrector.validation import control_kernels as ck
+from ground_height_corrector.validation.control_kernels import (N_MB_TRACE, X_DRIFT,  # noqa: F401
+                                                                X_FOOT0_PITCH, X_FOOT1_PITCH,
+                                                                X_TRACK)
 from ground_height_corrector.validation.controller import (JointController, joint_reference,
                                                            planned_support)
 from ground_height_corrector.validation.multibody import CompiledBiped, load_multibody_config
@@ -53,11 +57,8 @@ from ground_height_corrector.validation.multibody import CompiledBiped, load_mul
                     dyn.S_ARM0, dyn.S_ARM1)
 N_SAMPLE = dyn.N_SAMPLE
 
-# Extra trace columns of the multibody model (after the dynamics.TR_* ones): horizontal
-# offset of the trunk from its ideal place in the FoR, pitch of each sole to the world,
-# largest hip/knee tracking error.
-X_DRIFT, X_FOOT0_PITCH, X_FOOT1_PITCH, X_TRACK = range(dyn.N_TRACE, dyn.N_TRACE + 4)
-N_MB_TRACE = dyn.N_TRACE + 4
+# The extra trace columns of the multibody model (X_DRIFT, X_FOOT0_PITCH, X_FOOT1_PITCH,
+# X_TRACK, N_MB_TRACE) are defined next to the kernels that fill them.
 
 # A side-face contact (|n_z| below this) with more than STUB_FORCE is a toe stub.
 STUB_NORMAL_Z = math.cos(math.radians(45.0))
@@ -325,30 +326,12 @@ class Simulation:
 
     def contacts(self):
         """Ground force on each foot (vertical, horizontal) and side-face touches."""
+        forces, shear, stub = np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.bool_)
         d = self.data
-        forces = np.zeros(2)
-        shear = np.zeros(2)
-        stub = [False, False]
-        if d.ncon == 0:
-            return forces, shear, stub
         con = d.contact
-        adr = con.efc_address
-        frame = con.frame
-        fn = d.efc_force[adr]                  # elliptic cones: first row = normal force
-        ft1 = d.efc_force[adr + 1]
-        ft2 = d.efc_force[adr + 2]
-        # Force on geom2 in world coordinates (frame rows: normal, tangent 1, tangent 2).
-        fx = fn * frame[:, 0] + ft1 * frame[:, 3] + ft2 * frame[:, 6]
-        fz = fn * frame[:, 2] + ft1 * frame[:, 5] + ft2 * frame[:, 8]
-        g1 = con.geom1
-        g2 = con.geom2
-        for i, sole in enumerate(self.biped.sole_geoms):
-            on2 = g2 == sole
-            on1 = g1 == sole
-            forces[i] = float(np.sum(fz[on2]) - np.sum(fz[on1]))
-            shear[i] = float(np.sum(fx[on2]) - np.sum(fx[on1]))
-            side = (np.abs(frame[:, 2]) < STUB_NORMAL_Z) & (fn > STUB_FORCE) & (on1 | on2)
-            stub[i] = bool(np.any(side))
+        ck.foot_contacts(d.ncon, con.geom1, con.geom2, con.frame, con.efc_address,
+                         d.efc_force, self.biped.sole_geoms[0], self.biped.sole_geoms[1],
+                         STUB_NORMAL_Z, STUB_FORCE, forces, shear, stub)
         return forces, shear, stub
 
     def phi_range(self, n0: int, n1: int) -> tuple[float, float]:
@@ -364,15 +347,23 @@ class Simulation:
         Samples n >= ``record_from`` are logged (``samples``, ``trace``, row
         n - record_from, time (n - time_origin) h with time_origin = record_from by
         default); a fall before ``record_from`` is a failed warm-up.
+
+        Per control period: the controller (compiled), one physics step (its contact
+        forces are the sample's and the controller's force sensor for the next
+        period), the sample row (compiled), then the rest of the period's physics
+        steps in one ``mj_step`` call.
         """
-        mujoco = self.mujoco
+        mj_step, mj_subtree_vel = self.mujoco.mj_step, self.mujoco.mj_subtreeVel
         m, d = self.model, self.data
         ctl = self.controller
         biped = self.biped
+        sole0, sole1 = biped.sole_geoms
         h = self.h
         v = self.gait.speed
         origin0 = -0.5 * v * self.gait.t_ss
         falls = self.config.falls
+        phi_limit, max_z, max_rate = (falls.phi_limit, falls.max_vertical_offset,
+                                      falls.max_pitch_rate)
         trunk = biped.trunk_body
         mass = self.mb.total_mass
         half_height = 0.5 * self.mb.foot.height
@@ -380,93 +371,56 @@ class Simulation:
         jq, jd = biped.joint_qpos, biped.joint_dof
         time_origin = record_from if time_origin is None else time_origin
         self.record_from = record_from
+        # Views of MjData's fixed buffer stay valid for its lifetime: fetch them once
+        # (not the contact and efc arrays, which live in the arena and move with ncon).
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        angmom, com, linvel = d.subtree_angmom, d.subtree_com, d.subtree_linvel
+        xpos, xmat = d.geom_xpos, d.geom_xmat
+        pitch, rate = np.zeros(2), np.zeros(2)
+        foot_z, foot_pitch = np.zeros(2), np.zeros(2)
+        forces, shear = self.forces, self.shear
+        stub = np.zeros(2, dtype=np.bool_)
         for n in range(n_start, n_stop):
-            phi = float(d.qpos[2])
-            phid = float(d.qvel[2])
-            X, Z, Zd = float(d.qpos[0]), float(d.qpos[1]), float(d.qvel[1])
-            qa = d.qpos[jq]
-            va = d.qvel[jd]
+            phi = float(qpos[2])
+            phid = float(qvel[2])
+            X, Z, Zd = float(qpos[0]), float(qpos[1]), float(qvel[1])
             q_ref = self.q_ref[n]
-            track = max(abs(qa[0] - q_ref[0]), abs(qa[1] - q_ref[1]),
-                        abs(qa[3] - q_ref[3]), abs(qa[4] - q_ref[4]))
-            # Foot pitch to the world: planar chain, the hinge angles add up.
-            pitch = (phi + qa[0] + qa[1] + qa[2], phi + qa[3] + qa[4] + qa[5])
-            rate = (phid + va[0] + va[1] + va[2], phid + va[3] + va[4] + va[5])
-            t_stab, sat = ctl.apply(d, q_ref, self.qd_ref[n], self.support[n], phi, phid,
-                                    self.forces, self.shear, h, pitch, rate)
-            mujoco.mj_step(m, d)
+            track = ck.joint_feedback(phi, phid, qpos, qvel, jq, jd, q_ref, pitch, rate)
+            t_stab, sat = ctl.apply(ctrl, q_ref, self.qd_ref[n], self.support[n], phi, phid,
+                                    forces, shear, h, pitch, rate)
+            mj_step(m, d)
             # Forces of the first physics step, i.e. of the state at t_n: the sample's, and
             # the controller's "force sensor" for the next update.
-            forces, shear, stub = self.contacts()
-            self.forces = forces
-            self.shear = shear
+            con = d.contact
+            ck.foot_contacts(d.ncon, con.geom1, con.geom2, con.frame, con.efc_address,
+                             d.efc_force, sole0, sole1, STUB_NORMAL_Z, STUB_FORCE, forces,
+                             shear, stub)
             self.phi[n] = phi
-            # Vertical offset of the FoR: trunk height minus the pattern body height in
-            # a frame pitched by φ (the three-mass model's z).
-            sp, cp = math.sin(phi), math.cos(phi)
-            b = self.bodies[n, 0]
-            a_b = b[0] * cp + b[1] * sp
-            z = Z - (-b[0] * sp + b[1] * cp)
-            zd = Zd - (-b[2] * sp + b[3] * cp - a_b * phid)
-            tilt = abs(phi) > falls.phi_limit
-            diverged = (abs(z) > falls.max_vertical_offset
-                        or abs(phid) > falls.max_pitch_rate or not math.isfinite(z + phi))
+            z, zd, a_b = ck.for_offset(Z, Zd, phi, phid, self.bodies[n, 0])
+            tilt = abs(phi) > phi_limit
+            diverged = abs(z) > max_z or abs(phid) > max_rate or not math.isfinite(z + phi)
+            stubbed = bool(stub[0] or stub[1])
             if n < record_from:
-                if tilt or diverged or any(stub):
+                if tilt or diverged or stubbed:
                     self.warmup_failure = (f'the multibody biped fell during the flat warm-up '
                                            f'at t = {n * h:.3f} s (phi = {phi:.3f} rad)')
                     self.fell = True
                     return False
-                for _ in range(extra_steps):
-                    mujoco.mj_step(m, d)
+                if extra_steps:
+                    mj_step(m, d, extra_steps)
                 continue
-            mujoco.mj_subtreeVel(m, d)   # momenta of the state at t_n (forward of this step)
-            com = d.subtree_com[trunk]
-            vel = d.subtree_linvel[trunk]
+            mj_subtree_vel(m, d)   # momenta of the state at t_n (forward of this step)
             origin = origin0 + v * n * h
-            # L about the ground point under the FoR origin, in the frame moving at v.
-            l0 = (d.subtree_angmom[trunk, 1]
-                  + mass * (com[2] * (vel[0] - v) - (com[0] - origin) * vel[2]))
+            l0 = ck.momentum_about_origin(angmom, com, linvel, trunk, mass, origin, v)
+            ck.sole_pose(xpos, xmat, sole0, sole1, half_height, foot_z, foot_pitch)
             i = n - record_from
-            t = (n - time_origin) * h
-            s = self.samples[i]
-            s[S_T] = t
-            s[S_DT] = h
-            s[S_Z] = z
-            s[S_ZD] = zd
-            s[S_PHI] = phi
-            s[S_PHID] = phid
-            s[S_F0], s[S_F1] = forces
-            s[S_TSTAB] = t_stab
-            s[S_SAT] = 1.0 if sat else 0.0
-            s[S_L0] = l0
-            # A side-face touch is handed to record() as an armed penetration: a toe stub.
-            s[S_PEN0] = 1.0 if stub[0] else 0.0
-            s[S_PEN1] = 1.0 if stub[1] else 0.0
-            s[S_ARM0] = 1.0 if (self.arm[n, 0] or stub[0]) else 0.0
-            s[S_ARM1] = 1.0 if (self.arm[n, 1] or stub[1]) else 0.0
-            tr = self.trace[i]
-            tr[dyn.TR_T] = t
-            tr[dyn.TR_Z] = z
-            tr[dyn.TR_ZD] = zd
-            tr[dyn.TR_PHI] = phi
-            tr[dyn.TR_PHID] = phid
-            tr[dyn.TR_F0], tr[dyn.TR_F1] = forces
-            tr[dyn.TR_T_STAB] = t_stab
-            tr[dyn.TR_SAT] = s[S_SAT]
-            tr[dyn.TR_L0] = l0
-            for k, geom in enumerate(biped.sole_geoms):
-                # Centre of the sole's underside (the pattern's foot point).
-                xmat = d.geom_xmat[geom]
-                tr[dyn.TR_FOOT0_Z + k] = d.geom_xpos[geom, 2] - half_height * xmat[8]
-                tr[X_FOOT0_PITCH + k] = math.atan2(xmat[2], xmat[8])
-                tr[dyn.TR_GROUND0 + k] = self.ground[n, k]
-            tr[X_DRIFT] = X - (origin + a_b)
-            tr[X_TRACK] = track
+            ck.record_sample(self.samples[i], self.trace[i], (n - time_origin) * h, h, z, zd,
+                             phi, phid, forces, t_stab, sat, l0, stub, self.arm[n],
+                             self.ground[n], foot_z, foot_pitch, X - (origin + a_b), track)
             self.rows = i + 1
-            for _ in range(extra_steps):     # the rest of the control period
-                mujoco.mj_step(m, d)
-            if tilt or diverged or any(stub):
+            if extra_steps:                 # the rest of the control period
+                mj_step(m, d, extra_steps)
+            if tilt or diverged or stubbed:
                 self.fell = True
                 return False
         return True
