@@ -1,9 +1,10 @@
 """The compiled multibody control loop against the Python loop it replaced.
 
 The reference (``support.multibody_reference``) is the loop as it was: controller,
-contact forces and sample rows in Python and numpy. The compiled loop repeats its
-arithmetic in the same order, so the walks must agree bit for bit: the same trace,
-the same falls, the same final MuJoCo state.
+contact forces and sample rows in Python and numpy, on a model with one plate body
+per foothold. The compiled loop repeats its arithmetic in the same order and the
+sliding plate window keeps MuJoCo's contact order, so the walks must agree bit for
+bit: the same trace, the same falls, the same final MuJoCo state.
 """
 
 import numpy as np
@@ -18,7 +19,8 @@ from support.multibody_reference import PythonController, PythonLoopSimulation  
 from ground_height_corrector.validation import control_kernels as ck  # noqa: E402
 from ground_height_corrector.validation import plant as plant_module  # noqa: E402
 from ground_height_corrector.validation.controller import JointController  # noqa: E402
-from ground_height_corrector.validation.multibody import load_multibody_config  # noqa: E402
+from ground_height_corrector.validation.multibody import (  # noqa: E402
+    CompiledBiped, load_multibody_config, PLATE_LOOK_BEHIND, PLATE_SLOTS)
 
 
 @pytest.fixture(scope='module')
@@ -26,12 +28,13 @@ def config():
     return load_config()
 
 
-def _walk(config, simulation_class, real, planned, steps):
+def _walk(config, simulation_class, real, planned, steps, plate_slots):
     """Walk ``steps`` footsteps with ``simulation_class`` driving the MuJoCo biped."""
     original = plant_module.Simulation
     plant_module.Simulation = simulation_class
     try:
-        plant = plant_module.MujocoWalkingPlant(config, real, keep_trace_every=1)
+        plant = plant_module.MujocoWalkingPlant(config, real, keep_trace_every=1,
+                                                plate_slots=plate_slots)
     finally:
         plant_module.Simulation = original
     records = [plant.walk(float(planned[k])) for k in range(steps)]
@@ -41,12 +44,16 @@ def _walk(config, simulation_class, real, planned, steps):
 def test_compiled_loop_walks_the_python_loop_bit_for_bit(config):
     # Rough ground walked blind (plan flat): steps up and down of up to 3 cm, so that
     # the walk contains toe stubs or falls and the restarts after them.
+    # Long enough (14 steps) for the plate window to move several times.
     rng = np.random.default_rng(11)
-    steps = 5
+    steps = 14
     real = np.concatenate([[0.0, 0.0], np.cumsum(rng.choice([-0.03, 0.03], steps + 4))])
     planned = np.zeros(steps)
-    ref, ref_records = _walk(config, PythonLoopSimulation, real, planned, steps)
-    new, new_records = _walk(config, plant_module.Simulation, real, planned, steps)
+    ref, ref_records = _walk(config, PythonLoopSimulation, real, planned, steps, None)
+    new, new_records = _walk(config, plant_module.Simulation, real, planned, steps,
+                             PLATE_SLOTS)
+    assert new.biped.plate_mocap.size == PLATE_SLOTS < ref.biped.plate_mocap.size
+    assert ref.falls >= 2                                 # restarts are compared too
     assert [r.fell for r in new_records] == [r.fell for r in ref_records]
     assert [r.fall_reason for r in new_records] == [r.fall_reason for r in ref_records]
     assert new.falls == ref.falls
@@ -110,3 +117,24 @@ def test_contact_sums_are_numpys(n):
     for _ in range(50):
         a = rng.normal(size=n) * rng.choice([1e-3, 1.0, 1e3], size=n)
         assert ck.numpy_sum(a, n) == np.sum(a)
+
+
+def test_plate_window_covers_the_feet_and_keeps_the_lanes(config):
+    mb = load_multibody_config(config)
+    biped = CompiledBiped.build(mb, config, 1e-4, 40)
+    last = 40 - 1                                   # plates J = -2 .. 39
+    for step in range(0, 40):
+        first = biped.first_plate(step)
+        assert first % 2 == 0                       # slot parity stays the lane
+        window = range(first, first + PLATE_SLOTS)
+        assert window[0] >= -2 and window[-1] <= last
+        for j in range(step - PLATE_LOOK_BEHIND, step + 4):
+            assert j in window or j < -2 or j > last
+    # The moved plate sits where the model with every plate puts it, to the bit.
+    full = CompiledBiped.build(mb, config, 1e-4, 40, plate_slots=None)
+    full_data, data = mujoco.MjData(full.model), mujoco.MjData(biped.model)
+    heights = np.linspace(0.0, 0.1, 42)
+    full.place_plates(full_data, heights)
+    biped.place_plates(data, heights, 20)
+    np.testing.assert_array_equal(data.mocap_pos[biped.plate_mocap],
+                                  full_data.mocap_pos[full.plate_mocap[22:22 + PLATE_SLOTS]])

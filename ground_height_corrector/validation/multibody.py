@@ -265,16 +265,31 @@ def plate_range(n_footholds: int) -> range:
     return range(-2, n_footholds)
 
 
+# Plate bodies in the model at a time. In multibody step K the feet stand on footholds
+# K - 1 .. K + 1; a stumble reaches one plate further. MuJoCo's kinematics and
+# broadphase visit every body at every physics step, though: with one body per foothold
+# a 300-step walk stepped at a third of the speed of a 20-step one. So a window of
+# PLATE_SLOTS plates from K - PLATE_LOOK_BEHIND on slides along with the walk. The slots
+# stay in foothold order (slot i holds plate J0 + i, J0 even), so MuJoCo meets the
+# touching plates in the same body order, and makes the same contacts in the same order,
+# as with every plate present: the walk is bit for bit the same (tested).
+PLATE_SLOTS = 12
+PLATE_LOOK_BEHIND = 4
+
+
 def _f(x: float) -> str:
     return f'{x:.9g}'
 
 
-def build_mjcf(mb: MultibodyConfig, config, timestep: float, n_footholds: int) -> str:
-    """MJCF text of the biped and ``n_footholds`` + 2 plates (mocap, heights set per run).
+def build_mjcf(mb: MultibodyConfig, config, timestep: float, n_footholds: int,
+               plate_slots: int | None = None) -> str:
+    """MJCF text of the biped and its ground plates (mocap bodies, placed per run).
 
     Plate J covers world x in [(J-1)s, (J+1)s] in lane J mod 2: the swing foot
     travelling from foothold J-2 to J crosses the plate edge at x = (J-1)s at mid
-    swing, near its apex, like the plate switch of the three-mass model.
+    swing, near its apex, like the plate switch of the three-mass model. The model
+    has ``plate_slots`` plate bodies (None: one per foothold, n_footholds + 2), slot
+    i at plate J = i - 2 until ``CompiledBiped.place_plates`` moves the window.
     """
     s = config.walking.step_length
     tr, th, sh, ft = mb.trunk, mb.thigh, mb.shank, mb.foot
@@ -331,11 +346,14 @@ def build_mjcf(mb: MultibodyConfig, config, timestep: float, n_footholds: int) -
       </body>''')
     plates = []
     half_t = 0.5 * mb.ground.plate_thickness
-    for j in plate_range(n_footholds):
+    footholds = plate_range(n_footholds)
+    slots = len(footholds) if plate_slots is None else min(plate_slots, len(footholds))
+    for i, j in enumerate(footholds[:slots]):
+        # Slot i starts as plate J = i - 2; slot parity = lane, so a slot keeps its lane.
         lane = j % 2
         y = tr.hip_lateral_offset * (1.0 if lane == 0 else -1.0)
         plates.append(
-            f'    <body name="plate{j}" mocap="true" pos="{_f(j * s)} {_f(y)} {_f(-half_t)}">'
+            f'    <body name="plate{i}" mocap="true" pos="{_f(j * s)} {_f(y)} {_f(-half_t)}">'
             f'<geom type="box" size="{_f(s)} {_f(0.5 * mb.ground.plate_width)} {_f(half_t)}" '
             f'contype="0" conaffinity="{1 << lane}" {soft}/></body>')
     servo = mb.servo
@@ -396,24 +414,36 @@ class CompiledBiped:
     n_footholds: int
     trunk_body: int
     sole_geoms: tuple[int, int]
-    plate_mocap: dict[int, int]       # foothold J -> mocap index
+    plate_mocap: np.ndarray           # mocap index of each plate slot
+    plate_x: np.ndarray               # plate J's centre x at index J + 2 (as in the MJCF)
+    lane_y: tuple[float, float]       # y of the plates of lane 0 and lane 1
     plate_half_thickness: float
     joint_qpos: np.ndarray            # qpos address of each of JOINTS
     joint_dof: np.ndarray             # qvel address of each of JOINTS
     spring_qpos: np.ndarray           # qpos address of the two sole springs (+ = compressed)
 
     @classmethod
-    def build(cls, mb: MultibodyConfig, config, timestep: float, n_footholds: int
-              ) -> 'CompiledBiped':
-        """Generate the MJCF and compile it (mujoco is imported here, not at module import)."""
+    def build(cls, mb: MultibodyConfig, config, timestep: float, n_footholds: int,
+              plate_slots: int | None = PLATE_SLOTS) -> 'CompiledBiped':
+        """Generate the MJCF and compile it (mujoco is imported here, not at module import).
+
+        ``plate_slots``: plate bodies in the model (None: one per foothold).
+        """
         import mujoco
-        model = mujoco.MjModel.from_xml_string(build_mjcf(mb, config, timestep, n_footholds))
+        model = mujoco.MjModel.from_xml_string(
+            build_mjcf(mb, config, timestep, n_footholds, plate_slots))
         soles = tuple(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f'sole{i}')
                       for i in (0, 1))
-        plates = {}
-        for j in plate_range(n_footholds):
-            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f'plate{j}')
-            plates[j] = int(model.body_mocapid[body])
+        footholds = plate_range(n_footholds)
+        n_slots = len(footholds) if plate_slots is None else min(plate_slots, len(footholds))
+        plates = np.array([int(model.body_mocapid[mujoco.mj_name2id(
+            model, mujoco.mjtObj.mjOBJ_BODY, f'plate{i}')]) for i in range(n_slots)])
+        # The positions the MJCF text gives a plate (9 digits), so a moved plate sits
+        # where the plate of a model with every plate present sits, to the bit.
+        s = config.walking.step_length
+        plate_x = np.array([float(_f(j * s)) for j in footholds])
+        offset = mb.trunk.hip_lateral_offset
+        lane_y = (float(_f(offset)), float(_f(-offset)))
         trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, 'trunk')
         qpos, dof = [], []
         for k, name in enumerate(JOINTS):
@@ -426,13 +456,22 @@ class CompiledBiped:
         total = float(np.sum(model.body_mass))
         if not math.isclose(total, mb.total_mass, rel_tol=1e-9):
             raise ConfigError(f'compiled model mass {total} != {mb.total_mass}')
-        return cls(mb, config, model, timestep, n_footholds, trunk, soles, plates,
-                   0.5 * mb.ground.plate_thickness, np.array(qpos), np.array(dof),
+        return cls(mb, config, model, timestep, n_footholds, trunk, soles, plates, plate_x,
+                   lane_y, 0.5 * mb.ground.plate_thickness, np.array(qpos), np.array(dof),
                    np.array(springs))
 
-    def set_plates(self, data, heights: np.ndarray) -> None:
-        """Put the top of plate J at ``heights[J + 1]`` (J = -1, 0, ...; J = -2 at 0)."""
-        heights = np.asarray(heights, dtype=float)
-        for j, mocap in self.plate_mocap.items():
+    def first_plate(self, step: int) -> int:
+        """First plate J0 of the window for multibody step ``step`` (even, within the walk)."""
+        last = self.plate_x.size - self.plate_mocap.size - 2     # J0 of the final window
+        first = step - PLATE_LOOK_BEHIND
+        first -= first % 2
+        return max(-2, min(first, last - last % 2))
+
+    def place_plates(self, data, heights: np.ndarray, first: int = -2) -> None:
+        """Put slot i at plate J = ``first`` + i, its top at ``heights[J + 1]`` (else 0)."""
+        for i, mocap in enumerate(self.plate_mocap):
+            j = first + i
             top = heights[j + 1] if 0 <= j + 1 < heights.size else 0.0
+            data.mocap_pos[mocap, 0] = self.plate_x[j + 2]
+            data.mocap_pos[mocap, 1] = self.lane_y[j % 2]
             data.mocap_pos[mocap, 2] = top - self.plate_half_thickness

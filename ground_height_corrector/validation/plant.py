@@ -35,14 +35,18 @@ from ground_height_corrector.model.robot_state import FEET, RobotState
 from ground_height_corrector.model.scenario import integer_step_dt
 from ground_height_corrector.model.walker import StepRecord
 from ground_height_corrector.validation.controller import joint_reference, planned_support
-from ground_height_corrector.validation.multibody import CompiledBiped, load_multibody_config
+from ground_height_corrector.validation.multibody import (CompiledBiped, load_multibody_config,
+                                                          PLATE_SLOTS)
 from ground_height_corrector.validation.run import FlatGaitFailed, Simulation, indicators_of
 
 
 class MujocoWalkingPlant:
     """Walks ``real_heights`` one footstep at a time on the MuJoCo biped."""
 
-    def __init__(self, config, real_heights: np.ndarray, keep_trace_every: int = 0, mb=None):
+    def __init__(self, config, real_heights: np.ndarray, keep_trace_every: int = 0, mb=None,
+                 plate_slots: int | None = PLATE_SLOTS):
+        # plate_slots: plate bodies in the model (multibody.PLATE_SLOTS); None gives every
+        # foothold its own, the slower model the window reproduces bit for bit.
         config = uncalibrated(config)    # the robot, without the reduced model's corrections
         self.config = config
         self.mb = load_multibody_config(config) if mb is None else mb
@@ -65,7 +69,7 @@ class MujocoWalkingPlant:
         n_total = (w + self.real.size) * self.per_step
         self.biped = CompiledBiped.build(self.mb, config,
                                          self.h / self.mb.simulation.physics_substeps,
-                                         n_footholds)
+                                         n_footholds, plate_slots)
         self.sim = Simulation(self.biped, config, self.h, n_total)
         self.sim.set_plates(self.real_mb)
         self.prm = dyn.parameter_vector(config)

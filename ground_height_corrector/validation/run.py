@@ -274,6 +274,10 @@ class Simulation:
         self.shear = np.zeros(2)
         self.warmup_failure = None
         self.fell = False
+        # Ground plates: the real heights and the window of them the model holds now.
+        self.per_step = int(round(self.gait.step_duration / h))
+        self.plate_heights = np.zeros(0)
+        self.first_plate = None
 
     def set_reference(self, n0, n1, bodies, ref, support, ground, arm):
         """Set the references of samples n0 .. n1 - 1 (sources indexed from 0 or from n0)."""
@@ -289,7 +293,18 @@ class Simulation:
 
     def set_plates(self, heights) -> None:
         """Plate tops at ``heights`` (multibody index J + 1)."""
-        self.biped.set_plates(self.data, heights)
+        self.plate_heights = np.array(heights, dtype=float)
+        self.first_plate = None
+        self.place_plates(0)
+
+    def place_plates(self, n: int) -> int:
+        """Move the plate window to control sample ``n``'s step; return the next step's n."""
+        step = n // self.per_step
+        first = self.biped.first_plate(step)
+        if first != self.first_plate:
+            self.biped.place_plates(self.data, self.plate_heights, first)
+            self.first_plate = first
+        return (step + 1) * self.per_step
 
     def start(self, body, q, qd, phi=0.0, phid=0.0, time_index=0):
         """Put the robot on the ideal configuration of sample ``time_index``.
@@ -319,6 +334,7 @@ class Simulation:
         d.qvel[1] = -body[0, 2] * s + body[0, 3] * c - (x * c + z * s) * phid
         d.qvel[2] = phid
         d.qvel[self.biped.joint_dof] = qd
+        self.place_plates(time_index)
         self.mujoco.mj_forward(self.model, d)
         self.forces[:] = 0.0
         self.shear[:] = 0.0
@@ -380,7 +396,10 @@ class Simulation:
         foot_z, foot_pitch = np.zeros(2), np.zeros(2)
         forces, shear = self.forces, self.shear
         stub = np.zeros(2, dtype=np.bool_)
+        next_plates = n_start
         for n in range(n_start, n_stop):
+            if n >= next_plates:
+                next_plates = self.place_plates(n)
             phi = float(qpos[2])
             phid = float(qvel[2])
             X, Z, Zd = float(qpos[0]), float(qpos[1]), float(qvel[1])
