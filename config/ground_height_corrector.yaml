@@ -76,33 +76,23 @@ ground_height_corrector:
       num_threads: 0             # [-] numba threads for the batch, 0 = all cores
       table_file: ""             # K table from `ground-height-corrector table build`; "" = none
       table_required: true       # unusable table_file: true = refuse to start, false = warn
-      walked_file: ""            # walked offsets (`walked build`) for node.prediction "walked"; "" = none
       table_refine: repeated     # exact solve for the cache after a table answer: repeated (the gait was answered from the table before), always, never
-      swing_heights: []          # [m] candidate swing heights of the step onto the estimated
-      #                            foothold, e.g. [0.03, 0.04, 0.05, 0.06]; [] = off; with
-      #                            node.prediction state_plan, h is chosen at its ẑ
-      swing_height_mode: "plan"  # plan: ẑ from eq. 5, then h; joint: argmin over (ẑ, h)
+      # [m] candidate swing-foot apexes of the step onto the estimated foothold; [] = off.
+      # Switch on only if the walking controller's swing planner honours the recommended
+      # apex published on footstep_risk; recommended: [0.03, 0.04, 0.05, 0.06].
+      swing_heights: []
       swing_cost: 1.0            # [-] J per cm of swing height away from walking.swing_height
-      # [m] look-ahead candidates δ (node.prediction "state_plan"): plan at μ + δ, each walked
+      # [m] look-ahead candidates δ (from a robot state): plan at μ + δ, each walked
       plan_offsets: [0.0, 0.003, 0.006, 0.009, 0.012, 0.015, 0.018, 0.021, 0.024, 0.027, 0.030]
       plan_nodes: 5              # [-] equal-probability error nodes per look-ahead candidate
-      #                            (5 and 3 mm steps: chosen in a closed-loop study, see README)
+      #                            (5 and 3 mm steps: chosen in a closed-loop study, doc/state_aware)
       plan_further_steps: 1      # [steps] the look-ahead simulates after the touchdown (1 and 2
       #                            give the same closed-loop results; 1 is faster)
-      plan_min_sigma: 0.0        # [m] σ below this: the periodic answer instead of the
-      #                            look-ahead (0 = look ahead at every σ; the risk gate below
-      #                            decides instead, see README)
       plan_min_risk: 0.1         # [-] the look-ahead answers only where it predicts that
       #                            planning at μ falls with at least this probability; below,
       #                            the periodic answer (0 = always the look-ahead's answer;
       #                            0.1 = one of five error nodes falls, chosen in a closed-loop
-      #                            study, see README)
-      plan_refine: false         # look-ahead: the parabola's vertex between the grid points
-      #                            instead of the best grid point (see README)
-      plan_swing: "both"         # look-ahead with swing_heights: walk every (δ, h) pair from the
-      #                            robot's state, its ẑ and the higher of its h and the periodic
-      #                            K(z̃; h)'s ("look_ahead": the pair's h; "periodic": h from
-      #                            the periodic K(z̃; h) at the look-ahead's ẑ; see README)
+      #                            study, doc/state_aware)
     node:
       surface_topic: "surface_estimate"
       walking_topic: "walking_parameters"
@@ -120,8 +110,11 @@ ground_height_corrector:
       touchdown_topic: "touchdown"  # geometry_msgs/PointStamped: measured foothold height, stamp of its estimate
       autostart: true            # configure and activate at start (false: wait for a lifecycle manager)
       robot_state_topic: "robot_state"  # std_msgs/Float64MultiArray, labelled: z, z_rate, phi, phi_rate, phase, ...
-      prediction: "periodic"     # K from: "periodic" (flat-ground gait), "state" (robot_state), "ensemble", "walked" (solver.walked_file)
-      robot_state_max_age: 0.1   # [s] an older robot state gets the periodic answer (counted)
+      # "auto": the look-ahead from a fresh, valid robot_state, the periodic answer without
+      # one (a robot that never publishes a state is not warned); "periodic": robot_state
+      # unread; "state_plan": the look-ahead, a missing state warned like a stale one.
+      prediction: "auto"
+      robot_state_max_age: 0.1   # [s] an older robot state gets the periodic answer (counted, warned)
     sensor_model:
       # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).
       mode: "bias_scale"         # "off", "bias_scale" (plan with μ + b, c σ) or "empirical"

@@ -1,6 +1,6 @@
 """Command line: ``ground-height-corrector SUBCOMMAND``.
 
-Subcommands: optimize, analyze, table, walked, demo, evaluate, replay, validate, calibrate, bench.
+Subcommands: optimize, analyze, table, demo, evaluate, replay, validate, calibrate, bench.
 Each checks its arguments like the node checks its inputs.
 """
 
@@ -55,9 +55,8 @@ def cmd_optimize(args) -> int:
     if swing:
         from ground_height_corrector.sim.evaluate import parse_swing_heights
         groups.setdefault('solver', {})['swing_heights'] = parse_swing_heights(args.swing_heights)
-    for option, name in (('swing_cost', 'swing_cost'), ('swing_mode', 'swing_height_mode')):
-        if getattr(args, option) is not None:
-            groups.setdefault('solver', {})[name] = getattr(args, option)
+    if args.swing_cost is not None:
+        groups.setdefault('solver', {})['swing_cost'] = args.swing_cost
     config = _config(args, **groups)
     # The node's checks of an estimate; a typed height is also bounded (see checks).
     checks.require(checks.height(args.height, '--height', checks.TYPED_HEIGHT_LIMIT),
@@ -89,7 +88,7 @@ def cmd_optimize(args) -> int:
         h = solution.swing_height
         out.update({'swing_height': h if math.isfinite(h) else None,
                     'swing_heights': list(sol.swing_heights),
-                    'swing_height_mode': sol.swing_height_mode, 'swing_cost': sol.swing_cost})
+                    'swing_cost': sol.swing_cost})
     out.update({'indicator': solver.indicator_label(), 'step_length': config.walking.step_length,
                 'distribution': config.solver.distribution,
                 'compute_ms': statistics.median(times), 'repeat': len(times),
@@ -176,34 +175,6 @@ def cmd_table_build(args) -> int:
                       'z_spacing_m': table.spacing, 'sigma_range_m': list(table.sigma_range),
                       'bytes_on_disk': os.path.getsize(args.out), 'bytes_in_memory': table.nbytes,
                       'build_s': round(table.build_seconds, 2),
-                      'fingerprint': table.fingerprint}))
-    return 0
-
-
-def cmd_walked_build(args) -> int:
-    """Walk the model with every candidate offset for a range of σ; write the walked offsets."""
-    import time
-    from ground_height_corrector import analysis
-    from ground_height_corrector.model import walked
-    config = _config(args)
-    lo, hi, n = walked.parse_sigmas(args.sigmas)
-    if not (1 <= args.replicas <= 10_000 and 1 <= args.steps <= 100_000):
-        raise ConfigError('--replicas must be in [1, 10000] and --steps in [1, 100000]')
-    if not (0.0 <= args.terrain_step <= 0.1):
-        raise ConfigError('--terrain-step must be in [0, 0.1] m')
-    sigmas = np.geomspace(lo, hi, n)
-    count = n * len(walked.OFFSETS_PER_SIGMA) * args.replicas * args.steps
-    progress = analysis.Progress(count, 'walked')
-    start = time.perf_counter()
-    table = walked.build(config, sigmas, args.replicas, args.steps, args.processes, progress,
-                         args.terrain_step)
-    table.save(args.out)
-    objective, penalty = config.indicator.objective, config.indicator.fall_penalty
-    print(json.dumps({'out': args.out, 'build_s': round(time.perf_counter() - start, 1),
-                      'walked_steps_per_candidate': table.replicas * table.steps,
-                      'offsets_m': {f'{s:.4f}': round(table.answer(s, objective, penalty)
-                                                      ['offset'], 5)
-                                    for s in table.sigmas},
                       'fingerprint': table.fingerprint}))
     return 0
 
@@ -296,8 +267,6 @@ def build_parser() -> argparse.ArgumentParser:
                           'the JSON gets swing_height, fall_probability at (z_exp, h)')
     opt.add_argument('--swing-cost', type=float, default=None,
                      help='price of swing height per cm away from nominal (solver.swing_cost)')
-    opt.add_argument('--swing-mode', choices=('plan', 'joint'), default=None,
-                     help='solver.swing_height_mode')
     opt.set_defaults(func=cmd_optimize)
 
     tab = sub.add_parser('table', help='K tables over the walking-parameter space')
@@ -315,23 +284,6 @@ def build_parser() -> argparse.ArgumentParser:
                          'spacing of the smallest (default 0.005:0.01:2)')
     tb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
     tb.set_defaults(func=cmd_table_build)
-
-    wk = sub.add_parser('walked', help='walked offsets: the offset rule the model walks best')
-    wk_sub = wk.add_subparsers(dest='walked_command', required=True)
-    wb = wk_sub.add_parser('build', help='walk the model with candidate offsets per σ into a '
-                                         'JSON file (solver.walked_file)')
-    wb.add_argument('--out', required=True, help='output file (.json)')
-    wb.add_argument('--sigmas', default='0.002:0.04:14', metavar='A:B:N',
-                    help='σ [m], N values spaced geometrically from A to B (default '
-                         '0.002:0.04:14)')
-    wb.add_argument('--replicas', type=int, default=6,
-                    help='walks per candidate offset (default 6)')
-    wb.add_argument('--steps', type=int, default=300, help='steps per walk (default 300)')
-    wb.add_argument('--terrain-step', type=float, default=0.03,
-                    help='largest height step between footholds of the terrain walked [m] '
-                         '(default 0.03)')
-    wb.add_argument('--processes', type=int, default=0, help='worker processes (0: all cores)')
-    wb.set_defaults(func=cmd_walked_build)
 
     ana = sub.add_parser('analyze', help="the paper's Section IV study: CSV and figures")
     ana.add_argument('--step-lengths', default='0.25,0.3,0.35,0.4,0.45')

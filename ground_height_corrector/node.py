@@ -17,10 +17,11 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
   labelled like ``walking_parameters`` (``z``, ``z_rate``, ``phi``, ``phi_rate``,
   ``phase``; optional ``stance_foot``, ``stance_height``, ``other_height``,
   ``stance_plan``, ``other_plan``, ``stamp``; ``ros/inputs.parse_robot_state``).
-  Subscribed with ``node.prediction: state`` or ``state_plan`` only: K is simulated from the
-  newest valid state for each estimate (``state_plan``: the candidate offsets, each walking
-  its own plan); missing, older than ``node.robot_state_max_age`` or
-  implausible -> the periodic answer, counted as ``state_fallback.<reason>``.
+  Subscribed with ``node.prediction: auto`` (the default) or ``state_plan``: each estimate
+  is answered by the look-ahead from the newest valid state (the candidate offsets, each
+  walking its own plan); older than ``node.robot_state_max_age`` or implausible -> the
+  periodic answer, counted as ``state_fallback.<reason>`` and warned; never received
+  under ``auto`` -> the periodic answer, counted as ``state_absent``, not warned.
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
   ``node.diagnostics_period``, and at once after a reset of the sensor model).
 - ``~/solver_events`` (out, diagnostic_msgs/DiagnosticArray, reliable, keep last 100):
@@ -79,7 +80,6 @@ from std_srvs.srv import Trigger
 from ground_height_corrector import jit_cache
 from ground_height_corrector import table as ktable
 from ground_height_corrector.model import params
-from ground_height_corrector.model import walked
 from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import lifecycle
@@ -211,8 +211,6 @@ class GroundHeightCorrector(LifecycleNode):
         self.lifecycle.mark()
         if faults.active:
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
-        for note in params.advisories(self._config):
-            self.get_logger().warning(note)
         try:
             self.outputs = Outputs(self, node.output_topic, self.log.error,
                                    node.risk_topic if self._config.solver.swing_heights else None)
@@ -226,10 +224,7 @@ class GroundHeightCorrector(LifecycleNode):
             table = ktable.use_configured(self._config, self.get_logger().warning)
         except ktable.TableError as exc:
             raise StartupError(str(exc)) from None
-        try:
-            solver = Solver(self._config, table=table)
-        except walked.WalkedError as exc:      # solver.walked_file missing, corrupt, other model
-            raise StartupError(str(exc)) from None
+        solver = Solver(self._config, table=table)
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
                                      schedule=self._schedule_deadline,
                                      before_solve=faults if faults.active else None,
@@ -315,24 +310,14 @@ class GroundHeightCorrector(LifecycleNode):
         walking = self._config.walking
         if sigma > 0.0:
             solver.solve(0.0, sigma, walking)
-            prediction = self._config.node.prediction
-            if prediction == 'state':      # the predictor of the gait; its kernels
+            if self._config.node.prediction in params.STATE_PREDICTIONS:
+                # The look-ahead's kernels and lane pool start here, not in the worker's
+                # first answer: the whole batch, past the risk gate (warming the probe only
+                # was followed by an abort at exit in doc/state_aware/node_speed.py).
                 state = solver.state_predictor(walking).orbit_state(0.0)
-                solver.solve_from_state(0.0, sigma, walking, state)
-            elif prediction == 'state_plan':    # the same kernels, through the plan's path
-                # The look-ahead's own predictor (its horizon), not a second one for state.
-                predictor = solver.state_predictor(
-                    walking, self._config.solver.plan_further_steps)
-                state = predictor.orbit_state(0.0)
-                # At a σ that looks ahead (below solver.plan_min_sigma the periodic answer),
-                # past the risk gate: the whole batch starts its kernels and the lane pool
-                # here, not in the worker's first answer (warming the probe only was
-                # followed by an abort at exit in doc/state_aware/node_speed.py).
                 solver.solve_from_state_plan(
-                    0.0, max(sigma, self._config.solver.plan_min_sigma), walking,
+                    0.0, sigma, walking,
                     dataclasses.replace(state, stance_plan=0.0, other_plan=0.0), gate=False)
-            elif prediction == 'ensemble':
-                solver.solve_ensemble(0.0, sigma, walking)
 
     def _declare_parameters(self) -> params.Config:
         try:

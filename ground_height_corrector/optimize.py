@@ -527,38 +527,6 @@ def quantile_nodes(distribution: Distribution, count: int) -> tuple[np.ndarray, 
     return np.interp(levels, cdf, nodes), np.full(count, 1.0 / count)
 
 
-def refined_offset(candidates, costs, falls, best: int) -> float:
-    """Return the vertex of the parabola through the best candidate and its neighbours.
-
-    J(δ) is known only on the candidate grid; between grid points its smooth part (the
-    mean max|φ| of the runs that stand) has its minimum near the vertex of the parabola
-    through (δ_{i−1}, J_{i−1}), (δ_i, J_i), (δ_{i+1}, J_{i+1}) with i = ``best``, the
-    argmin. For a parabola through three points whose middle one is the lowest the vertex
-    lies between the midpoints of the two intervals, so it never leaves the bracket.
-    The fall part is a step that a parabola would smear, so the grid point is kept when
-    the three fall probabilities ``falls`` differ, at an end of the grid, or when the
-    three points are collinear (no curvature). Derivation: with a = δ_{i−1} − δ_i,
-    b = δ_{i+1} − δ_i, p = J_{i−1} − J_i, q = J_{i+1} − J_i, the parabola
-    J_i + αx + βx² through (a, p), (b, q) has α = (p b² − q a²)/(a b (b − a)),
-    β = (q a − p b)/(a b (b − a)), and its vertex is at δ_i − α/(2β).
-    """
-    i = int(best)
-    if i <= 0 or i >= len(candidates) - 1:
-        return float(candidates[i])
-    if not (falls[i - 1] == falls[i] == falls[i + 1]):
-        return float(candidates[i])
-    a = float(candidates[i - 1] - candidates[i])
-    b = float(candidates[i + 1] - candidates[i])
-    p = float(costs[i - 1] - costs[i])
-    q = float(costs[i + 1] - costs[i])
-    denominator = a * b * (b - a)
-    beta = (q * a - p * b) / denominator
-    if not (beta > 0.0):
-        return float(candidates[i])
-    alpha = (p * b * b - q * a * a) / denominator
-    return float(candidates[i]) - alpha / (2.0 * beta)
-
-
 def make_distribution(kind: str, sigma: float, n_sigma: float = 3.0) -> Distribution:
     """Make the configured distribution family for a perceived σ."""
     if kind == 'truncated_gaussian':

@@ -5,7 +5,7 @@ import pytest
 
 from ground_height_corrector.optimize import (Empirical, TruncatedGaussian, Uniform,
                                               make_distribution, optimal_height,
-                                              quantile_nodes, refined_offset)
+                                              quantile_nodes)
 
 
 def _grid(half, n=161):
@@ -286,37 +286,3 @@ def test_a_coarser_search_on_a_fine_curve_keeps_the_answer_and_the_cliffs():
                           objective='fall_probability', fall_weight=30.0,
                           search_step=0.5 * step)
     assert (same.z_exp, same.cost) == (full.z_exp, full.cost)
-
-
-def test_the_refined_offset_is_the_parabolas_vertex_and_keeps_fall_steps():
-    """``refined_offset``: the minimum of a quadratic J between grid points, exactly.
-
-    A naive reference: the argmin of the same three-point parabola evaluated on a dense
-    grid (uneven spacing too). The grid point is kept where a fall step lies among the
-    three, at the grid's ends, and where J has no curvature.
-    """
-    rng = np.random.default_rng(7)
-    for _ in range(50):
-        candidates = np.sort(rng.uniform(0.0, 0.03, 7))
-        best = int(rng.integers(1, 6))
-        target = rng.uniform(candidates[best - 1], candidates[best + 1])
-        curvature = rng.uniform(1.0, 100.0)
-        costs = curvature * (candidates - target) ** 2 + 0.3
-        costs[best] = costs[[best - 1, best + 1]].min() - 1e-3      # the argmin stays best
-        falls = np.zeros(7)
-        a, b, c = np.polyfit(candidates[best - 1:best + 2], costs[best - 1:best + 2], 2)
-        dense = np.linspace(candidates[best - 1], candidates[best + 1], 200001)
-        naive = dense[np.argmin(np.polyval([a, b, c], dense))]
-        got = refined_offset(candidates, costs, falls, best)
-        assert got == pytest.approx(naive, abs=2e-7)
-        # The vertex never leaves the midpoints around the best candidate.
-        assert 0.5 * (candidates[best - 1] + candidates[best]) - 1e-12 <= got
-        assert got <= 0.5 * (candidates[best] + candidates[best + 1]) + 1e-12
-        falls[best + 1] = 0.2
-        assert refined_offset(candidates, costs, falls, best) == candidates[best]
-    grid = np.arange(0.0, 0.031, 0.003)
-    quadratic = (grid - 0.0071) ** 2
-    assert refined_offset(grid, quadratic, np.zeros(grid.size), 2) == pytest.approx(0.0071)
-    assert refined_offset(grid, quadratic, np.zeros(grid.size), 0) == 0.0
-    assert refined_offset(grid, quadratic, np.zeros(grid.size), 10) == grid[10]
-    assert refined_offset(grid, np.ones(grid.size), np.zeros(grid.size), 4) == grid[4]

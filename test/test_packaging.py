@@ -115,7 +115,6 @@ def test_setup_py_data_files(setup_info):
         'resource/' + PACKAGE_NAME]
     assert data_files['share/' + PACKAGE_NAME] == ['package.xml']
     assert 'config/' + CONFIG_FILE in data_files['share/' + PACKAGE_NAME + '/config']
-    assert 'config/walked_offsets.json' in data_files['share/' + PACKAGE_NAME + '/config']
     for files in data_files.values():
         for name in files:
             assert (REPO_ROOT / name).is_file(), name
@@ -211,7 +210,7 @@ def test_colcon_install_layout(colcon_install):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / PACKAGE_NAME).is_file()
     assert (share / 'package.xml').read_bytes() == (REPO_ROOT / 'package.xml').read_bytes()
-    for name in (CONFIG_FILE, 'walked_offsets.json'):     # the packaged walked offsets too
+    for name in (CONFIG_FILE, 'multibody.yaml'):
         installed = share / 'config' / name
         assert installed.read_bytes() == (REPO_ROOT / 'config' / name).read_bytes(), name
     site_packages = list(prefix.glob('lib/python3*/site-packages'))

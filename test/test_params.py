@@ -59,9 +59,8 @@ def test_user_file_overrides_only_what_it_names(tmp_path):
     ('solver: {plan_offsets: [0.01, 0.01]}', 'each candidate once'),
     ('solver: {plan_nodes: 1}', 'solver.plan_nodes = 1 must be >= 2'),
     ('solver: {plan_further_steps: 0}', 'solver.plan_further_steps = 0 must be >= 1'),
-    ('solver: {plan_min_sigma: -0.001}', 'solver.plan_min_sigma = -0.001 must be >= 0'),
-    ('solver: {plan_min_sigma: 0.5}', 'solver.plan_min_sigma = 0.5 must be <= 0.1'),
-    ('solver: {plan_min_sigma: .nan}', 'must be finite'),
+    ('solver: {plan_min_sigma: 0.008}', 'unknown parameter'),
+    ('node: {prediction: ensemble}', 'node.prediction'),
     ('solver: {plan_min_risk: -0.1}', 'solver.plan_min_risk = -0.1 must be >= 0'),
     ('solver: {plan_min_risk: 1.5}', 'solver.plan_min_risk = 1.5 must be <= 1'),
     ('solver: {plan_min_risk: .nan}', 'must be finite'),
@@ -116,14 +115,3 @@ def test_a_bare_off_in_a_parameter_file_means_off(tmp_path):
     with pytest.raises(ConfigError, match='expected a string'):   # no 'off' among the choices
         load_config(_write(tmp_path, 'ground_height_corrector:\n  ros__parameters:\n'
                                      '    stabilizer: {limit_mode: off}\n'))
-
-
-def test_swing_heights_with_a_prediction_that_cannot_choose_them_is_advised():
-    config = load_config()
-    assert params.advisories(config) == []
-    swing = config.replace(solver={'swing_heights': [0.03, 0.05]})
-    for prediction in params.SWING_PREDICTIONS:
-        assert params.advisories(swing.replace(node={'prediction': prediction})) == []
-    (note,) = params.advisories(swing.replace(node={'prediction': 'ensemble'}))
-    assert "'ensemble'" in note and 'nominal walking.swing_height' in note
-    assert params.advisories(config.replace(node={'prediction': 'ensemble'})) == []

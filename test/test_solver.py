@@ -85,7 +85,7 @@ def test_cache_is_bounded():
     solver = Solver(config)
     for s in (0.3, 0.32, 0.34):
         solver.solve(0.0, 0.004, dict(WALK, step_length=s))
-    assert len(solver._curves) == 2
+    assert len(solver.cache.curves) == 2
     assert solver._cached_curve(walking_key(dict(WALK, step_length=0.3))) is None
 
 

@@ -12,7 +12,7 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.model.state_aware import (
     StatePredictor, representative_states, sample_start_states)
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
-from ground_height_corrector.optimize import objective_at, quantile_nodes, refined_offset
+from ground_height_corrector.optimize import quantile_nodes
 from ground_height_corrector.solver import Solver, walking_key
 
 pytestmark = pytest.mark.slow
@@ -51,15 +51,6 @@ def test_periodic_state_reproduces_todays_curve(scenario, predictor, config):
         k, raw = p.cost(p.orbit_state(0.0), Z, parallel=True)
         np.testing.assert_allclose(k, k_today, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(raw['fell'], raw_today['fell'])
-    # Through the solver: the same optimum as the periodic answer.
-    solver = Solver(config, num_threads=2)
-    state = solver.state_predictor().orbit_state(0.0)
-    for sigma in (0.005, 0.02):
-        periodic = solver.solve(0.1, sigma)
-        from_state = solver.solve_from_state(0.1, sigma, state=state)
-        assert from_state.source == 'state'
-        np.testing.assert_allclose(from_state.curve.k, periodic.curve.k, rtol=0, atol=1e-12)
-        assert from_state.z_exp == pytest.approx(periodic.z_exp, abs=1e-9)
 
 
 @pytest.mark.parametrize('phase', [0.1, 0.3, 0.66, 0.75])
@@ -200,17 +191,19 @@ def test_validation_reasons(change, reason):
 def test_invalid_state_gets_the_periodic_answer_counted(config):
     solver = Solver(config, num_threads=1)
     periodic = solver.solve(0.05, 0.01)
+    # A state without its footholds' plans is valid, but the look-ahead walks the plan.
     for state, reason in ((None, 'missing'),
-                          (RobotState(0.0, 0.0, 0.3, 0.0, 0.0), 'tilt')):
-        answer = solver.solve_from_state(0.05, 0.01, state=state)
+                          (RobotState(0.0, 0.0, 0.3, 0.0, 0.0), 'tilt'),
+                          (RobotState(0.0, 0.0, 0.0, 0.0, 0.0), 'no_plan')):
+        answer = solver.solve_from_state_plan(0.05, 0.01, state=state)
         assert answer.state_rejected == reason
         assert answer.z_exp == periodic.z_exp and answer.source == 'cache'
-    assert solver.state_rejections == {'missing': 1, 'tilt': 1}
-    plan = solver.solve_from_state_plan(0.05, 0.01, state=None)
-    assert plan.state_rejected == 'missing' and plan.z_exp == periodic.z_exp
+    assert solver.state_rejections == {'missing': 1, 'tilt': 1, 'no_plan': 1}
+    with_plan = RobotState(0.0, 0.0, 0.0, 0.0, 0.0, stance_plan=0.0, other_plan=0.0)
+    assert solver.validate_state(with_plan) is None
 
 
-def test_state_plan_and_ensemble_answers(config):
+def test_state_plan_answers(config):
     solver = Solver(config, num_threads=2)
     state = dataclasses.replace(solver.state_predictor().orbit_state(0.0), stance_plan=0.0,
                                 other_plan=0.0)
@@ -226,26 +219,12 @@ def test_state_plan_and_ensemble_answers(config):
     narrow = Solver(config.replace(solver={'plan_offsets': [0.0, 0.003], 'plan_nodes': 4}),
                     num_threads=2).solve_from_state_plan(0.05, 0.02, state=state)
     assert narrow.offset in (0.0, 0.003) and narrow.simulated == 2 * 4
-    # The look-ahead's horizon is its own (solver.plan_further_steps), the state answer's not.
+    # The look-ahead's horizon is solver.plan_further_steps.
     for further in (1, 3):
         own = Solver(config.replace(solver={'plan_further_steps': further}), num_threads=2)
         own.solve_from_state_plan(0.05, 0.02, state=state)
         assert own.state_predictor(further_steps=further).further_steps == further
-        assert [key[1] for key in own._predictors] == [further]
-    # Below solver.plan_min_sigma the periodic answer (the same as solve()), at and above
-    # it the look-ahead; the shipped threshold's own answers are checked either side.
-    small = Solver(config.replace(solver={'plan_min_sigma': 0.01}), num_threads=2)
-    below = small.solve_from_state_plan(0.05, 0.005, state=state)
-    assert below.source != 'state_plan' and below.z_exp == small.solve(0.05, 0.005).z_exp
-    assert small.solve_from_state_plan(0.05, 0.01, state=state).source == 'state_plan'
-    assert solver.solve_from_state_plan(0.05, 0.005, state=state).source == (
-        'state_plan' if 0.005 >= config.solver.plan_min_sigma else below.source)
-    first = solver.solve_ensemble(0.05, 0.02)
-    again = solver.solve_ensemble(0.07, 0.021)                 # same σ band: cached curve
-    assert first.source == again.source == 'ensemble'
-    assert first.simulated > 0 and again.simulated == 0
-    assert again.curve is first.curve
-    assert math.isfinite(first.z_exp) and abs(first.offset) < 3 * 0.02
+        assert [key[1] for key in own.look_ahead._predictors] == [further]
 
 
 @pytest.mark.parametrize('swing', [False, True])
@@ -255,10 +234,9 @@ def test_the_look_ahead_answers_only_where_it_sees_a_risk_at_mu(config, swing):
     A calm state (planning at μ falls on no node) gets the periodic answer; one where μ
     falls on a node gets the look-ahead's, as without the gate.
     """
-    extra = {'swing_heights': [0.03, 0.04, 0.05, 0.06], 'plan_swing': 'both'} if swing else {}
-    open_ = Solver(config.replace(solver={'plan_min_sigma': 0.0, **extra}), num_threads=2)
-    gated = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.1,
-                                          **extra}), num_threads=2)
+    extra = {'swing_heights': [0.03, 0.04, 0.05, 0.06]} if swing else {}
+    open_ = Solver(config.replace(solver={'plan_min_risk': 0.0, **extra}), num_threads=2)
+    gated = Solver(config.replace(solver={'plan_min_risk': 0.1, **extra}), num_threads=2)
     predictor = open_.state_predictor(further_steps=config.solver.plan_further_steps)
     state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
 
@@ -288,38 +266,11 @@ def test_the_look_ahead_answers_only_where_it_sees_a_risk_at_mu(config, swing):
         assert a == b or (math.isnan(a) and math.isnan(b)), name
     assert looked.simulated == expected.simulated or swing
     # "At least": a threshold equal to the risk still looks ahead, one above it does not.
-    at = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.2, **extra}),
-                num_threads=2)
+    at = Solver(config.replace(solver={'plan_min_risk': 0.2, **extra}), num_threads=2)
     assert at.solve_from_state_plan(0.05, risky, state=state).source == 'state_plan'
-    above = Solver(config.replace(solver={'plan_min_sigma': 0.0, 'plan_min_risk': 0.21,
-                                          **extra}), num_threads=2)
+    above = Solver(config.replace(solver={'plan_min_risk': 0.21, **extra}), num_threads=2)
     assert above.solve_from_state_plan(0.05, risky, state=state).source != 'state_plan'
     assert open_.plan_calm == 0
-
-
-def test_the_refined_look_ahead_answers_between_its_grid_points(config):
-    """``solver.plan_refine``: the vertex of J's parabola around the best candidate."""
-    grid = Solver(config, num_threads=2)
-    refined = Solver(config.replace(solver={'plan_refine': True}), num_threads=2)
-    predictor = grid.state_predictor(further_steps=config.solver.plan_further_steps)
-    candidates = config.solver.plan_offsets
-    spacing = candidates[1] - candidates[0]
-    moved = 0
-    for phase, phi_rate, sigma in ((0.0, 0.0, 0.012), (0.2, 0.1, 0.01), (0.1, -0.2, 0.02)):
-        state = dataclasses.replace(predictor.orbit_state(phase), phi_rate=phi_rate,
-                                    stance_plan=0.0, other_plan=0.0)
-        on_grid = grid.solve_from_state_plan(0.05, sigma, state=state)
-        between = refined.solve_from_state_plan(0.05, sigma, state=state)
-        assert between.source == on_grid.source == 'state_plan'
-        assert abs(between.offset - on_grid.offset) <= 0.5 * spacing + 1e-12
-        e, w = quantile_nodes(grid.distribution(sigma), config.solver.plan_nodes)
-        costs, falls = predictor.expected_costs(state, 0.05, candidates, e, w, with_falls=True)
-        assert costs == pytest.approx(predictor.expected_costs(state, 0.05, candidates, e, w))
-        best = candidates.index(on_grid.offset)
-        assert between.offset == refined_offset(candidates, costs, falls, best)
-        assert between.z_exp == pytest.approx(0.05 + between.offset)
-        moved += between.offset != on_grid.offset
-    assert moved >= 1          # the refinement does move an answer off the grid
 
 
 @pytest.mark.parametrize('phase, stance_plan, mu', [(0.0, 0.0, 0.03), (0.3, 0.02, 0.03),
@@ -342,46 +293,6 @@ def test_the_look_ahead_batch_is_the_candidates_runs_bit_for_bit(
     for delta, j in zip(candidates, costs):
         k, _ = predictor.cost(state, nodes - delta, next_plan=mu + delta)
         assert j == float(np.dot(weights, k))
-
-
-def test_look_ahead_with_swing_heights_chooses_h_at_its_own_z_exp(config):
-    """solver.swing_heights with the look-ahead: ẑ is the look-ahead's, h chosen for it."""
-    heights = [0.03, 0.04, 0.05, 0.06]
-    plain = Solver(config, num_threads=2)
-    swing = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'periodic'}),
-                   num_threads=2)
-    state = dataclasses.replace(plain.state_predictor().orbit_state(0.0), stance_plan=0.0,
-                                other_plan=0.0)
-    assert math.isnan(plain.solve_from_state_plan(0.05, 0.02, state=state).swing_height)
-    last_offsets = dict(swing._last_offset)
-    for sigma in (0.01, 0.02, 0.03):
-        without = plain.solve_from_state_plan(0.05, sigma, state=state)
-        answer = swing.solve_from_state_plan(0.05, sigma, state=state)
-        assert answer.source == 'state_plan'
-        assert answer.z_exp == without.z_exp            # the swing heights do not move ẑ
-        assert answer.curve is None                     # the periodic curve is not its own
-        assert answer.swing_height in heights
-        assert 0.0 <= answer.fall_probability <= 1.0
-        assert math.isfinite(answer.expected_cost) and math.isfinite(answer.expected_cost_at_mu)
-        # The choice is the argmin of J + price over the rows at that ẑ, by brute force.
-        curve = swing.peek_curve(walking_key(config.walking))
-        surface = swing.swing_surface(curve)
-        distribution = swing.distribution(sigma)
-        totals = []
-        for i, h in enumerate(surface.heights):
-            prepared = (curve.prepared(config.indicator.objective) if i == surface.nominal
-                        else swing._surface_row(surface, i, config.indicator.objective))
-            j, _ = objective_at(distribution, prepared, answer.offset,
-                                config.indicator.fall_penalty)
-            totals.append(j + config.solver.swing_cost * abs(h - 0.03) / 0.01)
-        assert answer.swing_height == surface.heights[int(np.argmin(totals))]
-    assert swing._last_offset == last_offsets       # the fallback offsets stay the periodic's
-    # At σ = 3 cm the toe-stub cliff is inside p: a higher swing is worth its price.
-    assert swing.solve_from_state_plan(0.05, 0.03, state=state).swing_height > 0.03
-    # A prohibitive price keeps the nominal apex.
-    dear = Solver(config.replace(solver={'swing_heights': heights, 'swing_cost': 1e6,
-                                         'plan_swing': 'periodic'}), num_threads=2)
-    assert dear.solve_from_state_plan(0.05, 0.03, state=state).swing_height == 0.03
 
 
 @pytest.mark.parametrize('phase, stance_plan', [(0.0, 0.0), (0.3, 0.02), (0.7, -0.01)])
@@ -440,48 +351,47 @@ def test_a_higher_swing_apex_lifts_only_that_swing_and_clears_the_plate(predicto
 
 
 def test_the_look_ahead_over_offsets_and_swing_heights(config):
-    """solver.plan_swing: the argmin of J(δ, h) + price over every pair, by brute force."""
+    """The pair (δ, h) of least J + price by brute force; h raised to the periodic choice."""
     heights = [0.03, 0.04, 0.05, 0.06]
-    pairs = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'look_ahead'}),
+    pairs = Solver(config.replace(solver={'swing_heights': heights, 'plan_min_risk': 0.0}),
                    num_threads=2)
-    plain = Solver(config, num_threads=2)
+    plain = Solver(config.replace(solver={'plan_min_risk': 0.0}), num_threads=2)
     predictor = pairs.state_predictor(further_steps=config.solver.plan_further_steps)
     state = dataclasses.replace(predictor.orbit_state(0.0), stance_plan=0.0, other_plan=0.0)
     candidates = config.solver.plan_offsets
+    raised = 0
     for sigma in (0.01, 0.02, 0.03):
         answer = pairs.solve_from_state_plan(0.05, sigma, state=state)
         assert answer.source == 'state_plan' and answer.swing_height in heights
-        assert answer.simulated == len(heights) * len(candidates) * config.solver.plan_nodes
+        assert answer.simulated >= len(heights) * len(candidates) * config.solver.plan_nodes
         e, w = quantile_nodes(pairs.distribution(sigma), config.solver.plan_nodes)
-        best = None
+        best, table = None, {}
         for h in heights:
             j, p = predictor.expected_costs(state, 0.05, candidates, e, w, with_falls=True,
                                             swing_heights=[h] * len(candidates))
             if h == 0.03:
                 at_mu = (j[0], p[0])
             for delta, jd, pd in zip(candidates, j, p):
+                table[delta, h] = (jd, pd)
                 rank = (jd + config.solver.swing_cost * abs(h - 0.03) / 0.01, h != 0.03,
                         abs(delta))
                 if best is None or rank < best[0]:
-                    best = (rank, delta, h, jd, pd)
-        assert (answer.offset, answer.swing_height) == best[1:3]
-        assert (answer.expected_cost, answer.fall_probability) == best[3:5]
+                    best = (rank, delta, h)
+        # ẑ is the best pair's; h is at least the pair's, and exactly the higher of it and
+        # the periodic surface's choice at that ẑ (the tails the five nodes do not see).
+        assert answer.offset == best[1] and answer.swing_height >= best[2]
+        curve = pairs.peek_curve(walking_key(config.walking))
+        h_tails = pairs.choose_swing_at(pairs.distribution(sigma), answer.offset,
+                                        pairs.swing_surface(curve), curve)[0]
+        assert answer.swing_height == max(best[2], h_tails)
+        raised += answer.swing_height > best[2]
+        # The risks are the look-ahead's own, at (δ, h) and at (μ, h₀).
+        assert (answer.expected_cost, answer.fall_probability) == table[answer.offset,
+                                                                        answer.swing_height]
         assert (answer.expected_cost_at_mu, answer.fall_probability_at_mu) == at_mu
-    # σ ≤ 5 mm (below a solver.plan_min_sigma of 8 mm): the periodic answer, at the nominal
-    # apex.
-    both = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'both',
-                                         'plan_min_sigma': 0.008}), num_threads=2)
-    for sigma in (0.003, 0.005):
-        small = both.solve_from_state_plan(0.05, sigma, state=state)
-        assert small.source != 'state_plan' and small.swing_height == 0.03
-    # 'both' keeps the pair's offset and raises h at least as far as the pair does.
-    for sigma in (0.01, 0.02, 0.03):
-        pair = pairs.solve_from_state_plan(0.05, sigma, state=state)
-        higher = both.solve_from_state_plan(0.05, sigma, state=state)
-        assert higher.offset == pair.offset and higher.swing_height >= pair.swing_height
     # A prohibitive price: the nominal apex and the plain look-ahead's offset.
-    dear = Solver(config.replace(solver={'swing_heights': heights, 'plan_swing': 'look_ahead',
-                                         'swing_cost': 1e6}), num_threads=2)
+    dear = Solver(config.replace(solver={'swing_heights': heights, 'swing_cost': 1e6,
+                                         'plan_min_risk': 0.0}), num_threads=2)
     for sigma in (0.01, 0.03):
         answer = dear.solve_from_state_plan(0.05, sigma, state=state)
         assert answer.swing_height == 0.03

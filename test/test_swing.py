@@ -149,15 +149,6 @@ def test_large_sigma_raises_the_swing_and_lowers_the_predicted_falls(config):
     assert costly.solve(0.0, 0.025).swing_height == 0.03
 
 
-def test_joint_mode_minimises_over_both(config):
-    plan = Solver(config.replace(solver={'swing_heights': HEIGHTS})).solve(0.0, 0.025)
-    joint = Solver(config.replace(solver={'swing_heights': HEIGHTS,
-                                          'swing_height_mode': 'joint'})).solve(0.0, 0.025)
-    price = config.solver.swing_cost * 100.0
-    assert (joint.expected_cost + price * (joint.swing_height - 0.03)
-            <= plan.expected_cost + price * (plan.swing_height - 0.03) + 1e-9)
-
-
 @pytest.mark.parametrize('value, match', [([0.03, 0.6], 'must be <= 0.5'),
                                           ([0.0], 'must be > 0'),
                                           ([0.03] * 17, 'at most 16'),
@@ -167,8 +158,6 @@ def test_swing_heights_are_validated(value, match):
         load_config(overrides={'solver': {'swing_heights': value}})
     with pytest.raises(ConfigError):
         load_config(overrides={'solver': {'swing_cost': -1.0}})
-    with pytest.raises(ConfigError):
-        load_config(overrides={'solver': {'swing_height_mode': 'both'}})
 
 
 def test_optimize_prints_the_swing_height_and_fall_probability(capsys):
@@ -177,7 +166,7 @@ def test_optimize_prints_the_swing_height_and_fall_probability(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out['swing_height'] in HEIGHTS and 0.0 <= out['fall_probability'] <= 1.0
     assert out['fall_probability'] <= out['fall_probability_at_mu']
-    assert out['swing_heights'] == list(HEIGHTS) and out['swing_height_mode'] == 'plan'
+    assert out['swing_heights'] == list(HEIGHTS)
     assert main(['optimize', '--height', '0.1', '--sigma', '0.02', '--step-length', '0.35'
                  ]) == 0
     assert 'swing_height' not in json.loads(capsys.readouterr().out)

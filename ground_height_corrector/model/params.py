@@ -85,9 +85,10 @@ class Spec:
 
 # The schema. Group -> field -> Spec. Field order is the dataclass field order.
 # Where K comes from (node.prediction); the node, the dispatcher and the demo share it.
-PREDICTIONS = ('periodic', 'state', 'state_plan', 'ensemble', 'walked')
+# auto: the look-ahead from a fresh, valid robot state, the periodic answer otherwise.
+PREDICTIONS = ('auto', 'periodic', 'state_plan')
 # The predictions that read the robot_state topic.
-STATE_PREDICTIONS = ('state', 'state_plan')
+STATE_PREDICTIONS = ('auto', 'state_plan')
 
 SCHEMA: dict[str, dict[str, Spec]] = {
     'robot': {
@@ -172,18 +173,12 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                                     'once; empty: none'),
         'table_required': Spec(bool, doc='a table_file that cannot be used stops the start '
                                          '(false: warn, run without it)'),
-        'walked_file': Spec(str, doc='walked offsets (walked build) for node.prediction: '
-                                     'walked; empty: none'),
         'table_refine': Spec(str, doc='exact solve after a table answer, for the cache: '
                                       'repeated (a gait answered from the table before), '
                                       'always, never',
                              choices=('repeated', 'always', 'never')),
         'swing_heights': Spec(list, unit='m', doc='candidate swing-foot apex heights of the '
                               'step onto the estimated foothold; empty: off'),
-        'swing_height_mode': Spec(str, doc='plan: ẑ from eq. 5 at the nominal h, then the best h; '
-                                  'joint: argmin over (ẑ, h); with node.prediction state_plan '
-                                  'always the best h at the look-ahead\'s ẑ',
-                                  choices=('plan', 'joint')),
         'swing_cost': Spec(float, 0.0, 1e6, '-', 'price in J per cm of swing height away '
                            'from walking.swing_height'),
         'plan_offsets': Spec(list, unit='m', doc='candidate offsets δ of the look-ahead '
@@ -192,20 +187,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                            'candidate'),
         'plan_further_steps': Spec(int, 1, 4, 'steps', 'steps the look-ahead simulates after '
                                    'the touchdown'),
-        'plan_min_sigma': Spec(float, 0.0, 0.1, 'm', 'σ below this: the periodic answer '
-                               'instead of the look-ahead (0: look ahead at every σ)'),
         'plan_min_risk': Spec(float, 0.0, 1.0, '-', 'the look-ahead\'s answer only where it '
                               'predicts that planning at μ falls with at least this '
                               'probability; below, the periodic answer (0: always)'),
-        'plan_refine': Spec(bool, doc='the look-ahead answers the vertex of the parabola '
-                            'through its best candidate and its neighbours (no fall '
-                            'probability step among them) instead of the grid point'),
-        'plan_swing': Spec(str, doc='with swing_heights and node.prediction state_plan: '
-                           'look_ahead: every offset walked at every swing height, the best '
-                           'pair; both: that pair\'s ẑ, and the higher of its h and the '
-                           'periodic choice there; periodic: h chosen on the periodic '
-                           'K(z̃; h) at the look-ahead\'s ẑ',
-                           choices=('periodic', 'look_ahead', 'both')),
     },
     'node': {
         'surface_topic': Spec(str, doc='surface estimate input topic'),
@@ -229,15 +213,13 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         'touchdown_topic': Spec(str, doc='touchdown (measured foothold height) input topic'),
         'autostart': Spec(bool, doc='configure and activate at start (false: unconfigured '
                                     'until a lifecycle manager configures it)'),
-        'robot_state_topic': Spec(str, doc='robot state input topic (for prediction: state, '
+        'robot_state_topic': Spec(str, doc='robot state input topic (for prediction: auto, '
                                            'state_plan)'),
-        'prediction': Spec(str, doc='K curves from: periodic (the flat-ground gait, cached), '
-                                    'state (the newest robot_state, simulated per estimate), '
-                                    'state_plan (from that state, the candidate offset of '
-                                    'least cost, each walking its own plan), '
-                                    'ensemble (averaged over the states σ leaves the robot '
-                                    'in, cached); walked: no K, the offset that costs '
-                                    'least when the model walks with it (solver.walked_file)',
+        'prediction': Spec(str, doc='auto: the look-ahead from a fresh, valid robot_state, '
+                                    'the periodic answer without one (no warning while no '
+                                    'state was ever received); periodic: eq. 5 on the '
+                                    'cached flat-ground K curve, robot_state unread; '
+                                    'state_plan: the look-ahead, a missing state warned',
                            choices=PREDICTIONS),
         'robot_state_max_age': Spec(float, 0.001, 10.0, 's',
                                     'an older robot state gets the periodic answer'),
@@ -515,9 +497,6 @@ def _check_consistency(config: Config) -> None:
     sol = config.solver
     if sol.min_half_width > sol.max_half_width:
         raise ConfigError('solver.min_half_width must not exceed solver.max_half_width')
-    if config.node.prediction == 'walked' and not sol.walked_file:
-        raise ConfigError('node.prediction: walked needs solver.walked_file (walked offsets '
-                          'built with `ground-height-corrector walked build`)')
     offsets = sol.plan_offsets
     if not 1 <= len(offsets) <= MAX_PLAN_OFFSETS:
         raise ConfigError(f'solver.plan_offsets: 1 to {MAX_PLAN_OFFSETS} candidates')
@@ -535,20 +514,6 @@ def _check_consistency(config: Config) -> None:
         if getattr(sensor, name) > history:
             raise ConfigError(f'sensor_model.{name} = {getattr(sensor, name)} exceeds the '
                               f'{history} touchdowns a window of {sensor.window} keeps')
-
-
-# Predictions whose answers choose the swing height when solver.swing_heights is set.
-SWING_PREDICTIONS = ('periodic', 'state_plan')
-
-
-def advisories(config: Config) -> list[str]:
-    """Return warnings about a valid configuration that will not do all it seems to ask."""
-    notes = []
-    if config.solver.swing_heights and config.node.prediction not in SWING_PREDICTIONS:
-        notes.append(f'solver.swing_heights with node.prediction {config.node.prediction!r}: '
-                     f'only {" and ".join(SWING_PREDICTIONS)} answers choose a swing height; '
-                     'these carry the nominal walking.swing_height and no risk prediction')
-    return notes
 
 
 def sensor_history_length(window: int, kept_weight: float = 1e-3) -> int:

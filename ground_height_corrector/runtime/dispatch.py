@@ -11,13 +11,12 @@ stays cached. An answer supersedes every older estimate still waiting, so answer
 go out in estimate order. A worker that raises is replaced by a new one after its
 estimate got the fallback.
 
-Prediction (``node.prediction``): 'periodic' is the above; with 'state' an estimate
-with a valid robot state always goes to the worker, which simulates K from that
-state (no cache can hold these curves; deadlines and fallbacks as above), and one
-without gets the periodic answer, the reason counted (``state_fallback.<reason>``)
-and warned; with 'ensemble' the cached curves are the ensemble K of σ's band; with
-'walked' the policy answers a gait of the solver's walked offsets at once (no K, no
-worker) and any other gait, or a learned p, as 'periodic'.
+Prediction (``node.prediction``): 'periodic' is the above. With 'auto' (the default)
+and 'state_plan' an estimate with a fresh, valid robot state always goes to the
+worker, which runs the look-ahead from that state (no cache can hold its answers;
+deadlines and fallbacks as above); one without gets the periodic answer, the reason
+counted (``state_fallback.<reason>``) and warned. Under 'auto' a robot that has never
+published a state is not warned: its estimates are counted as ``state_absent`` only.
 
 K table: an estimate the policy answers from the table (source ``table``, a gait
 inside the solver's table and not cached) may also be queued as a refinement, if the
@@ -51,6 +50,7 @@ DEADLINE_SLACK = 1e-4       # [s] a deadline this close counts as due (timer gra
 # Why a robot state is not predicted from (robot_state.validate's reasons), for the warning.
 STATE_WARNINGS = {
     'missing': 'no robot_state received yet',
+    'no_plan': 'robot state without stance_plan and other_plan (the look-ahead walks the plan)',
     'non_finite': 'robot state with a non-finite value',
     'plan_incomplete': 'robot state with only one of stance_plan, other_plan',
     'tilt': 'robot state tilted beyond falls.phi_limit (fallen)',
@@ -83,7 +83,7 @@ class Request:
     refine: bool = False            # answered from the K table; the worker solves it exactly
     distribution: object = None     # a learned p of the error (None: the configured family)
     perceived: float | None = None  # μ as perceived, if ``mu`` is corrected
-    robot_state: object = None      # prediction 'state': the valid RobotState K starts from
+    robot_state: object = None      # the valid RobotState the look-ahead starts from
 
     @property
     def mu_perceived(self) -> float:
@@ -153,7 +153,7 @@ class Dispatcher:
         self.refinement = Refinement() if refinement is None else refinement
         self.prediction = prediction
         self.state_max_age = state_max_age
-        self.policy = AnswerPolicy(solver, prediction)
+        self.policy = AnswerPolicy(solver)
         self.clock = clock
         self.stats = Stats() if stats is None else stats
         self.log = Log(count=self.stats.add) if log is None else log
@@ -230,9 +230,10 @@ class Dispatcher:
         ``passthrough``: answer μ unchanged (the input check found no usable σ).
         ``correction``: the sensor model's p for it (``sensor_model.Correction``: μ, σ,
         distribution, mode), planned with instead of (μ, σ) while its mode is in use.
-        ``robot_state``: the newest robot state (prediction 'state'): a valid one sends
-        the estimate to the worker, which simulates K from it; a missing, stale or
-        implausible one gets the periodic answer, counted as ``state_fallback.<reason>``.
+        ``robot_state``: the newest robot state (predictions 'auto', 'state_plan'): a
+        valid one sends the estimate to the worker, which looks ahead from it; a missing,
+        stale or implausible one gets the periodic answer, counted as
+        ``state_fallback.<reason>``.
         """
         with self._lock:
             # A starved executor may run this before the deadline timer: an estimate whose
@@ -278,6 +279,10 @@ class Dispatcher:
             reason = 'non_finite'
         if reason is None:
             return state
+        if reason == 'missing' and self.prediction == 'auto':
+            # A robot that publishes no state is served periodically, as configured.
+            self.stats.add('state_absent')
+            return None
         self.stats.add(f'state_fallback.{reason}')
         self.log.warn(f'state_fallback.{reason}', STATE_WARNINGS.get(
             reason, f'robot state not usable ({reason})') + '; answering from the periodic gait')
@@ -406,13 +411,9 @@ class Dispatcher:
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))
         if request.robot_state is not None:
-            from_state = (self.solver.solve_from_state_plan if self.prediction == 'state_plan'
-                          else self.solver.solve_from_state)
-            solution = from_state(request.mu, request.sigma, request.walking,
-                                  request.robot_state, distribution=request.distribution)
-        elif self.prediction == 'ensemble':
-            solution = self.solver.solve_ensemble(request.mu, request.sigma, request.walking,
-                                                  distribution=request.distribution)
+            solution = self.solver.solve_from_state_plan(
+                request.mu, request.sigma, request.walking, request.robot_state,
+                distribution=request.distribution)
         else:
             solution = self.solver.solve(request.mu, request.sigma, request.walking,
                                          distribution=request.distribution)

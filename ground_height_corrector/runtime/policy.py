@@ -72,9 +72,8 @@ class AnswerPolicy:
     cache holds) and answered with μ at once from then on.
     """
 
-    def __init__(self, solver, prediction: str = 'periodic'):
+    def __init__(self, solver):
         self.solver = solver
-        self.prediction = prediction
         self._lock = threading.Lock()
         self._falling: collections.OrderedDict[tuple, str] = collections.OrderedDict()
 
@@ -108,11 +107,6 @@ class AnswerPolicy:
     def all_falls(self, solution) -> bool:
         """Tell whether every simulated run of the answer's K curve fell."""
         curve = getattr(solution, 'curve', None)
-        if (curve is not None and getattr(solution, 'source', None) == 'ensemble'
-                and 'fell' in curve.raw):
-            # K averaged over states, raw['fell'] the share of them that falls: only a grid
-            # on which every state falls everywhere has no meaningful argmin.
-            return bool(np.all(np.asarray(curve.raw['fell']) >= 1.0))
         return curve is not None and bool(
             np.all(curve.k >= self.solver.config.indicator.fall_penalty)
             or np.all(curve.falls))
@@ -134,23 +128,11 @@ class AnswerPolicy:
         """Return the answer needing no simulation (cache, table), or None: the worker solves.
 
         The K table has no learned p: a corrected ``distribution`` is answered from the
-        cache or solved. With prediction 'ensemble' the cache is the ensemble K's
-        (``solver.solve_ensemble_cached``), the periodic table is not used. With 'walked'
-        the walked offsets answer a gait they hold (``solver.solve_walked_cached``); other
-        gaits, and a learned p, get the periodic answer.
+        cache or solved.
         """
         falls = self.known_falls(walking)
         if falls is not None:
             return self.falls_answer(mu, walking, falls, 0.0)
-        if self.prediction == 'ensemble':
-            solution = self.solver.solve_ensemble_cached(mu, sigma, walking,
-                                                         distribution=distribution)
-            return None if solution is None else self.from_solution(mu, walking, solution)
-        if self.prediction == 'walked' and distribution is None:
-            # The walked offsets for the gait, at once; a gait they lack: periodic below.
-            solution = self.solver.solve_walked_cached(mu, sigma, walking)
-            if solution is not None:
-                return self.from_solution(mu, walking, solution)
         solution = self.solver.solve_cached(mu, sigma, walking, distribution=distribution)
         if solution is None and distribution is None:
             solution = self.solver.solve_table(mu, sigma, walking)

@@ -1,15 +1,17 @@
 """The closed-loop demo: perception -> corrector -> walking robot, over real ROS topics.
 
-Three nodes in one process and one multi-threaded executor, talking only over
-topics. The same terrain and sensor noise are walked twice: ``baseline`` plans
-every foothold at the perceived μ, ``corrected`` at the corrector's z_exp,opt.
-The robot (plant) differs from the corrector's internal model by ``--mismatch``.
-In the corrected run the robot reports every touchdown (``touchdown`` topic), so the
-corrector learns the sensor's real error as it walks (``--no-feedback``: it does not);
-the sensor model is reset before each corrected run, so that runs stay independent.
-``--prediction`` sets the corrector's ``node.prediction``; with ``state`` or
-``state_plan`` the robot publishes its state (``robot_state`` topic) before every
-footstep request.
+Perception, the corrector and the robot are ROS nodes in one process and one
+multi-threaded executor, talking only over topics. The same terrain and sensor noise
+are walked once per run kind (``RUNS``): ``baseline`` plans every foothold at the
+perceived μ; ``periodic`` at the answer of a corrector fed neither a robot state nor
+touchdowns (what a controller that publishes only estimates and walking parameters
+gets); ``corrected`` at the answer of the corrector in its default configuration with
+the robot publishing its state (``robot_state``) and every touchdown, as a controller
+that follows the README does; with ``--swing-heights``, ``corrected_swing`` is the same
+with the corrector choosing the swing apex too and the robot walking it. Each kind has
+a corrector of its own (a fresh node), so no run's answers depend on another kind's;
+the sensor model is reset before each run. The robot (plant) differs from the
+corrector's internal model by ``--mismatch``.
 """
 
 from __future__ import annotations
@@ -22,13 +24,28 @@ import time
 import numpy as np
 
 from ground_height_corrector.analysis import Progress
-from ground_height_corrector.model.params import (ConfigError, load_config, PREDICTIONS,
-                                                  STATE_PREDICTIONS)
+from ground_height_corrector.model.params import ConfigError, load_config, PREDICTIONS
 from ground_height_corrector.sim import stats
 from ground_height_corrector.sim.evaluate import add_setting_arguments, command_line, \
     make_plant, parse_seeds, plant_config, seed_world, settings_from_args, write_json
 
 DEFAULT_SEEDS = '1,2,3'
+
+
+@dataclasses.dataclass(frozen=True)
+class RunKind:
+    """What the robot of one run kind does: which height it walks, what it publishes."""
+
+    name: str
+    follows_corrector: bool     # plans at corrected_surface (else at the perceived μ)
+    publishes_state: bool       # robot_state before every footstep request
+    touchdowns: bool            # every touchdown, for the corrector's sensor model
+    swing: bool = False         # the corrector chooses the swing apex; the robot walks it
+
+
+RUNS = (RunKind('baseline', False, False, False), RunKind('periodic', True, False, False),
+        RunKind('corrected', True, True, True), RunKind('corrected_swing', True, True, True,
+                                                        swing=True))
 
 
 def add_arguments(parser) -> None:
@@ -40,19 +57,13 @@ def add_arguments(parser) -> None:
                              'layout); replay it with ground-height-corrector replay')
     parser.add_argument('--no-plot', action='store_true')
     parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
-                        help='candidate swing heights [m] (solver.swing_heights): the corrector '
-                             'also recommends the swing height (footstep_risk) and the robot '
-                             'of the corrected run walks it')
+                        help='add a corrected_swing run: the corrector chooses the swing apex '
+                             'among these [m] (solver.swing_heights, recommended '
+                             '0.03,0.04,0.05,0.06; footstep_risk) and the robot walks it')
     parser.add_argument('--no-feedback', action='store_true',
-                        help='the robot reports no touchdowns: the corrector plans with the '
-                             'claimed (μ, σ)')
-    parser.add_argument('--prediction', default=None,
-                        choices=PREDICTIONS,
-                        help="the corrector's K curves (node.prediction; default: the "
-                             "configuration's): periodic, state (the robot publishes its "
-                             'state on robot_state), state_plan (the same state, the '
-                             'look-ahead on its plan), ensemble, or walked (the walked '
-                             'offsets: solver.walked_file, else the packaged ones)')
+                        help='the robot of the corrected runs reports no touchdowns')
+    parser.add_argument('--prediction', default=None, choices=PREDICTIONS,
+                        help="the corrector's node.prediction (default: the configuration's)")
 
 
 @dataclasses.dataclass
@@ -118,7 +129,7 @@ class DemoGraph:
     them afterwards; the corrector keeps running like it would on a robot.
     """
 
-    def __init__(self, config, args, executor_threads=4):
+    def __init__(self, config, record=None, executor_threads=4):
         import threading
 
         import rclpy
@@ -127,29 +138,21 @@ class DemoGraph:
         from ground_height_corrector.node import GroundHeightCorrector
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        overrides = (_overrides(config) if getattr(args, 'config', None)
-                     or config.solver.swing_heights else [])
-        if getattr(args, 'prediction', None):
-            from rclpy.parameter import Parameter
-            names = ('node.prediction', 'solver.walked_file')
-            overrides = [p for p in overrides if p.name not in names] + [
-                Parameter('node.prediction', value=args.prediction),
-                Parameter('solver.walked_file', value=config.solver.walked_file)]
         self.corrector = GroundHeightCorrector(context=self.context,
-                                               parameter_overrides=overrides)
+                                               parameter_overrides=_overrides(config))
         self.executor = MultiThreadedExecutor(num_threads=executor_threads, context=self.context)
         self.executor.add_node(self.corrector)
         self._control = rclpy.create_node('demo_control', context=self.context)
         self.executor.add_node(self._control)
         self.recorder = None
-        if getattr(args, 'record', None):
+        if record:
             from ground_height_corrector.bags.recorder import (
                 BagRecorder, PARAMETERS_METADATA, parameters_metadata)
-            os.makedirs(os.path.dirname(os.path.abspath(args.record)), exist_ok=True)
+            os.makedirs(os.path.dirname(os.path.abspath(record)), exist_ok=True)
             # The corrector's parameters go into the bag: a replay starts from the same
             # model, grid and warm-up curve.
             self.recorder = BagRecorder(
-                args.record, recorded_topics(config), context=self.context,
+                record, recorded_topics(config), context=self.context,
                 metadata={PARAMETERS_METADATA: parameters_metadata(self.corrector)})
             self.executor.add_node(self.recorder)
         self._spinner = threading.Thread(target=self._spin, name='demo-executor', daemon=True)
@@ -179,24 +182,23 @@ class DemoGraph:
         finally:
             self._control.destroy_client(client)
 
-    def walk(self, mode, plant, mu, sigma, steps, seed, progress, timeout, feedback=False):
-        """Walk ``steps`` footsteps in ``mode``; returns a RunSummary.
+    def walk(self, kind: RunKind, plant, mu, sigma, steps, seed, progress, timeout,
+             feedback=True):
+        """Walk ``steps`` footsteps as run ``kind``; returns a RunSummary.
 
-        ``feedback``: the robot reports its touchdowns (noise drawn from the seed), after
-        a reset of the corrector's sensor model.
+        The corrector's sensor model is reset first; ``feedback`` False: no touchdowns.
         """
         from ground_height_corrector.sim.nodes import TerrainPerceptionSim, WalkingRobotSim
-        if feedback:
-            self.reset_sensor_model()
+        self.reset_sensor_model()
+        touchdowns = kind.touchdowns and feedback
         perception = TerrainPerceptionSim(mu, sigma, plant.gait.step_length,
                                           context=self.context)
-        publish_state = (mode == 'corrected' and self.corrector.config.node.prediction
-                         in STATE_PREDICTIONS)
-        robot = WalkingRobotSim(plant, steps, mode, context=self.context,
-                                swing=bool(self.corrector.config.solver.swing_heights),
+        mode = kind.name
+        robot = WalkingRobotSim(plant, steps, 'corrected' if kind.follows_corrector
+                                else 'baseline', context=self.context, swing=kind.swing,
                                 on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'),
-                                touchdown_rng=np.random.default_rng([seed, 2]) if feedback
-                                else None, publish_state=publish_state)
+                                touchdown_rng=np.random.default_rng([seed, 2]) if touchdowns
+                                else None, publish_state=kind.publishes_state)
         start = time.perf_counter()
         self.executor.add_node(perception)
         self.executor.add_node(robot)
@@ -210,7 +212,7 @@ class DemoGraph:
             robot.destroy_node()
             perception.destroy_node()
         learned = None
-        if feedback:
+        if touchdowns:
             time.sleep(0.1)                 # the last touchdown reaches the corrector
             learned = self.corrector.feedback.values()
         return RunSummary(mode, seed, plant.records, dict(robot.heights), robot.retries,
@@ -234,16 +236,14 @@ class DemoGraph:
         return counts
 
 
-def run_pair(graph, setting, plant_cfg, seed, steps, progress, feedback=True):
-    """Baseline and corrected walks of one seed; returns (summaries, mu, sigma, terrain)."""
+def run_seed(graph, kind: RunKind, setting, plant_cfg, seed, steps, progress, feedback=True):
+    """One run of ``kind`` on one seed's terrain; returns (summary, mu, terrain)."""
     terrain, mu, sigma = seed_world(setting, seed, steps)
-    summaries = []
-    for mode in ('baseline', 'corrected'):
-        plant = make_plant(setting.plant, plant_cfg, terrain.heights)
-        summaries.append(graph.walk(mode, plant, mu, sigma, steps, seed, progress,
-                                    timeout=60.0 + (2.0 if setting.plant == 'mujoco' else 0.5)
-                                    * steps, feedback=feedback and mode == 'corrected'))
-    return summaries, mu, sigma, terrain
+    plant = make_plant(setting.plant, plant_cfg, terrain.heights)
+    run = graph.walk(kind, plant, mu, sigma, steps, seed, progress,
+                     timeout=60.0 + (2.0 if setting.plant == 'mujoco' else 0.5) * steps,
+                     feedback=feedback)
+    return run, mu, terrain
 
 
 def learned_line(run) -> str:
@@ -266,10 +266,8 @@ def prediction_line(values) -> str:
                         if k.startswith('answers.') and v)
     fallbacks = ', '.join(f'{k.split(".", 1)[1]} {v}' for k, v in sorted(values.items())
                           if k.startswith('state_fallback.') and v)
-    return (f'corrector ({values["prediction"]} prediction; it answers the baseline runs\' '
-            f'estimates too): answers {answers or "none"}; '
-            f'robot states received {values["robot_states"]}, periodic instead of state: '
-            f'{fallbacks or "none"}')
+    return (f'answers {answers or "none"}; robot states received {values["robot_states"]}, '
+            f'periodic instead of the look-ahead: {fallbacks or "none"}')
 
 
 def _overrides(config):
@@ -330,71 +328,92 @@ def plot(path, pair, mu, terrain, title):
     plt.close(fig)
 
 
-def main(args) -> int:
-    """Run the demo for every setting and seed; print the tables; write the PNG and JSON."""
-    _loopback_environment()
+def demo_config(args):
+    """Return the corrector's configuration: the packaged one (or --config), --prediction."""
     config = load_config(getattr(args, 'config', None))
     if args.step_length is not None:
         config = config.replace(walking={'step_length': args.step_length})
+    if args.prediction is not None:
+        config = config.replace(node={'prediction': args.prediction})
+    return config
+
+
+def kinds_to_run(args, config):
+    """Return the run kinds of this demo, each with its corrector's configuration."""
+    kinds = [(k, config) for k in RUNS if k.name != 'corrected_swing']
     if getattr(args, 'swing_heights', None):
         from ground_height_corrector.sim.evaluate import parse_swing_heights
-        config = config.replace(solver={'swing_heights': parse_swing_heights(args.swing_heights)})
+        swing = config.replace(solver={'swing_heights': parse_swing_heights(args.swing_heights)})
+        kinds.append((RUNS[-1], swing))
+    return kinds
+
+
+def main(args) -> int:
+    """Run the demo for every setting and seed; print the tables; write the PNG and JSON."""
+    _loopback_environment()
+    config = demo_config(args)
     if args.steps < 5:
         raise ConfigError('--steps must be at least 5')
     seeds = parse_seeds(args.seed)
     settings = settings_from_args(args)
-    if args.prediction is not None:
-        walked_file = config.solver.walked_file
-        if args.prediction == 'walked':
-            from ground_height_corrector.model.walked import file_or_packaged
-            walked_file = file_or_packaged(walked_file)
-        config = config.replace(node={'prediction': args.prediction},
-                                solver={'walked_file': walked_file})
+    kinds = kinds_to_run(args, config)
     print(f'ground_height_corrector demo: {len(settings)} setting(s) × {len(seeds)} seed(s) × '
-          f'{args.steps} footsteps, baseline (plan at μ) vs corrected (plan at z_exp,opt'
-          f'{"" if args.no_feedback else " with touchdown feedback"}, '
-          f'{config.node.prediction} prediction), '
-          f's = {config.walking.step_length} m; ROS discovery: '
-          f'{os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
+          f'{args.steps} footsteps, runs {", ".join(k.name for k, _ in kinds)} '
+          f'(node.prediction {config.node.prediction}'
+          f'{", no touchdowns" if args.no_feedback else ""}), s = {config.walking.step_length} '
+          f'm; ROS discovery: {os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")}, domain '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}', flush=True)
-    progress = Progress(2 * args.steps * len(seeds) * len(settings), 'walking')
+    progress = Progress(len(kinds) * args.steps * len(seeds) * len(settings), 'walking')
     start = time.perf_counter()
-    summaries, first = [], None
-    graph = DemoGraph(config, args)
-    recorded = {}
-    try:
-        for setting in settings:
-            plant_cfg = plant_config(setting, config)
-            rows, results, pairs = [], [], []
-            for seed in seeds:
-                pair, mu, _, terrain = run_pair(graph, setting, plant_cfg, seed, args.steps,
-                                                progress, feedback=not args.no_feedback)
-                for run in pair:
-                    results.append(run.result(setting.name, mu))
-                    rows.append({**stats.run_summary(results[-1]), 'retries': run.retries})
-                pairs.append(pair)
-                if first is None:
-                    first = (pair, mu, terrain, seed, setting)
-            summary = stats.summarize_setting(setting.name, results, 'baseline',
-                                              setting.describe(), setting.parameters())
-            summaries.append(summary)
-            print(format_table(rows))
-            for run in (r for pair_runs in pairs for r in pair_runs if r.learned):
-                print(learned_line(run))
-            print(stats.format_setting(summary), flush=True)
-        print(prediction_line(graph.corrector.diagnostic_values()), flush=True)
-    finally:
-        recorded = graph.close()     # also on Ctrl-C: the bag is finished and readable
-        if graph.recorder is not None:
-            print(f'recorded {sum(recorded.values())} messages into {args.record}: '
-                  + ', '.join(f'{t} {n}' for t, n in sorted(recorded.items())), flush=True)
+    runs = {}           # (setting, seed, kind) -> (RunSummary, mu, terrain)
+    # The baseline and periodic runs share a corrector (the baseline never asks it) and
+    # the recording: the answers a replay of the bag reproduces. Every other kind gets a
+    # corrector of its own.
+    groups = [[kinds[0], kinds[1]]] + [[k] for k in kinds[2:]]
+    for index, group in enumerate(groups):
+        graph = DemoGraph(group[-1][1], record=args.record if index == 0 else None)
+        try:
+            for setting in settings:
+                plant_cfg = plant_config(setting, config)
+                for kind, _ in group:
+                    for seed in seeds:
+                        runs[setting.name, seed, kind.name] = run_seed(
+                            graph, kind, setting, plant_cfg, seed, args.steps, progress,
+                            feedback=not args.no_feedback)
+            print(f'corrector of the {" and ".join(k.name for k, _ in group)} runs: '
+                  + prediction_line(graph.corrector.diagnostic_values()), flush=True)
+        finally:
+            recorded = graph.close()     # also on Ctrl-C: the bag is finished and readable
+            if graph.recorder is not None:
+                print(f'recorded {sum(recorded.values())} messages into {args.record}: '
+                      + ', '.join(f'{t} {n}' for t, n in sorted(recorded.items())), flush=True)
+    summaries = []
+    for setting in settings:
+        rows, results = [], []
+        for seed in seeds:
+            for kind, _ in kinds:
+                run, mu, _ = runs[setting.name, seed, kind.name]
+                results.append(run.result(setting.name, mu))
+                rows.append({**stats.run_summary(results[-1]), 'retries': run.retries})
+        summary = stats.summarize_setting(setting.name, results, 'baseline',
+                                          setting.describe(), setting.parameters())
+        summaries.append(summary)
+        print(format_table(rows))
+        for seed in seeds:
+            for kind, _ in kinds:
+                run = runs[setting.name, seed, kind.name][0]
+                if run.learned and run.learned.get('sensor_model_samples'):
+                    print(learned_line(run))
+        print(stats.format_setting(summary), flush=True)
     print(f'{time.perf_counter() - start:.1f} s')
     if not args.no_plot:
         os.makedirs(args.out, exist_ok=True)
-        pair, mu, terrain, seed, setting = first
+        setting, seed = settings[0], seeds[0]
+        base, mu, terrain = runs[setting.name, seed, 'baseline']
+        corrected = runs[setting.name, seed, 'corrected'][0]
         path = os.path.join(args.out, 'demo.png')
-        plot(path, pair, mu, terrain, f'seed {seed}, setting {setting.name}: '
-                                      f'{setting.describe()}')
+        plot(path, (base, corrected), mu, terrain, f'seed {seed}, setting {setting.name}: '
+                                                   f'{setting.describe()}')
         print(f'figure: {path}')
     if args.json:
         write_json(args.json, stats.summary_document(summaries, command_line()))

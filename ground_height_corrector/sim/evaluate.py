@@ -133,15 +133,19 @@ def parse_seeds(text: str) -> list[int]:
         if not item:
             continue
         try:
-            if ':' in item:
-                first, last = (int(v) for v in item.split(':'))
-                if last <= first:
-                    raise ConfigError(f'--seed: empty range {item!r} (A:B means A … B−1)')
-                seeds.extend(range(first, last))
-            else:
-                seeds.append(int(item))
+            bounds = [int(v) for v in item.split(':')] if ':' in item else [int(item)]
         except ValueError:
             raise ConfigError(f'--seed: {item!r} is not an integer') from None
+        if len(bounds) == 1:
+            seeds.append(bounds[0])
+            continue
+        if len(bounds) != 2:
+            raise ConfigError(f'--seed: {item!r} is not a range A:B')
+        # Checked outside the try: ConfigError is a ValueError, and an empty range is not
+        # a typo of an integer.
+        if bounds[1] <= bounds[0]:
+            raise ConfigError(f'--seed: empty range {item!r} (A:B means A … B−1)')
+        seeds.extend(range(bounds[0], bounds[1]))
     if not seeds:
         raise ConfigError('--seed: give at least one seed')
     if len(set(seeds)) != len(seeds):
@@ -286,12 +290,15 @@ def evaluate(config, settings, policies, seeds, steps, n_workers=2, progress=Tru
             for s in settings]
 
 
+SWING_KINDS = ('corrected', 'corrected_swing')
+
+
 def with_swing_heights(policies, heights) -> list:
-    """Give ``heights`` to the corrected_swing policies (--swing-heights), to no other."""
-    if not any(p.kind == 'corrected_swing' for p in policies):
-        raise ConfigError('--swing-heights: no corrected_swing policy to take them')
+    """Give ``heights`` to the corrected policies (--swing-heights): they choose the apex too."""
+    if not any(p.kind in SWING_KINDS for p in policies):
+        raise ConfigError('--swing-heights: no corrected policy to take them')
     return [p.with_overrides('solver', swing_heights=tuple(heights))
-            if p.kind == 'corrected_swing' else p for p in policies]
+            if p.kind in SWING_KINDS else p for p in policies]
 
 
 def parse_swing_heights(text: str) -> tuple[float, ...]:
@@ -338,20 +345,20 @@ def _fixed_label(offset: float) -> str:
 def add_arguments(parser) -> None:
     """Options of ``ground-height-corrector evaluate``."""
     add_setting_arguments(parser, default_seeds='2000:2030')
-    parser.add_argument('--policies', default='baseline,corrected,fixed',
-                        help='comma separated: baseline, corrected, corrected_feedback (with '
-                             'the sensor model learned from touchdowns), corrected_state (K '
-                             'from the plant\'s reported state), corrected_state_plan (each '
-                             'candidate offset walked from that state on its own plan), '
-                             'corrected_ensemble (K '
-                             'averaged over the states σ leaves it in), fixed, fixed=M [m], '
-                             'corrected_swing (ẑ and the swing height); each corrected* '
-                             'policy also as KIND=FILE: that corrector with the params file '
-                             'FILE merged over the configuration, label KIND:<stem>')
+    parser.add_argument('--policies', default='baseline,periodic,corrected',
+                        help='comma separated: baseline (plan at μ), fixed, fixed=M [m], '
+                             'periodic (eq. 5 on the periodic K, no state, no touchdowns), '
+                             'corrected (the node\'s configuration fed the plant\'s state and '
+                             'touchdowns: by default the gated look-ahead with touchdown '
+                             'feedback), corrected_swing (corrected choosing the swing apex '
+                             'too); periodic, corrected and corrected_swing also as KIND=FILE: '
+                             'that corrector with the params file FILE merged over the '
+                             'configuration, label KIND:<stem>')
     parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
-                        help='candidate swing heights [m] of policy corrected_swing (default: '
-                             'solver.swing_heights, else 0.03,0.04,0.05,0.06); the plant walks '
-                             'the recommended one')
+                        help='the corrected policies choose the swing apex among these [m] '
+                             '(recommended 0.03,0.04,0.05,0.06; corrected_swing without it: '
+                             'solver.swing_heights, else those); the plant walks the '
+                             'recommended one')
     parser.add_argument('--fixed-offset', type=float, default=0.004,
                         help='the offset of policy fixed [m] (default %(default)s, the best '
                              'fixed offset of the default setting on the tuning seeds)')

@@ -7,17 +7,13 @@ footholds it stands on). It answers the height to plan with. After the step it
 is shown the plant's ``StepRecord`` (``observe``), so that a policy that learns
 from touchdowns (the real height of the foothold, the residual to μ) can.
 
-Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant),
-``corrected`` (the Solver's z_exp,opt for a corrector configuration),
-``corrected_feedback`` (the same, planned with the p of a ``SensorModel`` fed from
-every touchdown, as the node does), ``corrected_state`` (K simulated from the plant's
-reported ``RobotState`` for every step, the node's ``node.prediction: state``; a plant
-without a state gets the periodic answer), ``corrected_state_plan`` (from the same
-state, the candidate offset of least expected cost, each walking its own plan,
-``node.prediction: state_plan``), ``corrected_ensemble`` (K averaged over the states a
-sensor of that σ leaves the model in, ``node.prediction: ensemble``) and
-``corrected_walked`` (μ + the offset that cost least when the model walked every step
-with it, ``node.prediction: walked``, from the walked-offsets file).
+Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant), ``periodic``
+(eq. 5 on the flat-ground gait's cached K: the answer of a node fed no robot state and
+no touchdowns), ``corrected`` (the node's configuration as configured — by default the
+look-ahead from the plant's reported ``RobotState``, gated by its risk, planned with
+the p of a ``SensorModel`` fed from every touchdown, as the node does when a robot
+publishes its state and touchdowns) and ``corrected_swing`` (the same, choosing the
+swing apex too, with the recommended candidates if the configuration names none).
 A ``PolicySpec`` describes one picklably, so evaluation workers build their own.
 """
 
@@ -30,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ground_height_corrector.model.params import ConfigError, read_yaml
+from ground_height_corrector.model.params import ConfigError, read_yaml, STATE_PREDICTIONS
 
 
 class PlantView:
@@ -128,10 +124,10 @@ class FixedOffset(Policy):
         return request.mu + self.offset
 
 
-class Corrected(Policy):
-    """The corrector: z_exp,opt of the Solver (its K-curve cache, as in the node)."""
+class Periodic(Policy):
+    """Eq. 5 on the periodic K (``Solver.solve``, its K-curve cache as in the node)."""
 
-    name = 'corrected'
+    name = 'periodic'
 
     def __init__(self, solver):
         self.solver = solver
@@ -156,90 +152,23 @@ class Corrected(Policy):
         return math.nan if self.last is None else self.last.swing_height
 
 
-class CorrectedSwing(Corrected):
-    """The corrector with swing heights: ẑ and the swing apex h (default candidates if none)."""
-
-    name = 'corrected_swing'
-
-
-class CorrectedState(Corrected):
-    """The corrector predicting from the plant's state (``Solver.solve_from_state``).
-
-    A plant without a state (or an invalid one) gets the periodic answer, as the node
-    does; ``rejections`` counts why.
-    """
-
-    name = 'corrected_state'
-
-    def plan(self, request):
-        """z_exp,opt on K simulated from the plant's current state."""
-        self.last = self.solver.solve_from_state(request.mu, request.sigma, request.walking,
-                                                 request.plant.robot_state())
-        return self.last.z_exp
-
-    @property
-    def rejections(self):
-        """Why states were not used (``robot_state.validate`` reasons), counted."""
-        return self.solver.state_rejections
-
-
-class CorrectedStatePlan(CorrectedState):
-    """The corrector's look-ahead from the plant's state (``Solver.solve_from_state_plan``).
-
-    Each candidate offset walks its own plan from the reported state against error
-    nodes of equal probability; a plant without a state gets the periodic answer.
-    """
-
-    name = 'corrected_state_plan'
-
-    def plan(self, request):
-        """μ + the candidate offset of least expected cost from the plant's state."""
-        self.last = self.solver.solve_from_state_plan(request.mu, request.sigma,
-                                                      request.walking,
-                                                      request.plant.robot_state())
-        return self.last.z_exp
-
-
-class CorrectedEnsemble(Corrected):
-    """The corrector on the ensemble K of σ's band (``Solver.solve_ensemble``)."""
-
-    name = 'corrected_ensemble'
-
-    def plan(self, request):
-        """z_exp,opt on K averaged over the states a σ sensor leaves the model in."""
-        self.last = self.solver.solve_ensemble(request.mu, request.sigma, request.walking)
-        return self.last.z_exp
-
-
-class CorrectedWalked(Corrected):
-    """The corrector's walked offset (``Solver.solve_walked``, ``node.prediction: walked``)."""
-
-    name = 'corrected_walked'
-
-    def plan(self, request):
-        """μ + the offset that cost least when the model walked every step with it."""
-        self.last = self.solver.solve_walked(request.mu, request.sigma, request.walking)
-        return self.last.z_exp
-
-
 TOUCHDOWN_NOISE = 0.001     # [m] sd of the measured touchdown height (the demo robot's too)
 FRAME = 'map'
 
 
-class CorrectedFeedback(Corrected):
-    """The corrector with touchdown feedback: plans with the learned sensor model's p.
+class Corrected(Periodic):
+    """The node's configuration, fed the plant's state and touchdowns as a robot feeds it.
 
-    It predicts as the node's configured ``node.prediction`` does, with the learned p:
-    ``state`` / ``state_plan`` from the plant's reported state (the periodic K for a
-    plant without one), ``ensemble`` from the ensemble K, ``walked`` from the walked
-    offsets (a learned shape of p: the periodic K), ``periodic`` from the periodic K.
-
-    Every estimate is recorded (keyed by its foothold, the stamp of the node's contract);
-    after each step that did not fall the real foothold height + N(0, ``TOUCHDOWN_NOISE``)
-    is the touchdown (a fallen robot reports none).
+    It predicts as the configured ``node.prediction`` does: ``auto`` and ``state_plan``
+    look ahead from the plant's reported state (the periodic answer for a plant without
+    one, the reason counted in ``rejections``), ``periodic`` from the periodic K. It
+    plans with the learned sensor model's p (``sensor_model.mode``; ``off`` plans with
+    the perceived μ, σ). Every estimate is recorded (keyed by its foothold, the stamp of
+    the node's contract); after each step that did not fall the real foothold height
+    + N(0, ``TOUCHDOWN_NOISE``) is the touchdown (a fallen robot reports none).
     """
 
-    name = 'corrected_feedback'
+    name = 'corrected'
 
     def __init__(self, solver, model, rng: np.random.Generator):
         super().__init__(solver)
@@ -247,26 +176,17 @@ class CorrectedFeedback(Corrected):
         self.rng = rng
 
     def plan(self, request):
-        """z_exp,opt for the model's (μ + b, c σ [, learned shape])."""
+        """z_exp for the model's (μ + b, c σ [, learned shape]) from the plant's state."""
         if not request.sigma > 0.0:
             return super().plan(request)
         self.model.record_estimate(FRAME, request.foothold, request.mu, request.sigma)
         p = self.model.corrected(request.mu, request.sigma, FRAME)
-        prediction = self.solver.config.node.prediction
         solver, walking = self.solver, request.walking
-        if prediction in ('state', 'state_plan'):
+        if solver.config.node.prediction in STATE_PREDICTIONS:
             # As the node's worker: the corrected (μ, σ) and p, from the reported state.
-            from_state = (solver.solve_from_state_plan if prediction == 'state_plan'
-                          else solver.solve_from_state)
-            self.last = from_state(p.mu, p.sigma, walking, request.plant.robot_state(),
-                                   distribution=p.distribution)
-        elif prediction == 'ensemble':
-            self.last = solver.solve_ensemble(p.mu, p.sigma, walking,
-                                              distribution=p.distribution)
-        elif prediction == 'walked' and p.distribution is None:
-            # As the node: the walked offsets for the corrected (μ, σ); a learned shape
-            # of p has no walked answer and gets the periodic one.
-            self.last = solver.solve_walked(p.mu, p.sigma, walking)
+            self.last = solver.solve_from_state_plan(p.mu, p.sigma, walking,
+                                                     request.plant.robot_state(),
+                                                     distribution=p.distribution)
         else:
             self.last = solver.solve(p.mu, p.sigma, walking, distribution=p.distribution)
         return self.last.z_exp
@@ -277,14 +197,13 @@ class CorrectedFeedback(Corrected):
             self.model.touchdown(FRAME, record.foothold,
                                  record.real + TOUCHDOWN_NOISE * self.rng.standard_normal())
 
+    @property
+    def rejections(self):
+        """Why states were not used (the look-ahead's reasons), counted."""
+        return self.solver.state_rejections
 
-KINDS = ('baseline', 'corrected', 'corrected_feedback', 'corrected_swing',
-         'corrected_state', 'corrected_state_plan', 'corrected_ensemble', 'corrected_walked',
-         'fixed')
-# Policies the Solver answers without further options, by kind.
-_SOLVER_POLICIES = {'corrected': Corrected, 'corrected_state': CorrectedState,
-                    'corrected_state_plan': CorrectedStatePlan,
-                    'corrected_ensemble': CorrectedEnsemble, 'corrected_walked': CorrectedWalked}
+
+KINDS = ('baseline', 'fixed', 'periodic', 'corrected', 'corrected_swing')
 
 # Candidates of corrected_swing when the configuration names none (solver.swing_heights).
 DEFAULT_SWING_HEIGHTS = (0.03, 0.04, 0.05, 0.06)
@@ -314,7 +233,7 @@ class PolicySpec:
     def build(self, config, num_threads: int | None = None, seed: int = 0) -> Policy:
         """Make the policy (a fresh Solver and model per run: runs stay independent).
 
-        ``seed`` draws the touchdown noise of ``corrected_feedback``.
+        ``seed`` draws the touchdown noise of ``corrected``.
         """
         if self.kind == 'baseline':
             return Baseline()
@@ -322,20 +241,14 @@ class PolicySpec:
             return FixedOffset(self.offset)
         from ground_height_corrector.solver import Solver
         corrector = self.corrector_config(config)
-        if self.kind == 'corrected_walked':
-            from ground_height_corrector.model.walked import file_or_packaged
-            corrector = corrector.replace(
-                solver={'walked_file': file_or_packaged(corrector.solver.walked_file)})
         if self.kind == 'corrected_swing' and not corrector.solver.swing_heights:
             corrector = corrector.replace(solver={'swing_heights': DEFAULT_SWING_HEIGHTS})
         solver = Solver(corrector, num_threads=num_threads)
-        if self.kind in _SOLVER_POLICIES:
-            return _SOLVER_POLICIES[self.kind](solver)
-        if self.kind == 'corrected_swing':
-            return CorrectedSwing(solver)
+        if self.kind == 'periodic':
+            return Periodic(solver)
         from ground_height_corrector.sensor_model import SensorModel
-        return CorrectedFeedback(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
-                                 np.random.default_rng([seed, 2]))
+        return Corrected(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
+                         np.random.default_rng([seed, 2]))
 
 
 def _frozen_groups(groups: dict) -> tuple:
@@ -349,7 +262,7 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
 
     ``corrected=FILE`` is a corrector whose configuration is FILE (a params file,
     usually only an ``indicator`` group) merged over the evaluation's; its label is
-    ``corrected:<file stem>`` (``corrected_swing=FILE`` likewise, with swing heights).
+    ``corrected:<file stem>`` (``periodic=FILE`` and ``corrected_swing=FILE`` likewise).
     ``fixed`` alone uses ``fixed_offset``. ``config``, when given, validates each
     variant now rather than in a worker.
     """
@@ -377,21 +290,7 @@ def parse_policies(text: str, fixed_offset: float, config=None) -> list[PolicySp
                 raise ConfigError(f'--policies: fixed offset {offset} must be within ±0.1 m')
             specs.append(PolicySpec('fixed', 'fixed' if not sep else f'fixed{offset * 1e3:+g}mm',
                                     offset))
-        elif kind == 'corrected_walked':
-            # corrected_walked=FILE: those walked offsets; alone: the configuration's
-            # solver.walked_file, else the packaged ones.
-            path = value.strip() if sep else ''
-            label = f'corrected_walked:{os.path.splitext(os.path.basename(path))[0]}' \
-                if path else 'corrected_walked'
-            spec = PolicySpec(kind, label, overrides=(('solver', (('walked_file', path),)),)
-                              if path else ())
-            if config is not None:
-                spec.corrector_config(config)
-            specs.append(spec)
-        elif kind == 'corrected_swing' and not sep:
-            specs.append(PolicySpec('corrected_swing', 'corrected_swing'))
-        elif kind in ('corrected_feedback', 'corrected_state', 'corrected_state_plan',
-                      'corrected_ensemble', 'corrected') and not sep:
+        elif not sep:
             specs.append(PolicySpec(kind, kind))
         else:
             # kind=FILE: that corrector with FILE merged over the configuration.
