@@ -46,7 +46,7 @@ def main() -> int:
             fits.append((label, name, result.values, terms))
     for label, name, values, _ in fits:
         curves = three.curves(values)
-        rms = cal._rms(cal.residuals(three.reference, curves))
+        rms = cal.rms(cal.residuals(three.reference, curves))
         for s, f in cal.figures_of_merit(three, values, curves).items():
             offsets = ' / '.join(f'{o["reduced"] * 1e3:+.2f}' for o in f['offsets'].values())
             ref = ' / '.join(f'{o["multibody"] * 1e3:+.2f}' for o in f['offsets'].values())
