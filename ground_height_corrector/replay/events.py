@@ -22,6 +22,7 @@ class SolverEvents:
     """
 
     def __init__(self, replica: NodeReplica):
+        # The replica's own solver, policy and counters: the events move its cache on.
         self.replica = replica
         self.solver = replica.solver
         self.policy = replica.policy
