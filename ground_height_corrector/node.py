@@ -58,7 +58,6 @@ entities and hands every callback to one of them.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 import traceback
@@ -68,12 +67,9 @@ from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -81,26 +77,24 @@ from ground_height_corrector import jit_cache
 from ground_height_corrector import table as ktable
 from ground_height_corrector.model import params
 from ground_height_corrector.ros import diagnostics as diag
+from ground_height_corrector.ros.deadline import DeadlineTimer
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import lifecycle
-from ground_height_corrector.ros import parameters as rosparams
 from ground_height_corrector.ros.events import no_event_handlers
+from ground_height_corrector.ros.node_parameters import NodeParameters, StartupError
 from ground_height_corrector.ros.outputs import Outputs
 from ground_height_corrector.runtime.dispatch import Dispatcher, JOIN_TIMEOUT, Refinement
 from ground_height_corrector.runtime import feedback as sensor_feedback
 from ground_height_corrector.runtime.faults import FaultInjection
 from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.runtime.stats import Stats
+from ground_height_corrector.runtime.warm_up import warm_up
 from ground_height_corrector.solver import Solver
 
 NODE_NAME = params.NODE_NAME
 # [s] main's wait for a worker still inside a kernel after SIGINT/SIGTERM: a kernel cannot be
 # interrupted, and its result would not be published any more; the process exits in < 2 s.
 SHUTDOWN_JOIN_TIMEOUT = 0.5
-
-
-class StartupError(lifecycle.TransitionFailure):
-    """The node cannot start (bad parameter file or value); the message says why."""
 
 
 def input_qos(depth: int) -> QoSProfile:
@@ -122,8 +116,7 @@ class GroundHeightCorrector(LifecycleNode):
     def __init__(self, *, faults: FaultInjection | None = None, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self._config: params.Config | None = None
-        self._applying_topic = False
-        self._deadline_timer = None
+        self.deadline = DeadlineTimer(self)
         self._jit_failures_start = len(jit_cache.FAILURES)
         self.dispatcher: Dispatcher | None = None
         self.inputs = self.outputs = None
@@ -136,8 +129,9 @@ class GroundHeightCorrector(LifecycleNode):
         self.log = Log(rclpy.logging.get_logger(name).warning,
                        rclpy.logging.get_logger(name).error, self._warn_period, self.stats.add)
         self.lifecycle = lifecycle.Lifecycle(self, self.get_logger().error)
+        self.parameters = NodeParameters(self)
         try:
-            self._config = self._declare_parameters()
+            self._config = self.parameters.declare()
             if self._config.node.autostart:
                 self.lifecycle.autostart()
         except BaseException:
@@ -197,11 +191,11 @@ class GroundHeightCorrector(LifecycleNode):
             self.get_logger().warning('solver worker still inside a kernel: it ends with it')
         self.lifecycle.release_entities()
         self.dispatcher = self.inputs = self.outputs = self.feedback = None
-        self._deadline_timer = None
+        self.deadline.timer = None
 
     # -- start-up -------------------------------------------------------------------------
     def _start(self) -> None:
-        self._config = self._read_parameters()
+        self._config = self.parameters.read()
         node = self._config.node
         faults = self._faults
         try:
@@ -226,7 +220,7 @@ class GroundHeightCorrector(LifecycleNode):
             raise StartupError(str(exc)) from None
         solver = Solver(self._config, table=table)
         self.dispatcher = Dispatcher(solver, self.outputs.emit, stats=self.stats, log=self.log,
-                                     schedule=self._schedule_deadline,
+                                     schedule=self.deadline.schedule,
                                      before_solve=faults if faults.active else None,
                                      refinement=Refinement(self._config.solver.table_refine),
                                      solved=self.outputs.solved,
@@ -235,7 +229,7 @@ class GroundHeightCorrector(LifecycleNode):
         self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)
         self.get_logger().info(self.feedback.start())
         self.inputs = inputs.Inputs(self.stats, self.log, self.dispatcher.submit,
-                                    self._set_walking, self.feedback)
+                                    self.parameters.set_walking, self.feedback)
         jit_start = self._guard_jit_cache()
         self.dispatcher.start(self._warm_up)
         while not self.dispatcher.wait_ready(0.05):
@@ -260,9 +254,7 @@ class GroundHeightCorrector(LifecycleNode):
         # One callback group each, so that in a multi-threaded executor a walking update
         # and an estimate can run side by side. Shared state is under the dispatcher's
         # lock or replaced whole; each callback still never runs concurrently with itself.
-        self._deadline_timer = self.create_timer(1.0, self._on_deadline, clock=steady,
-                                                 autostart=False,
-                                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.deadline.create(self._on_deadline, steady)
         self._diagnostics_timer = self.create_timer(
             node.diagnostics_period, self._publish_diagnostics, clock=steady,
             callback_group=MutuallyExclusiveCallbackGroup())
@@ -304,109 +296,24 @@ class GroundHeightCorrector(LifecycleNode):
 
     def _warm_up(self) -> None:
         """Compile or load the kernels, then cache K for the configured walking parameters."""
-        solver = self.dispatcher.solver
-        solver.warm_up()
-        sigma = self._config.node.warm_up_sigma
-        walking = self._config.walking
-        if sigma > 0.0:
-            solver.solve(0.0, sigma, walking)
-            if self._config.node.prediction in params.STATE_PREDICTIONS:
-                # The look-ahead's kernels and lane pool start here, not in the worker's
-                # first answer: the whole batch, past the risk gate (warming the probe only
-                # was followed by an abort at exit in doc/state_aware/node_speed.py).
-                state = solver.state_predictor(walking).orbit_state(0.0)
-                solver.solve_from_state_plan(
-                    0.0, sigma, walking,
-                    dataclasses.replace(state, stance_plan=0.0, other_plan=0.0), gate=False)
-
-    def _declare_parameters(self) -> params.Config:
-        try:
-            defaults = params.load_config()
-        except params.ConfigError as exc:
-            raise StartupError(str(exc)) from None
-        overrides = getattr(self, '_parameter_overrides', {})
-        rosparams.read_off_as_off(overrides)
-        for name, value, descriptor in rosparams.declarations(defaults):
-            try:
-                self.declare_parameter(name, value, descriptor)
-            except (ParameterException, TypeError, ValueError) as exc:
-                given = overrides.get(name)
-                reason = rosparams.explain_rejection(
-                    name, value, None if given is None else given.value, exc)
-                raise StartupError(f'invalid parameter {reason}') from None
-        declared = self.list_parameters([], 0).names
-        ours, others = rosparams.unknown_overrides(overrides, declared)
-        if ours:
-            raise StartupError(f'unknown parameter(s) {ours}; check the spelling in the '
-                               'parameter file')
-        if others:
-            self.get_logger().warning(f'ignoring parameter override(s) {others}')
-        config = self._read_parameters()
-        self.add_on_set_parameters_callback(self._validate_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
-        return config
-
-    def _read_parameters(self) -> params.Config:
-        """Return the current parameter values, validated as a whole (configure reads them)."""
-        values = {f'{group}.{name}': self.get_parameter(f'{group}.{name}').value
-                  for group, specs in params.SCHEMA.items() for name in specs}
-        try:
-            return params.from_dict(rosparams.nested(values))
-        except params.ConfigError as exc:
-            raise StartupError(f'invalid parameters: {exc}') from None
-
-    # -- parameters -----------------------------------------------------------------------
-    def _validate_parameters(self, parameters) -> SetParametersResult:
-        try:
-            rosparams.validate_update(self._config, rosparams.schema_updates(parameters))
-        except params.ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _apply_parameters(self, parameters) -> None:
-        updates = rosparams.schema_updates(parameters)
-        if not updates:
-            return
-        self._config = rosparams.validate_update(self._config, updates)
-        if any(name.startswith('walking.') for name, _ in updates):
-            if self.inputs is not None:      # None while unconfigured
-                self.inputs.walking_received = True
-            self.stats.add('walking_updates')
-        if any(name.startswith('sensor_model.') for name, _ in updates) and self.feedback:
-            self.feedback.configure(self._config.sensor_model)
-        text = 'parameters set: ' + ', '.join(f'{name} = {value}' for name, value in updates)
-        if self._applying_topic:         # two call sites: rclpy fixes the severity of each
-            self.get_logger().debug(text)
-        else:
-            self.get_logger().info(text)
-
-    def _set_walking(self, updates) -> tuple[bool, str]:
-        """Apply walking_parameters through the parameter path (the services' validation)."""
-        self._applying_topic = True
-        try:
-            result = super().set_parameters_atomically(
-                [Parameter(name, Parameter.Type.DOUBLE, value) for name, value in updates])
-        finally:
-            self._applying_topic = False
-        return result.successful, result.reason
-
-    def _count_rejected_update(self, result: SetParametersResult) -> None:
-        if not result.successful:
-            self.stats.add('rejected.parameter_update')
-            self.log.warn('parameter_update', f'parameter update rejected: {result.reason}')
+        warm_up(self.dispatcher.solver, self._config)
 
     def set_parameters(self, parameter_list):
         """Set parameters one by one (see rclpy); rejected updates are counted and logged."""
         results = super().set_parameters(parameter_list)
         for result in results:
-            self._count_rejected_update(result)
+            self.parameters.count_rejected(result)
         return results
 
     def set_parameters_atomically(self, parameter_list):
         """Set parameters atomically (see rclpy); a rejected update is counted and logged."""
         result = super().set_parameters_atomically(parameter_list)
-        self._count_rejected_update(result)
+        self.parameters.count_rejected(result)
         return result
+
+    def set_parameters_from_topic(self, parameter_list):
+        """Set parameters atomically, bypassing this class's counting (walking_parameters)."""
+        return super().set_parameters_atomically(parameter_list)
 
     # -- callbacks ------------------------------------------------------------------------
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
@@ -449,20 +356,6 @@ class GroundHeightCorrector(LifecycleNode):
             callback(*args)
         except Exception as exc:  # noqa: BLE001 - the node must survive any message
             self.log.unexpected(where, exc)
-
-    def _schedule_deadline(self, deadline: float | None) -> None:
-        """Point the deadline timer at the earliest open deadline (None: cancel it)."""
-        timer = self._deadline_timer
-        if timer is None:
-            return
-        if deadline is None:
-            timer.cancel()
-            return
-        timer.timer_period_ns = int(max(1e-4, deadline - self.dispatcher.clock()) * 1e9)
-        timer.reset()
-        executor = self.executor
-        if executor is not None:
-            executor.wake()      # a multi-threaded executor may be waiting on the old timeout
 
     # -- diagnostics ----------------------------------------------------------------------
     def diagnostic_values(self) -> dict:
