@@ -1,7 +1,6 @@
 """The closed-loop demo over real ROS topics (a short run in a subprocess), and its bag."""
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -35,22 +34,32 @@ def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_p
     rows = [line.split() for line in proc.stdout.splitlines()
             if line.split()[:1] in (['4'], ['5'])]
     assert [(r[0], r[1], r[2]) for r in rows] == [
-        ('4', 'baseline', '15'), ('4', 'corrected', '15'),
-        ('5', 'baseline', '15'), ('5', 'corrected', '15')]
+        ('4', 'baseline', '15'), ('4', 'periodic', '15'), ('4', 'corrected', '15'),
+        ('5', 'baseline', '15'), ('5', 'periodic', '15'), ('5', 'corrected', '15')]
     # Baseline plans at μ (zero offset); the corrector overestimates (offset > 0).
-    assert float(rows[0][7]) == 0.0 and float(rows[1][7]) > 0.0
+    assert float(rows[0][7]) == 0.0 and float(rows[1][7]) > 0.0 and float(rows[2][7]) > 0.0
+    # The periodic runs' corrector never saw a state and warned of none; the corrected
+    # runs' robot published its state before every footstep request.
+    lines = proc.stdout.splitlines()
+    (periodic_line,) = [x for x in lines if x.startswith('corrector of the baseline and '
+                                                         'periodic runs')]
+    assert 'robot states received 0' in periodic_line and 'state_fallback' not in proc.stderr
+    (corrected_line,) = [x for x in lines if x.startswith('corrector of the corrected runs')]
+    assert 'robot states received 0' not in corrected_line
     # The evaluation's summary: per policy, the paired comparison with its interval.
     assert 'setting default:' in proc.stdout and 'falls by reason' in proc.stdout
     assert '[95 % CI]' in proc.stdout
     (setting,) = json.loads((tmp_path / 'demo.json').read_text())['settings']
-    assert list(setting['policies']) == ['baseline', 'corrected'] and setting['seeds'] == [4, 5]
-    assert [c['mode'] for c in setting['comparisons']] == ['corrected']
+    assert list(setting['policies']) == ['baseline', 'periodic', 'corrected']
+    assert setting['seeds'] == [4, 5]
+    assert [c['mode'] for c in setting['comparisons']] == ['periodic', 'corrected']
     assert (out / 'demo.png').stat().st_size > 20000
 
     # The bag holds every demo topic; replaying it reproduces the corrector's answers.
     reader = BagReader(bag)
     assert reader.truncation is None
     counts = {name: t.message_count for name, t in reader.topics.items()}
+    # The bag records the baseline and periodic runs (2 seeds × 2 runs × 15 steps).
     assert counts['/surface_estimate'] == 60 and counts['/footstep_request'] >= 60
     assert counts['/walking_parameters'] >= 60 and counts['/diagnostics'] >= 1
     assert counts[replay.EVENTS_TOPIC] >= counts['/corrected_surface']
@@ -58,18 +67,15 @@ def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_p
     result = replay.replay(reader, replay.recorded_config(reader), log=lambda *_: None)
     answered = [r for r in result.rows if r.status != 'unanswered']
     assert len(answered) == counts['/corrected_surface'] and result.unpaired_answers == 0
-    # The corrected runs plan with the learned sensor model (reset before each of them,
-    # which the node's status shows at once); the baseline runs send estimates faster
-    # than the corrector solves. With the node's solver events the replay rebuilds the
-    # order of its solves, and its sensor model gives the node's p: every answer that was
+    # The sensor model is reset before each run (which the node's status shows at once);
+    # the baseline runs send estimates faster than the corrector solves. With the node's
+    # solver events the replay rebuilds the order of its solves: every answer that was
     # not a deadline fallback (those depend on the machine's load) is reproduced.
-    assert result.counts['sensor_model_resets_replayed'] == 2
-    assert result.counts['touchdowns_paired'] == counts['/touchdown'] > 0
+    assert result.counts['sensor_model_resets_replayed'] == 4
+    assert counts.get('/touchdown', 0) == 0          # the periodic runs report none
     figures = result.reproduction()
     assert figures['considered'] > 0.8 * len(answered), replay.summary_lines(result)
     assert figures['reproduced'] == figures['considered'], replay.summary_lines(result)
     assert all(abs(r.recorded - r.z_exp) <= replay.TOLERANCE for r in answered
                if not r.timing_dependent)
     assert result.counts['planned_checked'] >= len(answered)
-    corrected = [r for r in answered if not math.isnan(r.planned_mu)]
-    assert len(corrected) >= 10 and all(r.planned_sigma != r.sigma for r in corrected)

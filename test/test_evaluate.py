@@ -32,6 +32,11 @@ def test_seeds_are_lists_and_half_open_ranges():
     for bad in ('5:3', 'a', '1,1', '', '-1', '1:2:3'):
         with pytest.raises(ConfigError):
             ev.parse_seeds(bad)
+    # Each error says what is wrong: an empty range is not a typo of an integer.
+    with pytest.raises(ConfigError, match='empty range'):
+        ev.parse_seeds('5:2')
+    with pytest.raises(ConfigError, match='not an integer'):
+        ev.parse_seeds('5:x')
 
 
 def test_presets_and_explicit_options():
@@ -72,92 +77,63 @@ def test_policy_specs(tmp_path, config):
             parse_policies(bad, 0.008, config)
 
 
-def test_state_and_ensemble_policies_call_their_solver_entries(config):
+def test_corrected_is_the_nodes_default_fed_the_plants_state_and_touchdowns(config):
+    """``corrected``: the configured prediction (auto) from the plant's state, learned p.
+
+    As the node's worker: the sensor model's corrected (μ, σ) go to the look-ahead from
+    the plant's reported state; a plant without a state gets the periodic answer, the
+    reason counted; ``periodic`` is eq. 5 on the periodic K, whatever the plant reports.
+    """
+    from ground_height_corrector.sensor_model import SensorModel
     from ground_height_corrector.sim.policies import PlantView, StepRequest
     from ground_height_corrector.solver import Solver
-    specs = parse_policies('corrected_state,corrected_ensemble', 0.008, config)
-    assert [s.kind for s in specs] == [s.label for s in specs] == [
-        'corrected_state', 'corrected_ensemble']
-    for bad in ('corrected_state=1', 'corrected_ensemble=x.yaml'):
-        with pytest.raises(ConfigError):
-            parse_policies(bad, 0.008, config)
-    state_policy, ensemble_policy = (s.build(config, num_threads=1) for s in specs)
-    plant = WalkingPlant(config, np.zeros(20))
-    plant.walk(0.004)                       # off the periodic gait now
-    request = StepRequest(plant.next_foothold, 0.0, 0.01, config.walking, PlantView(plant))
-    reference = Solver(config, num_threads=1)
-    z = state_policy.plan(request)
-    assert state_policy.last.source == 'state'
-    assert z == reference.solve_from_state(0.0, 0.01, config.walking, plant.robot_state()).z_exp
-    assert ensemble_policy.plan(request) == reference.solve_ensemble(0.0, 0.01).z_exp
-
-    class Stateless:                        # a plant that reports no state (the multibody)
-        step = 0
-        state = None
-    request = dataclasses.replace(request, plant=PlantView(Stateless()))
-    assert state_policy.plan(request) == reference.solve(0.0, 0.01).z_exp
-    assert state_policy.rejections['missing'] == 1
-
-
-def test_state_plan_policy_calls_the_look_ahead(config):
-    from ground_height_corrector.sim.policies import PlantView, StepRequest
-    from ground_height_corrector.solver import Solver
-    (spec,) = parse_policies('corrected_state_plan', 0.008, config)
-    assert spec.kind == spec.label == 'corrected_state_plan'
-    with pytest.raises(ConfigError, match='cannot read'):
-        parse_policies('corrected_state_plan=no_such_file.yaml', 0.008, config)
-    policy = spec.build(config, num_threads=1)
-    plant = WalkingPlant(config, np.zeros(20))
-    plant.walk(0.004)
+    assert config.node.prediction == 'auto'
+    corrected, periodic = parse_policies('corrected,periodic', 0.008, config)
+    assert (corrected.kind, periodic.kind) == ('corrected', 'periodic')
+    assert corrected.corrector_config(config) == config      # the default, nothing switched
+    risky = config.replace(solver={'plan_min_risk': 0.0})     # the look-ahead at every state
+    plant = WalkingPlant(risky, np.zeros(20))
+    plant.walk(0.004)                       # off the periodic gait
     request = StepRequest(plant.next_foothold, 0.0, 0.02, config.walking, PlantView(plant))
+    policy = corrected.build(risky, num_threads=1)
     z = policy.plan(request)
     assert policy.last.source == 'state_plan'
     # One lane per candidate and equal-probability error node.
-    sol = config.solver
-    assert policy.last.simulated == len(sol.plan_offsets) * sol.plan_nodes
-    reference = Solver(config, num_threads=1)
-    assert z == reference.solve_from_state_plan(0.0, 0.02, config.walking,
-                                                plant.robot_state()).z_exp
-
-
-def test_feedback_policy_predicts_as_the_configured_node_does(config):
-    """corrected_feedback with node.prediction state_plan: the learned p, from the state.
-
-    As the node's worker: the sensor model's corrected (μ, σ) go to the look-ahead from
-    the plant's reported state; periodic prediction keeps the periodic answer.
-    """
-    from ground_height_corrector.sensor_model import SensorModel
-    from ground_height_corrector.sim.policies import PlantView, PolicySpec, StepRequest
-    from ground_height_corrector.solver import Solver
-    look_ahead = config.replace(node={'prediction': 'state_plan'})
-    plant = WalkingPlant(look_ahead, np.zeros(20))
-    plant.walk(0.004)                       # off the periodic gait
-    request = StepRequest(plant.next_foothold, 0.0, 0.02, config.walking, PlantView(plant))
-    policy = PolicySpec('corrected_feedback', 'corrected_feedback').build(look_ahead,
-                                                                          num_threads=1)
-    z = policy.plan(request)
-    assert policy.last.source == 'state_plan'
-    p = SensorModel.from_config(look_ahead, clock=lambda: 0.0).corrected(0.0, 0.02, 'map')
-    reference = Solver(look_ahead, num_threads=1)
+    assert policy.last.simulated == len(risky.solver.plan_offsets) * risky.solver.plan_nodes
+    p = SensorModel.from_config(risky, clock=lambda: 0.0).corrected(0.0, 0.02, 'map')
+    reference = Solver(risky, num_threads=1)
     assert z == reference.solve_from_state_plan(p.mu, p.sigma, config.walking,
                                                 plant.robot_state(),
                                                 distribution=p.distribution).z_exp
-    periodic = PolicySpec('corrected_feedback', 'corrected_feedback').build(config,
-                                                                            num_threads=1)
-    periodic.plan(request)
-    assert periodic.last.source == 'simulated'
+    plain = periodic.build(risky, num_threads=1)
+    assert plain.plan(request) == reference.solve(0.0, 0.02).z_exp
+    assert plain.last.source in ('simulated', 'cache')
+
+    class Stateless:                        # a plant that reports no state
+        step = 0
+        state = None
+
+        def robot_state(self):
+            return None
+    request = dataclasses.replace(request, plant=PlantView(Stateless()))
+    assert policy.plan(request) == reference.solve(p.mu, p.sigma,
+                                                   distribution=p.distribution).z_exp
+    assert policy.rejections['missing'] == 1
+    for bad in ('corrected_state', 'corrected_ensemble', 'corrected_walked',
+                'corrected_feedback'):
+        with pytest.raises(ConfigError, match='unknown policy'):
+            parse_policies(bad, 0.008, config)
 
 
 def test_swing_heights_reach_the_policies_that_walk_them_only(config, tmp_path):
-    """--swing-heights is corrected_swing's; a corrected policy walks h only if its file asks."""
+    """--swing-heights adds the apex choice to the corrected policies, to no other."""
     variant = _variant(tmp_path, 'swing', 'solver', 'swing_heights: [0.03, 0.05]')
-    specs = parse_policies(f'corrected,corrected_swing,corrected_state_plan={variant}', 0.0,
-                           config)
+    specs = parse_policies(f'corrected,corrected_swing,periodic={variant}', 0.0, config)
     scoped = ev.with_swing_heights(specs, (0.03, 0.045))
     assert [s.corrector_config(config).solver.swing_heights for s in scoped] == [
-        (), (0.03, 0.045), (0.03, 0.05)]
-    with pytest.raises(ConfigError, match='no corrected_swing'):
-        ev.with_swing_heights([specs[0], specs[2]], (0.03, 0.045))
+        (0.03, 0.045), (0.03, 0.045), (0.03, 0.05)]
+    with pytest.raises(ConfigError, match='no corrected policy'):
+        ev.with_swing_heights([specs[2]], (0.03, 0.045))
     # Merging keeps the group's other overrides.
     both = specs[2].with_overrides('solver', plan_nodes=4).corrector_config(config).solver
     assert both.swing_heights == (0.03, 0.05) and both.plan_nodes == 4
@@ -336,9 +312,8 @@ def test_a_state_plan_variant_file_sets_its_look_ahead(config, tmp_path):
     variant = tmp_path / 'nodes5.yaml'
     variant.write_text('ground_height_corrector:\n  ros__parameters:\n    solver:\n'
                        '      plan_nodes: 5\n      plan_offsets: [0.0, 0.01]\n')
-    plain, tuned = parse_policies(f'corrected_state_plan,corrected_state_plan={variant}',
-                                  0.008, config)
-    assert (plain.label, tuned.label) == ('corrected_state_plan', 'corrected_state_plan:nodes5')
+    plain, tuned = parse_policies(f'corrected,corrected={variant}', 0.008, config)
+    assert (plain.label, tuned.label) == ('corrected', 'corrected:nodes5')
     solver = tuned.build(config, num_threads=1).solver
     assert solver.config.solver.plan_nodes == 5
     assert solver.config.solver.plan_offsets == (0.0, 0.01)

@@ -9,7 +9,8 @@ from ground_height_corrector import table as ktable
 from ground_height_corrector.cli import main as cli_main
 from ground_height_corrector.model.params import load_config
 from ground_height_corrector.model.scenario import Scenario
-from ground_height_corrector.solver import Solver, WALKING_FIELDS
+from ground_height_corrector.model.params import WALKING_FIELDS
+from ground_height_corrector.solver import Solver
 
 AXES = {'step_length': np.array([0.33, 0.35, 0.37]), 'step_duration': np.array([0.8]),
         'swing_height': np.array([0.028, 0.032])}
