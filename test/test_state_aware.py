@@ -10,7 +10,7 @@ from ground_height_corrector.model.params import load_config
 from ground_height_corrector.model.robot_state import REASONS, RobotState, validate
 from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.model.state_aware import (
-    StatePredictor, representative_states, sample_start_states)
+    StatePredictor)
 from ground_height_corrector.sim.plant import Mismatch, WalkingPlant
 from ground_height_corrector.optimize import quantile_nodes
 from ground_height_corrector.solver import Solver, walking_key
@@ -143,21 +143,6 @@ def test_the_plants_state_predicts_its_next_step(config):
         falls += record.fell
         agree += bool(raw['fell'][0]) == record.fell
     assert falls >= 2 and agree == 50
-
-
-def test_walk_step_keeps_the_periodic_gait_and_restarts_after_a_fall(predictor):
-    state = predictor.orbit_state(0.0)
-    nxt, fell = predictor.walk_step(state, 0.0)
-    assert not fell
-    np.testing.assert_allclose(nxt.vector, state.vector, atol=1e-9)
-    _, fell = predictor.walk_step(state, 0.05)                  # toe stub
-    assert fell
-    chain = sample_start_states(predictor, 0.0, steps=5, burn_in=0)
-    assert all(np.allclose(s.vector, state.vector, atol=1e-9) for s in chain)
-    noisy = sample_start_states(predictor, 0.02, steps=60)
-    picked = representative_states(noisy, 6)
-    phis = [s.phi for s in picked]
-    assert len(picked) == 6 and phis == sorted(phis) and phis[0] < phis[-1]
 
 
 def _limits():

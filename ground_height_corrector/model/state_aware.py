@@ -23,11 +23,6 @@ use the periodic Scenario's ideal-contact run: the cost of a state already off
 its gait is measured against normal walking, not against its own z̃ = 0 run.
 From the periodic state at phase 0, with ``further_steps`` making the same
 horizon after the change, the K curve is the Scenario's to round-off.
-
-Without a state, ``sample_start_states`` walks this model over flat ground with a
-sensor of a given σ (a Markov chain of start-of-step states, re-anchored on the
-stance foot like the demo's plant), and ``representative_states`` picks a few of
-them for an ensemble-averaged K.
 """
 
 from __future__ import annotations
@@ -135,7 +130,7 @@ class StatePredictor:
     def _plan_tables(self) -> PlanSampler:
         # Planned (non-flat) tables: the look-ahead builds one per candidate plan over the
         # same rows, so the clock-dependent part of the pattern is computed once, on the
-        # first planned table (the state and ensemble answers never need one).
+        # first planned table (the flat-plan K of ``cost`` never needs one).
         return PlanSampler(self.gait, self.dt, self.table.shape[0], self.masses,
                            self.config.robot.body_pitch_inertia)
 
@@ -366,61 +361,6 @@ class StatePredictor:
         dyn.simulate_lanes_serial(self.table, flat, flat, flat, 0, n0, self.dt, self.prm, vec,
                                   dyn.new_accumulators(1), np.zeros(1))
         return RobotState.from_vector(vec[:, 0], n0 * self.dt)
-
-    def walk_step(self, state: RobotState, z_tilde: float) -> tuple[RobotState, bool]:
-        """Walk one step from a start-of-step state, next foothold z̃ off its plan.
-
-        Returns the next step's start state, re-anchored on the new stance foot (its
-        plan moves by z̃, z_FoR by −z̃ cos φ, the old stance foothold is then −z̃ off its
-        plan), and whether the step fell (then the periodic state, like the plant).
-        """
-        if self.phase_sample(state.phase) != 0:
-            raise ValueError('walk_step starts at the beginning of a step')
-        s = self.samples
-        ground = self.ground(state, 1)
-        vec = np.array(state.vector, dtype=np.float64).reshape(4, 1)
-        acc = dyn.new_accumulators(1)
-        dyn.simulate_lanes_serial(self.table, ground, self.changed[1], self.arm, 0, s, self.dt,
-                                  self.prm, vec, acc, np.full(1, float(z_tilde)))
-        if acc[dyn.A_FELL, 0]:
-            return RobotState.from_vector(self.periodic), True
-        z, zd, ph, phd = vec[:, 0]
-        z -= z_tilde * np.cos(ph)
-        return RobotState(float(z), float(zd), float(ph), float(phd), 0.0,
-                          stance_height=0.0, other_height=-float(z_tilde)), False
-
-
-def sample_start_states(predictor: StatePredictor, sigma: float, offset: float = 0.0,
-                        steps: int = 400, burn_in: int = 20, n_sigma: float = 3.0,
-                        seed: int = 0) -> list[RobotState]:
-    """Start-of-step states of the model walking flat ground with a σ sensor.
-
-    Each step the next foothold is planned at μ + ``offset`` with μ = h + e,
-    e ~ N(0, σ²) truncated to ±n_sigma σ, so it meets z̃ = −e − offset. Falls restart
-    from the periodic state (and are kept in the sample: the robot stands there next).
-    """
-    rng = np.random.default_rng(seed)
-    state = RobotState.from_vector(predictor.periodic)
-    out = []
-    for i in range(burn_in + steps):
-        e = rng.standard_normal()
-        while abs(e) > n_sigma:
-            e = rng.standard_normal()
-        state, _fell = predictor.walk_step(state, -sigma * e - offset)
-        if i >= burn_in:
-            out.append(state)
-    return out
-
-
-def representative_states(states: list[RobotState], count: int) -> list[RobotState]:
-    """``count`` states standing for the sample: the median member of equal-size φ strata.
-
-    φ at the start of a step is what the next touchdown's outcome depends on most;
-    stratifying on it keeps the tails (the states that make falls) in a small set.
-    """
-    order = sorted(range(len(states)), key=lambda i: states[i].phi)
-    groups = np.array_split(np.array(order), min(count, len(states)))
-    return [states[int(g[len(g) // 2])] for g in groups if g.size]
 
 
 @numba.njit(**dyn.KERNEL)

@@ -173,8 +173,7 @@ class NodeReplica:
         ``correction`` is the sensor model's p for it: planned with while its mode is in
         use (the row keeps the perceived μ, σ; the offset is reported against μ).
         It predicts periodically (``robot_state`` is ignored; the bags hold no
-        robot_state topic), so answers of a node run with ``node.prediction`` state
-        or ensemble differ.
+        robot_state topic), so look-ahead answers of a node fed a robot state differ.
         """
         recorded = self._recorded
         self._settle_queue()
