@@ -17,6 +17,7 @@ from rclpy.event_handler import EventHandler, QoSSubscriptionEventType
 from rcl_interfaces.srv import GetParameters
 
 from ground_height_corrector.runtime.faults import FaultInjection
+from ground_height_corrector.solver import walking_key
 from support.inprocess import call_service, graph
 from support.messages import MU, SIGMA, assert_finite, estimate
 
@@ -44,24 +45,31 @@ def test_contract_z_above_mu_and_fields_copied():
         assert d['last_source'] == 'cache'
 
 
-def test_walked_prediction_answers_from_the_offsets_at_once():
-    from ground_height_corrector.model import walked
-    path = walked.packaged_path()
-    with graph(overrides={'node.prediction': 'walked', 'solver.walked_file': path}) as g:
-        config = g.node.config
-        g.set_walking(step_length=config.walking.step_length,
-                      step_duration=config.walking.step_duration,
-                      swing_height=config.walking.swing_height)
-        out = g.probe.output_for(g.send(estimate(stamp=(7, 0))))
-        expected = walked.load(path, config).answer(SIGMA, config.indicator.objective,
-                                                    config.indicator.fall_penalty)
-        assert out.pose.pose.position.z == pytest.approx(MU + expected['offset'], abs=1e-12)
+def test_by_default_a_robot_without_robot_state_is_answered_periodically_unwarned():
+    """node.prediction auto (the default), no robot_state ever: the periodic answer.
+
+    Each estimate is counted as state_absent; no fallback is counted and nothing is
+    warned (a robot that publishes no state is served as configured, not in fault).
+    """
+    with graph() as g:
+        assert g.node.config.node.prediction == 'auto'
+        assert g.node.count_subscribers('robot_state') == 1
+        g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        warnings = g.record_warnings()
+        solver = g.node.dispatcher.solver
+        periodic = solver.solve_with(MU, SIGMA, solver.peek_curve(walking_key(
+            g.node.config.walking)), remember=False).z_exp
+        for i in range(3):
+            out = g.probe.output_for(g.send(estimate(stamp=(50, i))))
+            assert out.pose.pose.position.z == pytest.approx(periodic, abs=1e-12)
         d = g.diag()
-        assert d['last_source'] == 'walked' and d['fallbacks'] == 0
-        # A gait the offsets were not walked for: the periodic answer, from the worker.
-        g.set_walking(step_length=config.walking.step_length + 0.05)
-        g.probe.output_for(g.send(estimate(stamp=(8, 0))))
-        assert g.diag()['last_source'] == 'simulated'
+        assert d['prediction'] == 'auto' and d['robot_states'] == 0
+        assert d['answers.cache'] == 3 and d.get('answers.state_plan', 0) == 0
+        assert d['last_source'] == 'cache' and d['fallbacks'] == 0
+        assert g.node.stats.snapshot()['state_absent'] == 3
+        assert not any(v for k, v in d.items() if k.startswith('state_fallback.'))
+        assert d['state_fallback.missing'] == 0
+        assert warnings == []
 
 
 def test_changed_walking_parameters_are_simulated_by_the_worker():
@@ -292,7 +300,8 @@ def test_subscriptions_have_no_qos_event_handlers():
         handlers = [w for w in g.node.waitables if isinstance(w, EventHandler)
                     and isinstance(w.event_type, QoSSubscriptionEventType)]
         assert handlers == []
-        assert len(list(g.node.subscriptions)) == 3      # estimates, walking, touchdowns
+        # estimates, walking, touchdowns, robot_state (prediction auto)
+        assert len(list(g.node.subscriptions)) == 4
 
 
 def test_estimate_before_any_walking_parameters_uses_the_defaults():
@@ -360,15 +369,3 @@ def test_an_unusable_table_stops_the_start_or_only_warns(tmp_path):
         g.set_walking(step_length=0.345)
         g.probe.output_for(g.send(estimate(stamp=(40, 0))))
         assert g.diag()['last_source'] == 'simulated'
-
-
-def test_unusable_walked_offsets_stop_the_start(tmp_path):
-    from ground_height_corrector.node import StartupError
-    bad = tmp_path / 'walked.json'
-    bad.write_text('{"format": "something else"}')
-    with pytest.raises(StartupError, match='walked offsets .*corrupt'):
-        with graph(overrides={'node.prediction': 'walked', 'solver.walked_file': str(bad)}):
-            pass
-    with pytest.raises(StartupError, match='walked_file'):
-        with graph(overrides={'node.prediction': 'walked'}):
-            pass

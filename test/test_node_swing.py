@@ -8,10 +8,12 @@ default) the topic is not even advertised and ``corrected_surface`` is as before
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
+from ground_height_corrector.optimize import quantile_nodes
 from ground_height_corrector.ros.outputs import RISK_NAMES
-from ground_height_corrector.solver import Solver
+from ground_height_corrector.solver import Solver, walking_key
 from support.inprocess import graph
 from support.messages import MU, estimate, robot_state
 
@@ -47,12 +49,36 @@ def test_footstep_risk_paired_by_header_and_consistent():
             'swing_height'] == 0.03
 
 
-@pytest.mark.parametrize('plan_swing', ['periodic', 'look_ahead', 'both'])
-def test_look_ahead_answers_carry_the_swing_height_chosen_for_their_z_exp(plan_swing):
-    """node.prediction: state_plan with swing heights: ẑ from the state, h chosen for it."""
+def pair_choice(solver, state, sigma, walking) -> float:
+    """Return the apex h of the look-ahead's best pair (δ, h), walked on the predictor here.
+
+    Every offset of ``solver.plan_offsets`` at every apex (the candidates and h₀), least
+    J + price (ties: h₀, then the smallest |δ|), as ``LookAhead`` chooses the pair.
+    """
+    sol = solver.config.solver
+    h0 = walking.swing_height
+    apexes = sorted(set(sol.swing_heights) | {h0})
+    deltas = [float(d) for d in sol.plan_offsets]
+    e, w = quantile_nodes(solver.distribution(sigma), max(2, sol.plan_nodes))
+    costs = solver.state_predictor(walking).expected_costs(
+        state, MU, deltas * len(apexes), e, w,
+        swing_heights=[h for h in apexes for _ in deltas]).reshape(len(apexes), len(deltas))
+    total = costs + np.array([sol.swing_cost * abs(h - h0) / 0.01 for h in apexes])[:, None]
+    best = total.min()
+    ties = [(apexes[a] != h0, abs(deltas[d]), a) for a in range(len(apexes))
+            for d in range(len(deltas)) if total[a, d] <= best + 1e-12 * max(1.0, abs(best))]
+    return apexes[min(ties)[2]]
+
+
+def test_look_ahead_answers_carry_the_higher_of_the_pairs_and_the_periodic_swing_height():
+    """node.prediction: state_plan with swing heights: ẑ from the state, h chosen for it.
+
+    h is the higher of the look-ahead pair's apex and the periodic surface's choice at
+    the look-ahead's ẑ.
+    """
     sigma = 0.025
     with graph(overrides={'solver.swing_heights': CANDIDATES, 'node.prediction': 'state_plan',
-                          'solver.plan_swing': plan_swing,
+                          'solver.plan_min_risk': 0.0,
                           'node.robot_state_max_age': 5.0}) as g:
         g.set_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
         config = g.node.config
@@ -67,14 +93,21 @@ def test_look_ahead_answers_carry_the_swing_height_chosen_for_their_z_exp(plan_s
         out = g.probe.output_for(stamp)
         values = dict(zip(*(lambda m: (m.name, m.position))(g.probe.risk_for(stamp))))
         assert g.diag()['answers.state_plan'] == 1
-        expected = Solver(config).solve_from_state_plan(MU, sigma, config.walking, state)
+        solver = Solver(config)
+        expected = solver.solve_from_state_plan(MU, sigma, config.walking, state)
         assert expected.source == 'state_plan' and expected.swing_height in CANDIDATES
-        if plan_swing != 'look_ahead':       # the periodic surface raises it at σ = 25 mm
-            assert expected.swing_height > 0.03
         assert out.pose.pose.position.z == pytest.approx(expected.z_exp, abs=1e-9)
         assert values['swing_height'] == expected.swing_height
         assert values['fall_probability'] == pytest.approx(expected.fall_probability)
         assert all(math.isfinite(v) for v in values.values()), values
+        # h: the higher of the pair's and the periodic surface's choice at this ẑ.
+        curve = solver.peek_curve(walking_key(config.walking))
+        periodic, _, _ = solver.choose_swing_at(solver.distribution(sigma), expected.offset,
+                                                solver.swing_surface(curve), curve)
+        pair = pair_choice(solver, state, sigma, config.walking)
+        assert expected.swing_height >= pair and expected.swing_height >= periodic - 1e-12
+        assert expected.swing_height == pytest.approx(max(pair, periodic), abs=1e-12)
+        assert expected.swing_height > 0.03       # the periodic surface raises it at σ = 25 mm
 
 
 def test_footstep_risk_off_by_default():

@@ -2,7 +2,7 @@
 
 The message is read by its fields (a stand-in with ``layout.dim``, ``layout.data_offset``
 and ``data``); the dispatcher runs over the fake solver of ``test_runtime`` with
-``prediction`` 'state' and 'ensemble'. The same rules through real topics:
+``prediction`` 'auto' and 'state_plan'. The same rules through real topics:
 ``test_node_robot_state.py``.
 """
 
@@ -16,6 +16,7 @@ import pytest
 from ground_height_corrector.model import robot_state
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.ros import inputs
+from ground_height_corrector.runtime.log import Log
 from ground_height_corrector.solver import Solution
 from test_runtime import CONFIG, OFFSET, WALK, FakeSolver, Harness, curve
 
@@ -91,34 +92,29 @@ def test_every_validate_reason_has_a_fallback_counter():
 
 
 # -- which answer ----------------------------------------------------------------------------
+# STATE has stance_plan and other_plan (what the look-ahead walks); this one has none.
+UNPLANNED = dataclasses.replace(STATE, stance_plan=None, other_plan=None)
+
+
 class StateSolver(FakeSolver):
-    """The fake solver with the state-aware entries: their answers are μ + 5 mm / + 7 mm."""
+    """The fake solver with the look-ahead entries: its answers are μ + 5 mm ('state_plan')."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.from_state = []
-        self.ensembles = set()
 
     def validate_state(self, state, walking=None, now=None, max_age=None):
-        return robot_state.validate(state, WALK.step_duration, CONFIG.falls, 0.15, now,
-                                    max_age)
+        reason = robot_state.validate(state, WALK.step_duration, CONFIG.falls, 0.15, now,
+                                      max_age)
+        if reason is None and state.stance_plan is None:
+            return 'no_plan'
+        return reason
 
-    def solve_from_state(self, mu, sigma, walking, state, distribution=None):
+    def solve_from_state_plan(self, mu, sigma, walking, state, distribution=None):
         self.from_state.append((mu, state))
         self.started.release()
         assert self.release.acquire(timeout=5.0)
-        return Solution(mu, sigma, mu + 0.005, 0.005, 'state', 5, 0.5, curve(0.1))
-
-    def solve_ensemble(self, mu, sigma, walking, distribution=None):
-        self.started.release()
-        assert self.release.acquire(timeout=5.0)
-        self.ensembles.add(sigma)
-        return Solution(mu, sigma, mu + 0.007, 0.007, 'ensemble', 5, 0.5, curve(0.1))
-
-    def solve_ensemble_cached(self, mu, sigma, walking, distribution=None):
-        if sigma in self.ensembles:
-            return Solution(mu, sigma, mu + 0.007, 0.007, 'ensemble', 0, 0.05, curve(0.1))
-        return None
+        return Solution(mu, sigma, mu + 0.005, 0.005, 'state_plan', 5, 0.5, curve(0.1))
 
 
 def submit(h, mu, state):
@@ -127,54 +123,111 @@ def submit(h, mu, state):
                                robot_state=state)
 
 
-def test_a_valid_state_is_solved_by_the_worker_even_when_the_periodic_curve_is_cached(harness):
-    h = harness(solver=StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+def fallbacks(h):
+    return {k: v for k, v in h.stats.snapshot().items() if k.startswith('state_fallback.') and v}
+
+
+@pytest.mark.parametrize('prediction', ['auto', 'state_plan'])
+def test_a_valid_state_is_looked_ahead_by_the_worker_even_when_the_periodic_curve_is_cached(
+        prediction, harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction=prediction, state_max_age=0.1)
     state = dataclasses.replace(STATE, stamp=h.clock() - 0.05)
     submit(h, 0.1, state)
     assert h.solver.started.acquire(timeout=5.0)
     assert h.emitted == []                       # the cached periodic curve was not used
     h.solver.release.release()
-    assert h.wait_emitted(1) == [(0.1, pytest.approx(0.105), 'state')]
-    assert h.solver.from_state == [(0.1, state)]
-    assert not any(k.startswith('state_fallback.') and v for k, v in h.stats.snapshot().items())
+    assert h.wait_emitted(1) == [(0.1, pytest.approx(0.105), 'state_plan')]
+    assert h.solver.from_state == [(0.1, state)] and h.solver.solves == []
+    assert fallbacks(h) == {} and h.stats.snapshot().get('state_absent', 0) == 0
+    assert h.warnings == []
 
 
 @pytest.mark.parametrize('state, reason', [
-    (None, 'missing'),
     (dataclasses.replace(STATE, stamp=100.0 - 0.2), 'stale'),
     (dataclasses.replace(STATE, stamp=100.0 + 0.2), 'future_stamp'),
     (dataclasses.replace(STATE, phi=0.3), 'tilt'),
     (dataclasses.replace(STATE, z_rate=math.inf), 'non_finite'),
     (dataclasses.replace(STATE, phase=0.8), 'phase_out_of_range'),
+    (dataclasses.replace(UNPLANNED, stance_plan=0.1), 'plan_incomplete'),
+    (UNPLANNED, 'no_plan'),                      # valid, but no plan to look ahead on
 ])
-def test_an_unusable_state_gets_the_periodic_answer_counted_and_warned(state, reason, harness):
-    h = harness(solver=StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+@pytest.mark.parametrize('prediction', ['auto', 'state_plan'])
+def test_an_unusable_state_gets_the_periodic_answer_counted_and_warned(
+        prediction, state, reason, harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction=prediction, state_max_age=0.1)
     submit(h, 0.1, state)
     assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')]     # at once, from the periodic curve
     assert h.solver.from_state == []
-    assert h.stats.snapshot()[f'state_fallback.{reason}'] == 1
-    assert any('periodic gait' in w for w in h.warnings), h.warnings
+    assert fallbacks(h) == {f'state_fallback.{reason}': 1}
+    assert h.stats.snapshot().get('state_absent', 0) == 0
+    assert len(h.warnings) == 1 and 'periodic gait' in h.warnings[0], h.warnings
+
+
+def test_a_missing_state_is_warned_under_state_plan(harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='state_plan', state_max_age=0.1)
+    submit(h, 0.1, None)
+    assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')]
+    assert fallbacks(h) == {'state_fallback.missing': 1}
+    assert h.stats.snapshot().get('state_absent', 0) == 0
+    assert len(h.warnings) == 1 and 'no robot_state received yet' in h.warnings[0]
+
+
+def test_auto_answers_a_robot_without_states_periodically_counted_but_not_warned(harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='auto', state_max_age=0.1)
+    for i in range(3):
+        submit(h, 0.1 + 0.01 * i, None)
+    assert h.emitted == [(pytest.approx(mu), pytest.approx(mu + OFFSET), 'cache')
+                         for mu in (0.1, 0.11, 0.12)]
+    assert h.solver.from_state == [] and h.solver.started.acquire(timeout=0.0) is False
+    assert h.stats.snapshot()['state_absent'] == 3
+    assert fallbacks(h) == {} and h.warnings == []
+    # Once the robot publishes a valid state, auto looks ahead from it.
+    submit(h, 0.2, dataclasses.replace(STATE, stamp=h.clock()))
+    assert h.solver.started.acquire(timeout=5.0)
+    h.solver.release.release()
+    assert h.wait_emitted(4)[-1] == (0.2, pytest.approx(0.205), 'state_plan')
+
+
+def test_auto_a_state_gone_stale_or_tilted_falls_back_with_one_warning_per_period(harness):
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='auto', state_max_age=0.1)
+    # node.warn_rate_limit 10 s: one warning per reason per 10 s
+    h.dispatcher.log = Log(warning=h.warnings.append, period=lambda: 10.0, count=h.stats.add,
+                           clock=h.clock)
+    state = dataclasses.replace(STATE, stamp=h.clock())
+    submit(h, 0.1, state)                                   # fresh: looked ahead
+    assert h.solver.started.acquire(timeout=5.0)
+    h.solver.release.release()
+    assert h.wait_emitted(1) == [(0.1, pytest.approx(0.105), 'state_plan')]
+    h.clock.now += 0.5                                      # no newer state: stale now
+    for i in range(3):
+        submit(h, 0.2, state)
+        h.clock.now += 1.0
+    assert h.emitted[1:] == [(0.2, 0.2 + OFFSET, 'cache')] * 3
+    assert fallbacks(h) == {'state_fallback.stale': 3}
+    assert [w for w in h.warnings if 'older than' in w] == h.warnings and len(h.warnings) == 1
+    tilted = dataclasses.replace(state, phi=CONFIG.falls.phi_limit + 0.01, stamp=h.clock())
+    for i in range(3):
+        submit(h, 0.3, tilted)
+    assert h.emitted[4:] == [(0.3, 0.3 + OFFSET, 'cache')] * 3
+    assert fallbacks(h) == {'state_fallback.stale': 3, 'state_fallback.tilt': 3}
+    assert len(h.warnings) == 2 and 'falls.phi_limit' in h.warnings[1]     # one per reason
+    h.clock.now += 10.0                                     # a period later: warned again
+    submit(h, 0.3, dataclasses.replace(tilted, stamp=h.clock()))
+    assert len(h.warnings) == 3 and '(2 more since the last report)' in h.warnings[2]
+    assert h.solver.from_state == [(0.1, state)] and h.stats.snapshot().get('state_absent', 0) == 0
 
 
 def test_periodic_prediction_ignores_a_state(harness):
     h = harness(solver=StateSolver(cached=[WALK]))
     submit(h, 0.1, dataclasses.replace(STATE, stamp=h.clock()))
-    assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache')] and h.solver.from_state == []
-    assert not any(k.startswith('state_fallback.') for k in h.stats.snapshot())
-
-
-def test_ensemble_prediction_is_cached_per_band_and_never_uses_the_periodic_curve(harness):
-    h = harness(solver=StateSolver(cached=[WALK]), prediction='ensemble')
-    submit(h, 0.1, None)
-    assert h.solver.started.acquire(timeout=5.0)
-    h.solver.release.release()
-    assert h.wait_emitted(1) == [(0.1, pytest.approx(0.107), 'ensemble')]
-    submit(h, 0.2, None)                          # cached now: answered at once
-    assert h.emitted[1] == (0.2, pytest.approx(0.207), 'ensemble')
+    submit(h, 0.2, None)
+    assert h.emitted == [(0.1, 0.1 + OFFSET, 'cache'), (0.2, 0.2 + OFFSET, 'cache')]
+    assert h.solver.from_state == [] and h.warnings == []
+    assert fallbacks(h) == {} and h.stats.snapshot().get('state_absent', 0) == 0
 
 
 def test_a_state_deadline_miss_gets_the_periodic_fallback(harness):
-    h = harness(solver=StateSolver(cached=[WALK]), prediction='state', state_max_age=0.1)
+    h = harness(solver=StateSolver(cached=[WALK]), prediction='auto', state_max_age=0.1)
     submit(h, 0.1, dataclasses.replace(STATE, stamp=h.clock()))
     assert h.solver.started.acquire(timeout=5.0)
     h.clock.now += 0.5
@@ -183,9 +236,10 @@ def test_a_state_deadline_miss_gets_the_periodic_fallback(harness):
     h.solver.release.release()
 
 
-def test_the_dispatcher_refuses_an_unknown_prediction():
+@pytest.mark.parametrize('prediction', ['oracle', 'state', 'ensemble', 'walked'])
+def test_the_dispatcher_refuses_an_unknown_prediction(prediction):
     with pytest.raises(ValueError):
-        Harness(StateSolver(), prediction='oracle')
+        Harness(StateSolver(), prediction=prediction)
 
 
 LABELS = st.sampled_from(inputs.STATE_LABELS + ('', 'pitch', 'z ', 'Z'))

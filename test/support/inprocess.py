@@ -20,6 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from ground_height_corrector.model.params import STATE_PREDICTIONS
 from ground_height_corrector.node import GroundHeightCorrector
 from ground_height_corrector.ros.diagnostics import STATUS_NAME
 from ground_height_corrector.runtime.faults import FaultInjection
@@ -167,7 +168,7 @@ class Graph:
                     and self.probe.walking.get_subscription_count() >= 1
                     and self.probe.touchdowns.get_subscription_count() >= 1
                     and (self.probe.robot_states.get_subscription_count() >= 1
-                         or self.node.config.node.prediction != 'state')
+                         or self.node.config.node.prediction not in STATE_PREDICTIONS)
                     and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
                 return
             time.sleep(0.02)
@@ -191,6 +192,23 @@ class Graph:
 
     def diag(self):
         return self.node.diagnostic_values()
+
+    def record_warnings(self):
+        """Return a list that gets (key, message) of every warning the node logs from now on.
+
+        Only what goes out: a warning the node's rate limit (``node.warn_rate_limit``)
+        suppresses is not recorded.
+        """
+        logged = []
+        warn = self.node.log.warn
+
+        def recording(key, message):
+            sent = warn(key, message)
+            if sent:
+                logged.append((key, message))
+            return sent
+        self.node.log.warn = recording
+        return logged
 
     def wait_counter(self, key, at_least, timeout=TIMEOUT):
         end = time.monotonic() + timeout
