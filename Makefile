@@ -86,7 +86,7 @@ lint: $(STAMP)
 	'$(VPY)' -m flake8 $(LINT_PATHS)
 
 demo: $(STAMP) $(JIT_STAMP)
-	'$(CLI)' demo --setting default,hard --record out/demo/demo.mcap
+	'$(CLI)' demo --setting default,hard --swing-heights 0.03,0.04,0.05,0.06 --record out/demo/demo.mcap
 
 replay: $(STAMP) $(JIT_STAMP)
 	'$(CLI)' replay out/demo/demo.mcap --out out/replay
