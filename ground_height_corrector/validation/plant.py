@@ -24,6 +24,7 @@ from the base height against the pattern's trunk (derivation at the method).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -40,6 +41,34 @@ from ground_height_corrector.validation.multibody import (CompiledBiped, load_mu
 from ground_height_corrector.validation.run import FlatGaitFailed, Simulation, indicators_of
 
 
+@dataclasses.dataclass
+class PlantSnapshot:
+    """Everything ``MujocoWalkingPlant.walk`` changes, copied: restoring it repeats the walk.
+
+    The simulator's whole ``MjData`` (``mj_copyData``: positions, velocities, controls,
+    the solver's warm start, the plate window's mocap poses), the controller's filter
+    state, the contact forces it reads next, the plan and ground of every foothold and
+    the plant's counters. The per-sample reference and sample arrays are not part of it:
+    ``walk`` writes a step's rows before it reads them.
+    """
+
+    data: object
+    controller: np.ndarray
+    forces: np.ndarray
+    shear: np.ndarray
+    planned_mb: np.ndarray
+    real_mb: np.ndarray
+    plate_heights: np.ndarray
+    first_plate: int | None
+    step: int
+    falls: int
+    restart: bool
+    sim_fell: bool
+    rows: int
+    reach_clipped: int
+    records: int
+
+
 class MujocoWalkingPlant:
     """Walks ``real_heights`` one footstep at a time on the MuJoCo biped."""
 
@@ -49,6 +78,7 @@ class MujocoWalkingPlant:
         # foothold its own, the slower model the window reproduces bit for bit.
         config = uncalibrated(config)    # the robot, without the reduced model's corrections
         self.config = config
+        self.plate_slots = plate_slots
         self.mb = load_multibody_config(config) if mb is None else mb
         self.gait = Gait.from_config(config)
         dt = integer_step_dt(config.simulation.dt, self.gait.step_duration)
@@ -132,6 +162,58 @@ class MujocoWalkingPlant:
         zd_for = float(d.qvel[1]) + xd * s - zd * c + (x * c + z * s) * phd
         return RobotState(z_for, zd_for, ph, phd, 0.0, FEET[k % 2], 0.0,
                           float(self.real_mb[big_k]) - rear_plan, stance_plan, rear_plan)
+
+    def twin(self) -> 'MujocoWalkingPlant':
+        """Return a new plant built alike (terrain, multibody, plates): a copy to restore into."""
+        return MujocoWalkingPlant(self.config, self.real.copy(), self.keep_trace_every,
+                                  self.mb, self.plate_slots)
+
+    def snapshot(self) -> PlantSnapshot:
+        """Return a copy of the plant's whole state between two footsteps."""
+        sim = self.sim
+        data = sim.mujoco.MjData(sim.model)
+        sim.mujoco.mj_copyData(data, sim.model, sim.data)
+        return PlantSnapshot(data, sim.controller.state.copy(), sim.forces.copy(),
+                             sim.shear.copy(), self.planned_mb.copy(), self.real_mb.copy(),
+                             sim.plate_heights.copy(), sim.first_plate, self.step, self.falls,
+                             self._restart, sim.fell, sim.rows, self.reach_clipped,
+                             len(self.records))
+
+    def restore(self, snap: PlantSnapshot) -> None:
+        """Put the plant in the state of ``snap`` (taken on this plant or one built alike).
+
+        ``walk`` then continues bit for bit as the plant the snapshot was taken on did
+        (tested); records and trace chunks of later steps are dropped.
+        """
+        sim = self.sim
+        sim.mujoco.mj_copyData(sim.data, sim.model, snap.data)
+        sim.controller.state[:] = snap.controller
+        sim.forces[:] = snap.forces
+        sim.shear[:] = snap.shear
+        self.planned_mb[:] = snap.planned_mb
+        self.real_mb[:] = snap.real_mb
+        sim.plate_heights = snap.plate_heights.copy()
+        sim.first_plate = snap.first_plate
+        self.step, self.falls, self._restart = snap.step, snap.falls, snap.restart
+        sim.fell, sim.rows, self.reach_clipped = snap.sim_fell, snap.rows, snap.reach_clipped
+        del self.records[snap.records:]
+        if self.keep_trace_every:
+            del self.trace_chunks[snap.step:]
+
+    def set_ground(self, foothold: int, height: float) -> None:
+        """Move foothold ``foothold``'s real height [m] (and its plate, from the next step).
+
+        For walking copies of the plant on another ground (the look-ahead's error nodes);
+        the plate window is placed anew when the next step starts.
+        """
+        self.real_mb[foothold + self.warmup + 1] = height
+        self.sim.plate_heights = self.real_mb.copy()
+        self.sim.first_plate = None
+
+    def step_samples(self) -> np.ndarray:
+        """Sample rows (``run.N_SAMPLE`` columns) of the step walked last."""
+        n0 = (self.step - 1 + self.warmup) * self.per_step
+        return self.sim.samples[n0 - self.warmup * self.per_step:self.sim.rows]
 
     def _reanchor(self, plan: np.ndarray, big_k: int) -> None:
         """Re-anchor ``plan`` on the stance foot (multibody foothold K, index K + 1).
