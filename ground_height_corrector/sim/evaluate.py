@@ -351,7 +351,9 @@ def add_arguments(parser) -> None:
                              'corrected (the node\'s configuration fed the plant\'s state and '
                              'touchdowns: by default the gated look-ahead with touchdown '
                              'feedback), corrected_swing (corrected choosing the swing apex '
-                             'too); periodic, corrected and corrected_swing also as KIND=FILE: '
+                             'too), ceiling (offline, MuJoCo only: corrected with the '
+                             'look-ahead walking copies of the plant itself); periodic, '
+                             'corrected, corrected_swing and ceiling also as KIND=FILE: '
                              'that corrector with the params file FILE merged over the '
                              'configuration, label KIND:<stem>')
     parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',

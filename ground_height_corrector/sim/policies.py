@@ -12,8 +12,10 @@ Policies here: ``baseline`` (plan at μ), ``fixed`` (μ + a constant), ``periodi
 no touchdowns), ``corrected`` (the node's configuration as configured — by default the
 look-ahead from the plant's reported ``RobotState``, gated by its risk, planned with
 the p of a ``SensorModel`` fed from every touchdown, as the node does when a robot
-publishes its state and touchdowns) and ``corrected_swing`` (the same, choosing the
-swing apex too, with the recommended candidates if the configuration names none).
+publishes its state and touchdowns), ``corrected_swing`` (the same, choosing the
+swing apex too, with the recommended candidates if the configuration names none) and
+``ceiling`` (``corrected`` with the look-ahead's model replaced by copies of the MuJoCo
+plant itself, from its exact simulator state: an offline upper bound, MuJoCo only).
 A ``PolicySpec`` describes one picklably, so evaluation workers build their own.
 """
 
@@ -57,6 +59,18 @@ class PlantView:
     def contact_heights(self) -> tuple[tuple[int, float, float], ...]:
         """(foothold, planned, real) [m] of the footholds in contact now."""
         return self._plant.contact_heights()
+
+    def snapshot(self):
+        """Return a copy of the plant's whole state (MuJoCo plant only; for the ceiling)."""
+        if not hasattr(self._plant, 'snapshot'):
+            raise ConfigError('policy ceiling walks copies of the MuJoCo plant: it needs '
+                              '--setting mujoco (or --plant mujoco)')
+        return self._plant.snapshot()
+
+    def twin(self):
+        """Return a new plant built alike, to walk copies of this one's state in."""
+        self.snapshot()           # the same check
+        return self._plant.twin()
 
     def robot_state(self):
         """Return the ``RobotState`` the plant reports before the step, or None (no state).
@@ -203,7 +217,29 @@ class Corrected(Periodic):
         return self.solver.state_rejections
 
 
-KINDS = ('baseline', 'fixed', 'periodic', 'corrected', 'corrected_swing')
+class Ceiling(Corrected):
+    """``corrected`` whose look-ahead walks copies of the MuJoCo plant, not the model.
+
+    Offline only: it needs the plant's exact simulator state (``PlantView.snapshot``),
+    which no robot publishes (``validation/ceiling.py``). ``lanes`` logs every lane.
+    """
+
+    name = 'ceiling'
+
+    def __init__(self, solver, model, rng: np.random.Generator, log=None):
+        super().__init__(solver, model, rng)
+        from ground_height_corrector.validation import ceiling
+        self.log = ceiling.LaneLog() if log is None else log
+        self.look_ahead = ceiling.install(solver, self.log)
+
+    def plan(self, request):
+        """``Corrected.plan`` with the plant's state snapshotted for the lanes first."""
+        if request.sigma > 0.0:
+            self.look_ahead.predictor(request.walking).begin(request.plant)
+        return super().plan(request)
+
+
+KINDS = ('baseline', 'fixed', 'periodic', 'corrected', 'corrected_swing', 'ceiling')
 
 # Candidates of corrected_swing when the configuration names none (solver.swing_heights).
 DEFAULT_SWING_HEIGHTS = (0.03, 0.04, 0.05, 0.06)
@@ -247,8 +283,9 @@ class PolicySpec:
         if self.kind == 'periodic':
             return Periodic(solver)
         from ground_height_corrector.sensor_model import SensorModel
-        return Corrected(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
-                         np.random.default_rng([seed, 2]))
+        policy = Ceiling if self.kind == 'ceiling' else Corrected
+        return policy(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
+                      np.random.default_rng([seed, 2]))
 
 
 def _frozen_groups(groups: dict) -> tuple:
