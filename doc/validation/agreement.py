@@ -15,8 +15,8 @@ multibody's state read into the model is what misleads it); one that none remove
 is the dynamics' (from no plausible start does the model walk as the plant does).
 Writes markdown tables.
 
-    .venv/bin/python doc/validation/agreement.py out/ceiling/hard_lanes.jsonl \\
-        out/ceiling/default_lanes.jsonl > doc/validation/agreement.md
+    .venv/bin/python doc/validation/agreement.py hard=out/ceiling/hard/lanes.jsonl \\
+        default=out/ceiling/default/lanes.jsonl > doc/validation/agreement.md
 """
 
 import argparse
@@ -29,12 +29,17 @@ import numpy as np
 VARIANTS = ('reported', 'orbit', 'orbit_z', 'orbit_phi')
 
 
-def read(paths):
-    """All lane rows of the given JSON-lines files."""
+def read(named):
+    """All lane rows of the given ``NAME=PATH`` JSON-lines files, ``setting`` set to NAME."""
     rows = []
-    for path in paths:
+    for item in named:
+        name, _, path = item.rpartition('=')
         with open(path) as f:
-            rows.extend(json.loads(line) for line in f if line.strip())
+            for line in f:
+                if line.strip():
+                    row = json.loads(line)
+                    row['setting'] = name or row['setting']
+                    rows.append(row)
     return rows
 
 
@@ -113,6 +118,21 @@ def split_table(rows) -> list[str]:
     return out
 
 
+def missed_table(rows) -> list[str]:
+    """Plant falls the reported start missed, by the plant's reason: state mapping or dynamics."""
+    out = ['| setting | plant fall reason | missed (reported) | seen from another start (state '
+           'mapping) | seen from none (dynamics) |', '|---|---|---|---|---|']
+    groups = collections.defaultdict(list)
+    for r in rows:
+        if r['plant_fell'] and not r['reported_fell']:
+            groups[(r['setting'], r['plant_reason'])].append(r)
+    for key in sorted(groups):
+        g = groups[key]
+        seen = sum(any(r[f'{v}_fell'] for v in VARIANTS[1:]) for r in g)
+        out.append(f'| {key[0]} | {key[1]} | {len(g)} | {seen} | {len(g) - seen} |')
+    return out
+
+
 def walked_table(rows) -> list[str]:
     """Per walked step the ceiling planned: its lanes' P_fall at δ = 0 beside what happened."""
     steps = collections.defaultdict(list)
@@ -138,18 +158,21 @@ def walked_table(rows) -> list[str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('lanes', nargs='+', help='JSON-lines lane logs of ceiling_study.py')
+    parser.add_argument('lanes', nargs='+', metavar='NAME=PATH',
+                        help='JSON-lines lane logs of ceiling_study.py, named by setting')
     args = parser.parse_args()
     rows = read(args.lanes)
     print('# Agreement of the reduced model\'s look-ahead lanes with the multibody\'s\n')
-    print(f'{len(rows)} lanes from {", ".join(args.lanes)} '
-          '(written by doc/validation/agreement.py).\n')
+    print(f'{len(rows)} lanes, {", ".join(args.lanes)} (written by '
+          'doc/validation/agreement.py).\n')
     print('## Fall / no-fall agreement by setting\n')
     print('\n'.join(agreement_table(rows, 'setting')))
     print('\n## Lanes the plant fell on, by fall reason\n')
     print('\n'.join(reason_table(rows)))
     print('\n## State mapping or dynamics\n')
     print('\n'.join(split_table(rows)))
+    print('\nThe missed falls alone, by the plant\'s fall reason:\n')
+    print('\n'.join(missed_table(rows)))
     print('\n## The walked steps\n')
     print('\n'.join(walked_table(rows)))
     return 0
