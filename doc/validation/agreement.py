@@ -133,6 +133,31 @@ def missed_table(rows) -> list[str]:
     return out
 
 
+EDGES_MM = (-np.inf, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, np.inf)
+
+
+def offset_table(rows) -> list[str]:
+    """By z̃ = e − δ (ground minus plan at the changed foothold): falls, misses, false alarms.
+
+    Negative z̃ is a late contact (the ground lower than planned), positive an early one.
+    """
+    out = ['| z̃ = e − δ [mm] | lanes | plant falls (tilt / toe stub) | model falls (reported) '
+           '| missed | false alarms |', '|---|---|---|---|---|---|']
+    z = np.array([1e3 * (r['error'] - r['delta']) for r in rows])
+    for lo, hi in zip(EDGES_MM[:-1], EDGES_MM[1:]):
+        g = [r for r, v in zip(rows, z) if lo <= v < hi]
+        if not g:
+            continue
+        tilt = sum(r['plant_fell'] and r['plant_reason'] == 'tilt' for r in g)
+        stub = sum(r['plant_fell'] and r['plant_reason'] == 'toe_stub' for r in g)
+        plant = sum(r['plant_fell'] for r in g)
+        out.append(f'| {lo:+.0f} … {hi:+.0f} | {len(g)} | {plant} ({tilt} / {stub}) '
+                   f'| {sum(r["reported_fell"] for r in g)} '
+                   f'| {sum(r["plant_fell"] and not r["reported_fell"] for r in g)} '
+                   f'| {sum(r["reported_fell"] and not r["plant_fell"] for r in g)} |')
+    return out
+
+
 def walked_table(rows) -> list[str]:
     """Per walked step the ceiling planned: its lanes' P_fall at δ = 0 beside what happened."""
     steps = collections.defaultdict(list)
@@ -173,6 +198,8 @@ def main() -> int:
     print('\n'.join(split_table(rows)))
     print('\nThe missed falls alone, by the plant\'s fall reason:\n')
     print('\n'.join(missed_table(rows)))
+    print('\n## By the ground\'s offset from the plan\n')
+    print('\n'.join(offset_table(rows)))
     print('\n## The walked steps\n')
     print('\n'.join(walked_table(rows)))
     return 0
