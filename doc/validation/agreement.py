@@ -133,6 +133,36 @@ def missed_table(rows) -> list[str]:
     return out
 
 
+def doomed_table(rows) -> list[str]:
+    """States from which the plant falls on every lane walked, and whether the model sees them.
+
+    A state the plant cannot walk out of whatever the plan and the ground is lost
+    before the plan matters; a model that stands there misses the state itself.
+    """
+    steps = collections.defaultdict(list)
+    for r in rows:
+        steps[(r['setting'], r['seed'], r['step'])].append(r)
+    out = ['| setting | states with lanes | plant falls on every lane | of those, the model '
+           '(reported) falls on every lane / on some / on none | plant falls on some lanes '
+           '| missed lanes in all-fall states / in the others |', '|---|---|---|---|---|---|']
+    by = collections.defaultdict(list)
+    for key, g in steps.items():
+        by[key[0]].append(g)
+    for name in sorted(by):
+        gs = by[name]
+        doomed = [g for g in gs if all(r['plant_fell'] for r in g)]
+        model_all = sum(all(r['reported_fell'] for r in g) for g in doomed)
+        model_none = sum(not any(r['reported_fell'] for r in g) for g in doomed)
+        partial = [g for g in gs if any(r['plant_fell'] for r in g) and g not in doomed]
+        missed_doomed = sum(not r['reported_fell'] for g in doomed for r in g)
+        missed_other = sum(r['plant_fell'] and not r['reported_fell'] for g in partial
+                           for r in g)
+        out.append(f'| {name} | {len(gs)} | {len(doomed)} | {model_all} / '
+                   f'{len(doomed) - model_all - model_none} / {model_none} | {len(partial)} '
+                   f'| {missed_doomed} / {missed_other} |')
+    return out
+
+
 EDGES_MM = (-np.inf, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, np.inf)
 
 
@@ -198,6 +228,8 @@ def main() -> int:
     print('\n'.join(split_table(rows)))
     print('\nThe missed falls alone, by the plant\'s fall reason:\n')
     print('\n'.join(missed_table(rows)))
+    print('\n## States the plant cannot walk out of\n')
+    print('\n'.join(doomed_table(rows)))
     print('\n## By the ground\'s offset from the plan\n')
     print('\n'.join(offset_table(rows)))
     print('\n## The walked steps\n')
