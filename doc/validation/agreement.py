@@ -172,7 +172,7 @@ def offset_table(rows) -> list[str]:
     Negative z̃ is a late contact (the ground lower than planned), positive an early one.
     """
     out = ['| z̃ = e − δ [mm] | lanes | plant falls (tilt / toe stub) | model falls (reported) '
-           '| missed | false alarms |', '|---|---|---|---|---|---|']
+           '| missed (tilt / toe stub) | false alarms |', '|---|---|---|---|---|---|']
     z = np.array([1e3 * (r['error'] - r['delta']) for r in rows])
     for lo, hi in zip(EDGES_MM[:-1], EDGES_MM[1:]):
         g = [r for r, v in zip(rows, z) if lo <= v < hi]
@@ -181,9 +181,10 @@ def offset_table(rows) -> list[str]:
         tilt = sum(r['plant_fell'] and r['plant_reason'] == 'tilt' for r in g)
         stub = sum(r['plant_fell'] and r['plant_reason'] == 'toe_stub' for r in g)
         plant = sum(r['plant_fell'] for r in g)
+        missed = [r['plant_reason'] for r in g if r['plant_fell'] and not r['reported_fell']]
         out.append(f'| {lo:+.0f} … {hi:+.0f} | {len(g)} | {plant} ({tilt} / {stub}) '
                    f'| {sum(r["reported_fell"] for r in g)} '
-                   f'| {sum(r["plant_fell"] and not r["reported_fell"] for r in g)} '
+                   f'| {len(missed)} ({missed.count("tilt")} / {missed.count("toe_stub")}) '
                    f'| {sum(r["reported_fell"] and not r["plant_fell"] for r in g)} |')
     return out
 
