@@ -15,12 +15,14 @@ multibody's state read into the model is what misleads it); one that none remove
 is the dynamics' (from no plausible start does the model walk as the plant does).
 Writes markdown tables.
 
-    .venv/bin/python doc/validation/agreement.py hard=out/ceiling/hard/lanes.jsonl \\
-        default=out/ceiling/default/lanes.jsonl > doc/validation/agreement.md
+    .venv/bin/python doc/validation/agreement.py \\
+        hard=doc/validation/ceiling_hard_lanes.jsonl.gz \\
+        default=doc/validation/ceiling_default_lanes.jsonl.gz > doc/validation/agreement.md
 """
 
 import argparse
 import collections
+import gzip
 import json
 import sys
 
@@ -34,7 +36,7 @@ def read(named):
     rows = []
     for item in named:
         name, _, path = item.rpartition('=')
-        with open(path) as f:
+        with (gzip.open(path, 'rt') if path.endswith('.gz') else open(path)) as f:
             for line in f:
                 if line.strip():
                     row = json.loads(line)
