@@ -8,7 +8,8 @@ from ground_height_corrector.model.scenario import Scenario
 from ground_height_corrector.solver import Solver
 
 # The paper's own cost: K = max|φ| / 0.2, a fall costing 1, eq. 5 as written. Pinned here
-# because the shipped default prices falls differently (README, "Choosing the cost").
+# because the shipped default prices falls differently (doc/evaluation/README.md,
+# "Choosing the cost").
 PAPER_INDICATOR = {'objective': 'expected_cost', 'names': ['abs_phi_max'], 'weights': [1.0],
                    'scales': [0.2], 'fall_penalty': 1.0}
 STEP_LENGTHS = (0.25, 0.3, 0.35, 0.4, 0.45)

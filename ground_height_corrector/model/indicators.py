@@ -33,7 +33,8 @@ RAW_INDICATORS = {
 
 # The paper's cost (Sec. V): K = max|φ| / 0.2 rad, a fall costing 1, minimised by eq. 5.
 # The paper reproduction (``analyze``) and the multibody comparison use it whatever the
-# configured cost is; the shipped default prices falls higher (README, "Choosing the cost").
+# configured cost is; the shipped default prices falls higher (doc/evaluation/README.md,
+# "Choosing the cost").
 PAPER_COST = {'objective': 'expected_cost', 'names': ('abs_phi_max',), 'weights': (1.0,),
               'scales': (0.2,), 'fall_penalty': 1.0}
 

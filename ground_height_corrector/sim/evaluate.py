@@ -123,7 +123,7 @@ def add_setting_arguments(parser, default_seeds: str) -> None:
                              'MuJoCo multibody biped (needs pip install .[validation]; '
                              '~0.3 s per step)')
     parser.add_argument('--json', default=None, metavar='FILE',
-                        help='also write the summary as JSON (keys in the README)')
+                        help='also write the summary as JSON (keys in doc/json.md)')
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -88,7 +88,7 @@ JSON_KEYS = {
 
 
 def json_keys_table() -> str:
-    """Markdown table of ``JSON_KEYS`` (the README's JSON section is generated from it)."""
+    """Markdown table of ``JSON_KEYS`` (doc/json.md is generated from it)."""
     lines = ['| level | key | meaning |', '|---|---|---|']
     for level, keys in JSON_KEYS.items():
         for key, meaning in keys.items():
@@ -168,7 +168,7 @@ def _mean_swing(runs):
 
 
 def run_summary(run: RunResult) -> dict:
-    """Return the JSON row of one run (keys documented in the README)."""
+    """Return the JSON row of one run (keys documented in doc/json.md)."""
     predicted = run.predicted_fall[np.isfinite(run.predicted_fall)]
     return {'setting': run.setting, 'mode': run.mode, 'seed': run.seed, 'steps': run.steps,
             'falls': run.falls, 'falls_by_reason': falls_by_reason([run]),
