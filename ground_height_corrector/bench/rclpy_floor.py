@@ -72,10 +72,12 @@ class RclpyFloorNode(LifecycleNode):
                           lambda: self._diagnostics.publish(DiagnosticArray()),
                           clock=steady, callback_group=MutuallyExclusiveCallbackGroup())
         qos = input_qos(node.input_qos_depth)
-        for msg_type, topic, callback in (
-                (PoseWithCovarianceStamped, node.surface_topic, self._on_estimate),
-                (Float64MultiArray, node.walking_topic, self._on_walking),
-                (PointStamped, node.touchdown_topic, lambda msg: None)):
+        inputs = [(PoseWithCovarianceStamped, node.surface_topic, self._on_estimate),
+                  (Float64MultiArray, node.walking_topic, self._on_walking),
+                  (PointStamped, node.touchdown_topic, lambda msg: None)]
+        if node.prediction in params.STATE_PREDICTIONS:     # as the corrector: auto listens
+            inputs.append((Float64MultiArray, node.robot_state_topic, lambda msg: None))
+        for msg_type, topic, callback in inputs:
             self.create_subscription(msg_type, topic, callback, qos,
                                      callback_group=MutuallyExclusiveCallbackGroup(),
                                      event_callbacks=no_event_handlers())
