@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # Calibration to the multibody biped and what it gives in closed loop (the README's
 # "Calibrating to your robot" figures). About 50 min on 2 cores; run from anywhere.
 set -e

@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # Touchdown feedback with the look-ahead choosing offset and swing height from the robot's
 # state (plan_swing both, chosen for the hard setting in doc/swing_height/run_both.sh),
 # against the same configuration without feedback; both reporting sets, run once each.

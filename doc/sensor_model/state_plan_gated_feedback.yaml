@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # Touchdown feedback with the look-ahead of doc/state_aware/variants/both_risk_s0.yaml
 # (offset and swing height from the robot's state, at every σ, only where planning at μ
 # can fall; elsewhere the periodic answer):

@@ -1,5 +1,9 @@
 """Closed-loop falls of planning policies on the demo's plant, ROS-free (a study script).
 
+Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+studies were removed; it runs in a checkout of that revision (git worktree add
+../at-84b213f 84b213f).
+
 Walks ``WalkingPlant`` (default mismatch) over seeded terrains with the demo's
 sensor, once per policy on the same terrain and noise, and prints per setting the
 falls and mean max|φ| of every policy with the paired change against the baseline

@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The look-ahead answering only where it sees a risk at μ (solver.plan_min_risk), as run
 # for the README: thresholds on the tuning seeds 1000-1029 (hard, default, flat terrain),
 # the chosen one (the fewest falls in all three: 0.1, any of the five error nodes falls at

@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The look-ahead's candidate offsets and error nodes, chosen on the tuning seeds and
 # reported on disjoint ones, exactly as run for the README (doc/state_aware/README.md).
 # Tuning seeds 1000-1029, reporting seeds 2000-2029; three-mass plant, default mismatch.

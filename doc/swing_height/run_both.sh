@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The look-ahead choosing the offset and the swing height (solver.plan_swing), as run for
 # the README: the three modes on the tuning seeds 1000-1029, the chosen one ("both") on
 # both reporting sets (2000-2029 and 3000-3029) and on flat terrain.

@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The swing height on the MuJoCo multibody biped, hard setting (σ 10–30 mm), then the default: the
 # periodic choice (corrected_swing) and the look-ahead's (plan_swing both) beside the
 # look-ahead with the nominal apex; seeds 2000-2009 × 100 steps, nothing tuned on it.

@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The look-ahead from the robot's state choosing the offset and the swing height together:
 # every offset of solver.plan_offsets walked at every swing height, from the reported state
 # (`--policies corrected_state_plan=doc/swing_height/state_plan_pairs.yaml`).

@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # Tuning variant: the look-ahead over (offset, swing height) pairs at a swing price of 0.5 per cm.
 ground_height_corrector:
   ros__parameters:

@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The look-ahead from the robot's state (node.prediction: state_plan) with the swing
 # heights of corrected_swing: `--policies corrected_state_plan=doc/swing_height/state_plan_swing.yaml`.
 ground_height_corrector:

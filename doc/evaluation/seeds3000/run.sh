@@ -1,4 +1,7 @@
 #!/bin/sh
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # A second reporting set: seeds 3000-3029, never used before, run once for the shipped
 # cost and every prediction it was compared with, and reported whatever it showed.
 set -e

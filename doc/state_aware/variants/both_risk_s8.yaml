@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # The look-ahead with swing heights (as doc/swing_height/state_plan_both.yaml) above
 # σ = 8 mm, answering only where it predicts that planning at μ can fall; elsewhere the
 # periodic answer.

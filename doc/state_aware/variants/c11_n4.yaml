@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # Look-ahead variant of the tuning study (candidates every 3 mm from 0 to 30 mm, 4 error nodes), merged over the configuration.
 ground_height_corrector:
   ros__parameters:

@@ -1,3 +1,6 @@
+# Recorded at revision 84b213f, before the prediction modes and knobs that lost their
+# studies were removed; it runs in a checkout of that revision (git worktree add
+# ../at-84b213f 84b213f).
 # Look-ahead variant of the small-σ study: the look-ahead at every σ (the setting before the small-σ study), merged over the configuration.
 ground_height_corrector:
   ros__parameters:
