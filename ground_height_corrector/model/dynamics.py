@@ -1,13 +1,12 @@
 r"""Three-mass model dynamics: two passive DOFs (z_FoR, φ_FoR), numba kernels.
 
-Model (paper Sec. III, Fig. 2). Point masses m_i (upper body m_b, two feet m_f)
-follow prescribed trajectories r_i(t) = (x_i, z_i) in the robot's frame of
-reference (FoR); the upper body also has pitch inertia Θ and stays upright in
-the FoR. The FoR moves relative to the world through two passive DOFs: a vertical
-displacement z (= z_FoR) and a pitch φ (= φ_FoR) about its origin P; P's
-horizontal motion is the constant walking speed (pattern.py), which adds nothing
-to the equations (Galilean frame). φ > 0 pitches the robot forward (+x), the sign
-the paper uses (EC tilts backwards and lowers φ_min).
+Model (paper Sec. III, Fig. 2). Point masses m_i (upper body m_b, two feet m_f) follow
+prescribed trajectories r_i(t) = (x_i, z_i) in the robot's frame of reference (FoR); the upper
+body also has pitch inertia Θ and stays upright in the FoR. The FoR moves relative to the world
+through two passive DOFs: a vertical displacement z (= z_FoR) and a pitch φ (= φ_FoR) about its
+origin P; P's horizontal motion is the constant walking speed (pattern.py), which adds nothing
+to the equations (Galilean frame). φ > 0 pitches the robot forward (+x), the sign the paper
+uses (EC tilts backwards and lowers φ_min).
 
 Kinematics. With c = cos φ, s = sin φ, mass i sits, relative to the ground point
 under P, at
@@ -37,17 +36,16 @@ S_h = Σ m (z ẍ − x z̈), S_l = Σ m (z ẋ − x ż), and
     A = c S_x + s S_z = Σ m a,   B = −s S_x + c S_z = Σ m b,   A_t = c S_vx + s S_vz.
 det = M J − A² > 0 by Cauchy–Schwarz (M Σ m a² ≥ (Σ m a)²) and Θ > 0.
 
-Contacts. Foot j (point contact, the paper's vertical spring-damper): height
-Z_j, penetration δ_j = ground_j − Z_j, F_j = max(0, k_c δ_j − d_c Ż_j) if δ_j > 0
-else 0 — unilateral, it never pulls.
+Contacts. Foot j (point contact, the paper's vertical spring-damper): height Z_j, penetration
+δ_j = ground_j − Z_j, F_j = max(0, k_c δ_j − d_c Ż_j) if δ_j > 0 else 0 — unilateral, it never
+pulls.
 
-Stabiliser. T_stab = sat(−K_p φ − K_d φ̇), limit κ (sole/2)(m_b+2m_f)g while any
-foot touches and 0 in flight ("weight" mode, Table I), or κ (sole/2)·ΣF ("force"
-mode: the CoP stays under the sole). κ = ``calibration.torque_limit_scale``
-(1 in the paper): a real foot delivers less than the whole half sole — the ankle
-sits h_a above the sole, so a horizontal ground force F_x shifts the CoP window by
-−h_a F_x / F_z, and a foot tips over its edge before the CoP reaches it. κ < 1
-lowers the moment the stabiliser can apply, so φ grows faster outside the linear
+Stabiliser. T_stab = sat(−K_p φ − K_d φ̇), limit κ (sole/2)(m_b+2m_f)g while any foot touches
+and 0 in flight ("weight" mode, Table I), or κ (sole/2)·ΣF ("force" mode: the CoP stays under
+the sole). κ = ``calibration.torque_limit_scale`` (1 in the paper): a real foot delivers less
+than the whole half sole — the ankle sits h_a above the sole, so a horizontal ground force F_x
+shifts the CoP window by −h_a F_x / F_z, and a foot tips over its edge before the CoP reaches
+it. κ < 1 lowers the moment the stabiliser can apply, so φ grows faster outside the linear
 range and balance is lost at a smaller |z̃| (a test checks this direction).
 
 Calibration terms (``calibration.*``; the packaged values switch them off and the
@@ -70,11 +68,10 @@ kernels are then bit for bit the paper's model, which a test asserts):
   its friction would otherwise brace the robot against a late contact.
   It adds nothing to the z row (∂X_j/∂z = 0) and enters L0's balance as one
   more external moment.
-* Toe clearance. The point foot stubs its toe if it is below the new plate when it
-  crosses the edge (mid swing). A real foot's toe reaches the edge earlier, where
-  the swing is lower, and its sole has a thickness: the stub test becomes
-  δ_j + c_t > 0 with c_t = ``toe_clearance`` [m] (c_t > 0: stubs at a smaller
-  early contact).
+* Toe clearance. The point foot stubs its toe if it is below the new plate when it crosses the
+  edge (mid swing). A real foot's toe reaches the edge earlier, where the swing is lower, and
+  its sole has a thickness: the stub test becomes δ_j + c_t > 0 with c_t = ``toe_clearance``
+  [m] (c_t > 0: stubs at a smaller early contact).
 * Foot roll-over. While T_stab is saturated the stabiliser asks for T_raw =
   −K_p φ − K_d φ̇ and the point feet deliver only the limit, however long that
   lasts. A real foot cannot keep that up: the part of the moment its sole cannot
@@ -92,27 +89,26 @@ kernels are then bit for bit the paper's model, which a test asserts):
   saturated, so normal walking adds nothing. Λ_r = 0 switches it off (the kernel
   compares with +inf). Sign: a smaller Λ_r can only end a run earlier, so it moves
   the late-contact cliff towards z̃ = 0 (a test checks it).
-* Load cap. A sole of half length l can only push, so about the foot point it carries
-  at most the moment of its load at the sole edge, l F_j; a foot controller that keeps
-  the CoP inside a share λ of the half sole (a CoP margin, the shift −h_a F_x / F_z
-  of a horizontal force) caps the soles' total at λ l ΣF. The "weight" limit
-  κ l (m_b + 2 m_f) g is that cap only while the soles carry the weight: it overrates
-  a stance foot that unloads (the late contact, while the pattern hands the load to a
-  foot not yet down) and underrates an impact (ΣF > M g). With λ =
-  ``load_limit`` > 0 the limit is the lower of the two, min(κ T_w, λ l ΣF) (λ = 0:
-  off, bit for bit the limit without it). Sign: a smaller λ can only lower the limit,
-  so after a late contact φ grows further and the LC cliff moves towards z̃ = 0 (a
-  test checks it). The multibody biped's controller caps each foot's share this way.
+* Load cap. A sole of half length l can only push, so about the foot point it carries at most
+  the moment of its load at the sole edge, l F_j; a foot controller that keeps the CoP inside a
+  share λ of the half sole (a CoP margin, the shift −h_a F_x / F_z of a horizontal force) caps
+  the soles' total at λ l ΣF. The "weight" limit κ l (m_b + 2 m_f) g is that cap only while the
+  soles carry the weight: it overrates a stance foot that unloads (the late contact, while the
+  pattern hands the load to a foot not yet down) and underrates an impact (ΣF > M g). With λ =
+  ``load_limit`` > 0 the limit is the lower of the two, min(κ T_w, λ l ΣF) (λ = 0: off, bit for
+  bit the limit without it). Sign: a smaller λ can only lower the limit, so after a late
+  contact φ grows further and the LC cliff moves towards z̃ = 0 (a test checks it). The
+  multibody biped's controller caps each foot's share this way.
 
 Angular momentum about the ground point under P (fixed in the co-moving inertial
 frame):  L0 = Σ m (Z Ẋ − X Ż) + Θ φ̇ = z (A_t + φ̇ B) + S_l + φ̇ J − ż A, and
 dL0/dt = g A − Σ F_j a_j + T_stab + Σ Q_φ,j + z H with H = Σ m Ẍ the horizontal force the
 prescribed horizontal motion needs (a test checks this balance).
 
-Integration: classic RK4 at fixed dt (Table I: 1.5 ms), ground heights held over
-a step. Kernels are ``nogil`` and cached; ``simulate_lanes_serial`` integrates
-many ground offsets ("lanes") side by side so the compiler vectorises across
-them, and ``lanes.LanePool`` spreads those chunks over threads.
+Integration: classic RK4 at fixed dt (Table I: 1.5 ms), ground heights held over a step.
+Kernels are ``nogil`` and cached; ``simulate_lanes_serial`` integrates many ground offsets
+("lanes") side by side so the compiler vectorises across them, and ``lanes.LanePool`` spreads
+those chunks over threads.
 """
 
 from __future__ import annotations
