@@ -201,7 +201,7 @@ def test_policy_sees_the_state_at_the_start_of_each_step_and_every_record(config
 def test_paired_runs_walk_the_same_world_and_workers_change_nothing(config):
     setting = ev.PRESETS['hard']
     policies = [PolicySpec('baseline', 'baseline'), PolicySpec('fixed', 'fixed', 0.01),
-                PolicySpec('corrected', 'corrected')]
+                PolicySpec('periodic', 'periodic')]
     jobs = [ev.RunJob(setting, p, seed, 30, config.as_dict()) for p in policies
             for seed in (11, 12)]
     serial = ev.run_jobs(jobs, 1)
@@ -210,12 +210,12 @@ def test_paired_runs_walk_the_same_world_and_workers_change_nothing(config):
         assert (a.mode, a.seed) == (b.mode, b.seed)
         np.testing.assert_array_equal(a.abs_phi, b.abs_phi)
         np.testing.assert_array_equal(a.offsets, b.offsets)
-    base, fixed, corrected = serial[0], serial[2], serial[4]
-    assert base.seed == fixed.seed == corrected.seed == 11
+    base, fixed, periodic = serial[0], serial[2], serial[4]
+    assert base.seed == fixed.seed == periodic.seed == 11
     np.testing.assert_array_equal(base.offsets, 0.0)
     np.testing.assert_allclose(fixed.offsets, 0.01, atol=1e-12)
-    assert np.all(corrected.offsets > 0.0)
-    assert np.all((corrected.predicted_fall >= 0) & (corrected.predicted_fall <= 1))
+    assert np.all(periodic.offsets > 0.0)            # eq. 5 plans above μ (the paper's finding)
+    assert np.all((periodic.predicted_fall >= 0) & (periodic.predicted_fall <= 1))
     # The harness's baseline is a plain walk at μ of the plant over the seed's terrain.
     terrain, mu, sigma = ev.seed_world(setting, 11, 30)
     plant = WalkingPlant(ev.plant_config(setting, config), terrain.heights)

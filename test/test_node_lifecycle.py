@@ -200,7 +200,8 @@ def test_repeated_activate_deactivate_cycles_do_not_leak():
         d = g.diag()
         assert d['published'] == 60 and d['deadline_misses'] == 0
         assert '/corrected_surface' in own_topics(g)
-        assert len(list(g.node.subscriptions)) == 3 and len(list(g.node.timers)) == 2
+        # estimates, walking, touchdowns and robot_state (prediction auto); deadline, diagnostics
+        assert len(list(g.node.subscriptions)) == 4 and len(list(g.node.timers)) == 2
 
 
 def test_cleanup_configure_cycles_join_every_worker():

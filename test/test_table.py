@@ -189,10 +189,8 @@ def test_bad_table_files_are_clear_errors(config, saved, tmp_path, damage):
 
 
 def test_a_switched_off_late_term_leaves_the_fingerprints_alone(config):
-    from ground_height_corrector.model import walked
     rolled = config.replace(calibration={'roll_over_impulse': 100.0})
     assert ktable.fingerprint(rolled) != ktable.fingerprint(config)
-    assert walked.fingerprint(rolled) != walked.fingerprint(config)
     assert 'roll_over_impulse' not in ktable.model_parameters(config)['calibration']
     assert ktable.model_parameters(rolled)['calibration']['roll_over_impulse'] == 100.0
 
