@@ -98,6 +98,51 @@ def test_the_look_ahead_in_the_worker_then_sigint_exits_cleanly(client):
         assert_clean_exit(node, signal.SIGINT)
 
 
+def test_default_auto_warns_a_stale_state_stream_but_not_a_robot_without_one(client):
+    """The packaged default (prediction auto), as a process: no state, no warning.
+
+    Estimates without any robot_state are answered periodically with nothing logged about
+    the state; once a state arrives that is already stale, the node warns (one line in
+    the rate-limit period, however many estimates follow) and counts each fallback.
+    """
+    from ground_height_corrector.model.params import load_config
+    from ground_height_corrector.solver import Solver
+    config = load_config()
+    orbit = Solver(config, num_threads=1).state_predictor(config.walking).orbit_state(0.0)
+    state = dataclasses.replace(orbit, stance_plan=0.0, other_plan=0.0)
+    states = client.node.create_publisher(Float64MultiArray, 'robot_state', 10)
+    with running(module_cmd('--params-file', str(CONFIG)), source_env()) as node:
+        node.wait_line('ready', READY_TIMEOUT)
+        client.wait_matched()
+        client.send_walking(step_length=0.35, step_duration=0.8, swing_height=0.03)
+        for i in range(4):
+            client.roundtrip((20, i))
+        status = client.wait_for(lambda: next(
+            (s for s in reversed(client.statuses)
+             if int({kv.key: kv.value for kv in s.values}.get('published', '0')) >= 4), None),
+            5.0)
+        values = {kv.key: kv.value for kv in status.values}
+        assert values['prediction'] == 'auto' and values['robot_states'] == '0'
+        assert not [line for line in node.lines if '[WARN]' in line
+                    and ('robot state' in line or 'robot_state' in line)], node.text
+        # A state stamped 10 s ago (older than node.robot_state_max_age): warned once.
+        stale = client.node.get_clock().now().nanoseconds * 1e-9 - 10.0
+        for i in range(4):
+            states.publish(robot_state(state, stamp=stale))
+            time.sleep(0.1)
+            client.roundtrip((21, i))
+
+        def stale_counted():
+            return next((s for s in reversed(client.statuses)
+                         if int({kv.key: kv.value for kv in s.values}.get(
+                             'state_fallback.stale', '0')) >= 3), None)
+        client.wait_for(stale_counted, 5.0)
+        node.wait_line('older than node.robot_state_max_age', 5.0)
+        warned = [line for line in node.lines if 'older than node.robot_state_max_age' in line]
+        assert len(warned) == 1 and '[WARN]' in warned[0], node.text
+        assert_clean_exit(node, signal.SIGINT)
+
+
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_clean_shutdown_while_the_worker_is_busy(client, sig):
     env = source_env(**{FAULTS_ENV: 'delay=5.0'})       # every full solve "takes" 5 s
