@@ -383,14 +383,14 @@ def test_numba_cache_dir_unusable(client, tmp_path):
                    started=True, warning_logged=True, ready_s=round(ready_s, 1))
 
 
-def run_corrupt_cache(client, tmp_path, corrupt, profile):
+def run_corrupt_cache(client, tmp_path, corrupt, profile, ready_timeout=READY_TIMEOUT):
     cache = tmp_path / 'numba_cache'
     copied, corrupted = seed_numba_cache(cache, corrupt=corrupt)
     assert corrupted, 'nothing to corrupt: the source tree has no numba cache yet'
     env = source_env(NUMBA_CACHE_DIR=str(cache))
     with running(module_cmd(), env) as node:
         t0 = time.monotonic()
-        node.wait_line('ready', READY_TIMEOUT)
+        node.wait_line('ready', ready_timeout)
         ready_s = time.monotonic() - t0
         warning = node.wait_line('numba cache:', 1.0)
         assert 'WARN' in warning and 'compiled them in memory' in warning, warning
@@ -406,7 +406,10 @@ def test_numba_cache_corrupt_some_files(client, tmp_path):
 
 @pytest.mark.stress
 def test_numba_cache_corrupt_every_file(client, tmp_path):
-    run_corrupt_cache(client, tmp_path, ('',), 'every file: all kernels compiled in memory')
+    # Every kernel the default's answers use, the look-ahead batch included, compiled in
+    # memory: on a loaded two-core machine that took longer than a normal start may.
+    run_corrupt_cache(client, tmp_path, ('',), 'every file: all kernels compiled in memory',
+                      ready_timeout=3 * READY_TIMEOUT)
 
 
 START_FAILURES = {
