@@ -25,7 +25,7 @@ VPY := $(VENV)/bin/python
 CLI := $(VENV)/bin/ground-height-corrector
 STAMP := $(VENV)/.ground_height_corrector.stamp
 REQUIREMENTS := requirements.txt requirements-validation.txt
-LINT_PATHS := ground_height_corrector test doc setup.py
+LINT_PATHS := ground_height_corrector test doc setup.py launch examples
 
 .DEFAULT_GOAL := help
 .PHONY: help venv test lint demo replay bench stress analyze validate clean distclean

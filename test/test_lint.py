@@ -7,7 +7,7 @@ import sys
 import pytest
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
-LINT_PATHS = ['ground_height_corrector', 'test', 'doc', 'setup.py']
+LINT_PATHS = ['ground_height_corrector', 'test', 'doc', 'setup.py', 'launch', 'examples']
 
 
 def _flake8(*args):
