@@ -140,3 +140,16 @@ def test_cpu_cost_within_budget():
     """Requirement: at most 0.2 ms of CPU per estimate (process CPU time, all four markers)."""
     cost = min(mk.cpu_per_call(2000) for _ in range(3))
     assert cost <= 0.2e-3, f'{cost * 1e3:.3f} ms per call'
+
+
+def test_rate_bound():
+    bound = mk.RateBound(10.0)                       # at most one every 0.1 s
+    sent = [t for t in (0.0, 0.05, 0.099, 0.1, 0.15, 0.25, 0.3) if bound.allow(t)]
+    assert sent == [0.0, 0.1, 0.25]
+    assert bound.skipped == 4
+    assert bound.allow(0.2)                          # the clock went back: not blocked
+    unbounded = mk.RateBound(0.0)
+    assert all(unbounded.allow(0.0) for _ in range(5))
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError):
+            mk.RateBound(bad)

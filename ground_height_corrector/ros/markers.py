@@ -189,3 +189,27 @@ def cpu_per_call(calls: int = 5000) -> float:
         estimate_markers(header, 0.35 * i, 0.1, 0.1, 0.01, 0.105 + 1e-6 * i, 0.04, 0.02,
                          lifetime=1.6)
     return (time.process_time() - start) / calls
+
+
+class RateBound:
+    """At most ``max_rate`` [Hz] marker arrays (0: no bound); :meth:`allow` says whether now.
+
+    Markers are for a person watching RViz: under a burst of estimates (a replay, a
+    perception running faster than the steps) the node skips drawing rather than spend
+    the executor's time on it. Time is the caller's (a steady clock, seconds).
+    """
+
+    def __init__(self, max_rate: float):
+        if not (math.isfinite(max_rate) and max_rate >= 0.0):
+            raise ValueError(f'marker rate bound must be finite and >= 0 Hz, not {max_rate}')
+        self.period = 1.0 / max_rate if max_rate > 0.0 else 0.0
+        self._last: float | None = None
+        self.skipped = 0
+
+    def allow(self, now: float) -> bool:
+        """Return True (and count the time) if a marker array may be sent at ``now`` [s]."""
+        if self._last is not None and now - self._last < self.period and now >= self._last:
+            self.skipped += 1
+            return False
+        self._last = now
+        return True
