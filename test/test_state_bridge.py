@@ -307,3 +307,33 @@ def test_matches_the_demo_robots_report():
         assert state.other_height == pytest.approx(report.other_height, abs=1e-12)
         compared += 1
     assert compared == 8
+
+
+# -- the foothold bookkeeping the node keeps ----------------------------------------------
+def test_foothold_tracker():
+    tracker = sb.FootholdTracker(first_foot='right', keep=3)
+    assert tracker.footholds().touchdown_time is None
+    assert bridge(feet=tracker.footholds()).reason == 'no_touchdown'
+    tracker.planned('odom', 1, 0.02)
+    tracker.planned('odom', 2, 0.05)
+    assert tracker.touchdown('odom', 7, 0.0, NOW) == 'unplanned'
+    assert tracker.touchdown('map', 1, 0.0, NOW) == 'unplanned'     # another frame's stamp
+    assert tracker.touchdown('odom', 1, 0.021, NOW - 1.0) is None
+    first = tracker.footholds()
+    assert (first.touchdown_foot, first.landed_plan, first.previous_plan) == ('right', 0.02, 0.02)
+    assert first.landed_height == 0.021 and first.previous_height == 0.021
+    assert tracker.touchdown('odom', 2, 0.047, NOW - 0.3) is None
+    feet = tracker.footholds(next_plan=0.06)
+    assert feet == sb.Footholds(NOW - 0.3, 'left', 0.05, 0.02, 0.06, 0.047, 0.021)
+    state = bridge(feet=feet)
+    assert (state.stance_foot, state.stance_plan, state.other_plan) == ('left', 0.05, 0.02)
+    assert state.stance_height == pytest.approx(-0.003)
+    assert tracker.touchdown('odom', 2, 0.047, NOW) == 'unplanned'  # used up
+    tracker.planned('odom', 3, math.nan)
+    assert tracker.touchdown('odom', 3, 0.0, NOW) == 'non_finite'
+    for stamp in range(10, 15):                                      # bounded memory
+        tracker.planned('odom', stamp, 0.0)
+    assert tracker.touchdown('odom', 10, 0.0, NOW) == 'unplanned'
+    assert tracker.touchdown('odom', 14, 0.0, NOW) is None
+    with pytest.raises(ValueError):
+        sb.FootholdTracker(first_foot='middle')

@@ -336,3 +336,58 @@ def _robot_state_from(odometry, imu, gait, footholds, now, config, arrival, mode
                    state.stance_height, state.other_height, state.stamp):
         return Rejection('non_finite_state', 'the robot state is not finite')
     return state
+
+
+class FootholdTracker:
+    """The footholds around the last touchdown, from the node's own answers and touchdowns.
+
+    The node knows what it told the controller to plan each foothold at (the answer
+    z_exp of each estimate, :meth:`planned`) and hears each touchdown (``touchdown``
+    topic: the header of the estimate it was planned from, the measured height).
+    :meth:`touchdown` takes the touchdown's arrival time on the ROS clock as the time
+    of the touchdown (its header stamp is the estimate's, not the touchdown's) and
+    alternates the feet from ``first_foot``. Before the second touchdown the other
+    foot is taken to stand like the first (the robot starts on flat, level ground).
+    """
+
+    def __init__(self, first_foot: str = 'left', keep: int = 64):
+        if first_foot not in FEET:
+            raise ValueError(f'first_foot must be one of {FEET}')
+        self._next_foot = first_foot
+        self._keep = max(int(keep), 1)
+        self._plans: dict[tuple[str, int], float] = {}
+        self._landed: tuple[float, str, float, float] | None = None   # time, foot, plan, z
+        self._previous: tuple[float, float] | None = None              # plan, z
+
+    def planned(self, frame: str, stamp_ns: int, z_exp: float) -> None:
+        """Record the height the estimate (frame, stamp) was answered with [m]."""
+        self._plans[(frame, int(stamp_ns))] = float(z_exp)
+        while len(self._plans) > self._keep:
+            self._plans.pop(next(iter(self._plans)))
+
+    def touchdown(self, frame: str, stamp_ns: int, measured: float, time: float) -> str | None:
+        """Take a touchdown at ``time`` [s, ROS clock]; return why not (None: taken).
+
+        'unplanned': no answer of this node is known for its estimate (the controller
+        planned the foothold elsewhere); 'non_finite': a non-finite height (planned or
+        measured) or time.
+        """
+        plan = self._plans.pop((frame, int(stamp_ns)), None)
+        if plan is None:
+            return 'unplanned'
+        if not _finite(plan, measured, time):
+            return 'non_finite'
+        if self._landed is not None:
+            self._previous = (self._landed[2], self._landed[3])
+        foot = self._next_foot
+        self._landed = (float(time), foot, plan, float(measured))
+        self._next_foot = FEET[1 - FEET.index(foot)]
+        return None
+
+    def footholds(self, next_plan: float | None = None) -> Footholds:
+        """Return the Footholds for :func:`robot_state_from` (touchdown_time None: none yet)."""
+        if self._landed is None:
+            return Footholds(None, self._next_foot, 0.0, 0.0, next_plan)
+        time, foot, plan, measured = self._landed
+        previous_plan, previous_z = self._previous or (plan, measured)
+        return Footholds(time, foot, plan, previous_plan, next_plan, measured, previous_z)
