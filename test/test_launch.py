@@ -111,6 +111,14 @@ def test_launch_file_is_installed(setup_info):
     assert 'launch/' + LAUNCH_FILE.name in data_files[f'share/{PACKAGE}/launch']
 
 
+@pytest.mark.slow
+def test_colcon_installs_the_launch_file(colcon_install):
+    """Where `ros2 launch ground_height_corrector <file>` looks: share/<package>/launch."""
+    installed = colcon_install / 'share' / PACKAGE / 'launch' / LAUNCH_FILE.name
+    assert installed.read_bytes() == LAUNCH_FILE.read_bytes()
+    assert (colcon_install / 'share' / PACKAGE / 'config' / CONFIG.name).is_file()
+
+
 def test_arguments_are_the_documented_ones():
     declared = declared_arguments()
     assert len(declared) == len(set(declared))
