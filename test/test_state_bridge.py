@@ -249,9 +249,11 @@ def plant_messages(plant, now):
     """
     k = plant.step
     delta = plant._anchor_delta()
-    (z, zd, ph, phd), d_pivot, _ = plant._start_of_step(delta)
+    (z, zd, ph, phd), d_pivot, d_shift = plant._start_of_step(delta)
     pivot = plant.pivot + d_pivot
     xb, xbd, _ = (float(v[0]) for v in body_x(plant.gait, np.array([0.0])))
+    xi = plant.pivot_shift + d_shift       # the plant's pattern shift ξ (the bridge has none)
+    xb += xi
     zp, zpd = plant.gait.body_height, 0.0
     c, s = math.cos(ph), math.sin(ph)
     world_z = pivot + z + (-xb * s + zp * c)
@@ -270,16 +272,18 @@ def plant_messages(plant, now):
                         landed_plan=landed_plan, previous_plan=previous_plan,
                         landed_height=float(plant.real[k + 1]),
                         previous_height=float(plant.real[k]))
-    return odom, imu_msg, feet
+    return odom, imu_msg, feet, xi
 
 
 @pytest.mark.slow
 def test_matches_the_demo_robots_report():
-    """Tolerances: 1e-9 rad for φ, φ̇ (exact path); 1e-6 m, 1e-6 m/s for z, ż.
+    """Tolerances: 1e-9 rad, rad/s for φ, φ̇ (the same numbers, a quaternion apart).
 
-    The bridge does not know the plant's horizontal pattern shift ξ (a re-pivoting
-    bookkeeping of well under a millimetre, module doc of model/walker.py), which moves
-    z by ξ sin φ (below 1e-7 m here).
+    z, ż: the bridge does not know the plant's horizontal pattern shift ξ (the
+    re-pivoting's bookkeeping, model/walker.py: a sum of sub-millimetre shifts, 0.05 mm
+    after these steps), which puts the body ξ further forward than the bridge's x_b:
+    z differs by ξ sin φ, ż by ξ cos φ φ̇ (about 1e-6 m and 3e-5 m/s here); the
+    tolerances are those bounds (+1 %), and 1e-12 for the foothold bookkeeping.
     """
     cfg = params.load_config()
     rng = np.random.default_rng(3)
@@ -292,15 +296,18 @@ def test_matches_the_demo_robots_report():
         if k:
             plant.walk(float(heights[k + 1]) + rng.uniform(-0.005, 0.005))
         report = plant.robot_state()
-        odom, imu_msg, feet = plant_messages(plant, NOW)
+        odom, imu_msg, feet, xi = plant_messages(plant, NOW)
         state = sb.robot_state_from(odom, imu_msg, gait, feet, NOW, config)
         assert isinstance(state, RobotState), state
         assert state.phase == pytest.approx(report.phase, abs=1e-9)
         assert state.stance_foot == report.stance_foot
         assert state.phi == pytest.approx(report.phi, abs=1e-9)
         assert state.phi_rate == pytest.approx(report.phi_rate, abs=1e-9)
-        assert state.z == pytest.approx(report.z, abs=1e-6)
-        assert state.z_rate == pytest.approx(report.z_rate, abs=1e-6)
+        assert abs(xi) < 1e-3
+        assert state.z == pytest.approx(report.z, abs=1.01 * abs(xi * math.sin(report.phi))
+                                        + 1e-12)
+        assert state.z_rate == pytest.approx(report.z_rate,
+                                             abs=1.01 * abs(xi * report.phi_rate) + 1e-12)
         assert state.stance_plan == pytest.approx(report.stance_plan, abs=1e-12)
         assert state.other_plan == pytest.approx(report.other_plan, abs=1e-12)
         assert state.stance_height == pytest.approx(report.stance_height, abs=1e-12)
