@@ -115,6 +115,19 @@ ground_height_corrector:
       # unread; "state_plan": the look-ahead, a missing state warned like a stale one.
       prediction: "auto"
       robot_state_max_age: 0.1   # [s] an older robot state gets the periodic answer (counted, warned)
+      markers: true              # RViz markers of every answer on ~/markers (visualization_msgs/MarkerArray)
+      markers_max_rate: 20.0     # [Hz] at most this many marker arrays per second (0: no bound)
+      # Where the robot state comes from: "topic" (robot_state above) or "odometry_imu"
+      # (nav_msgs/Odometry + sensor_msgs/Imu + the walking parameters and touchdowns).
+      robot_state_source: "topic"
+      odometry_topic: "odometry" # nav_msgs/Odometry of the base (robot_state_source: odometry_imu)
+      imu_topic: "imu"           # sensor_msgs/Imu on the trunk (robot_state_source: odometry_imu)
+      odometry_frame: ""         # required odometry frame ("" = the frame of the estimates)
+      base_frame: ""             # required odometry child_frame_id ("" = any)
+      imu_frame: ""              # required IMU frame ("" = any)
+      gyro_limit: 34.9           # [rad/s] gyro range (2000 deg/s): a reading at it is saturated
+      body_offset: 0.0           # [m] the model's body mass above the base frame origin
+      subtract_compression: true # subtract the model's contact compression from the odometry height
     sensor_model:
       # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).
       mode: "bias_scale"         # "off", "bias_scale" (plan with μ + b, c σ) or "empirical"

@@ -22,6 +22,15 @@ Topics (names are the ``node.*_topic`` parameters, remappable):
   walking its own plan); older than ``node.robot_state_max_age`` or implausible -> the
   periodic answer, counted as ``state_fallback.<reason>`` and warned; never received
   under ``auto`` -> the periodic answer, counted as ``state_absent``, not warned.
+- ``odometry`` + ``imu`` (in, nav_msgs/Odometry + sensor_msgs/Imu, same QoS; the
+  ``node.odometry_topic``, ``node.imu_topic``): with ``node.robot_state_source:
+  odometry_imu`` the robot state of each estimate is built from them, the walking
+  parameters and the touchdowns instead of read from ``robot_state``
+  (``ros/state_source.py``, ``ros/state_bridge.py``); refused ones counted as
+  ``rejected.state_bridge.<reason>`` and warned.
+- ``~/markers`` (out, visualization_msgs/MarkerArray, reliable, keep last 10; on unless
+  ``node.markers: false``, at most ``node.markers_max_rate`` per second): RViz markers
+  of each answer (μ ± 2σ, z_exp, swing apex; coloured by P_fall; ``ros/marker_output.py``).
 - ``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray, every
   ``node.diagnostics_period``, and at once after a reset of the sensor model).
 - ``~/solver_events`` (out, diagnostic_msgs/DiagnosticArray, reliable, keep last 100):
@@ -80,9 +89,11 @@ from ground_height_corrector.ros import diagnostics as diag
 from ground_height_corrector.ros.deadline import DeadlineTimer
 from ground_height_corrector.ros import inputs
 from ground_height_corrector.ros import lifecycle
+from ground_height_corrector.ros.marker_output import COUNTERS as MARKER_COUNTERS, MarkerOutput
 from ground_height_corrector.ros.events import no_event_handlers
 from ground_height_corrector.ros.node_parameters import NodeParameters, StartupError
 from ground_height_corrector.ros.outputs import Outputs
+from ground_height_corrector.ros import state_source
 from ground_height_corrector.runtime.dispatch import Dispatcher, JOIN_TIMEOUT, Refinement
 from ground_height_corrector.runtime import feedback as sensor_feedback
 from ground_height_corrector.runtime.faults import FaultInjection
@@ -119,10 +130,11 @@ class GroundHeightCorrector(LifecycleNode):
         self.deadline = DeadlineTimer(self)
         self._jit_failures_start = len(jit_cache.FAILURES)
         self.dispatcher: Dispatcher | None = None
-        self.inputs = self.outputs = None
+        self.inputs = self.outputs = self.state_source = None
         self._faults = faults
         self.feedback: sensor_feedback.SensorFeedback | None = None
-        self.stats = Stats(inputs.COUNTERS + lifecycle.COUNTERS + sensor_feedback.COUNTERS)
+        self.stats = Stats(inputs.COUNTERS + lifecycle.COUNTERS + sensor_feedback.COUNTERS
+                           + state_source.COUNTERS + MARKER_COUNTERS)
         # One logger object per warner: rclpy fixes the severity of a call site (here the
         # warner's one log call) per logger object and raises ValueError if it changes.
         name = self.get_logger().name
@@ -190,7 +202,7 @@ class GroundHeightCorrector(LifecycleNode):
         if not self.close():
             self.get_logger().warning('solver worker still inside a kernel: it ends with it')
         self.lifecycle.release_entities()
-        self.dispatcher = self.inputs = self.outputs = self.feedback = None
+        self.dispatcher = self.inputs = self.outputs = self.feedback = self.state_source = None
         self.deadline.timer = None
 
     # -- start-up -------------------------------------------------------------------------
@@ -205,11 +217,16 @@ class GroundHeightCorrector(LifecycleNode):
         self.lifecycle.mark()
         if faults.active:
             self.get_logger().warning(f'TEST FAULT INJECTION ACTIVE: {faults}')
+        self.state_source = state_source.OdometryImuSource.create(self, self._config, self.stats,
+                                                                  self.log)
+        markers = MarkerOutput.create(self, self._config, self.stats, self.log.error)
         try:
             self.outputs = Outputs(self, node.output_topic, self.log.error,
-                                   node.risk_topic if self._config.solver.swing_heights else None)
+                                   node.risk_topic if self._config.solver.swing_heights else None,
+                                   listeners=(markers and markers.answered,
+                                              self.state_source and self.state_source.answered))
             for topic in (node.surface_topic, node.walking_topic, node.touchdown_topic,
-                          node.robot_state_topic):
+                          node.robot_state_topic, node.odometry_topic, node.imu_topic):
                 self.resolve_topic_name(topic)
         except Exception as exc:  # noqa: BLE001 - NameValidationException or RCLError
             raise StartupError(f'invalid topic name: {str(exc).split(", at ")[0]}') from None
@@ -229,7 +246,7 @@ class GroundHeightCorrector(LifecycleNode):
         self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)
         self.get_logger().info(self.feedback.start())
         self.inputs = inputs.Inputs(self.stats, self.log, self.dispatcher.submit,
-                                    self.parameters.set_walking, self.feedback)
+                                    self.parameters.set_walking, self.feedback, self.state_source)
         jit_start = self._guard_jit_cache()
         self.dispatcher.start(self._warm_up)
         while not self.dispatcher.wait_ready(0.05):
@@ -274,7 +291,9 @@ class GroundHeightCorrector(LifecycleNode):
                                  input_qos(node.input_qos_depth),
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=no_event_handlers())
-        if node.prediction in params.STATE_PREDICTIONS:    # otherwise no subscription, no cost
+        if self.state_source is not None:       # node.robot_state_source: odometry_imu
+            self.state_source.subscribe(self._config, input_qos(node.input_qos_depth))
+        elif node.prediction in params.STATE_PREDICTIONS:    # otherwise no subscription, no cost
             self.create_subscription(Float64MultiArray, node.robot_state_topic,
                                      self._on_robot_state, input_qos(node.input_qos_depth),
                                      callback_group=MutuallyExclusiveCallbackGroup(),

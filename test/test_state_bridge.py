@@ -15,6 +15,7 @@ from ground_height_corrector.model.pattern import Gait, body_x
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.walker import WalkingPlant
 from ground_height_corrector.ros import state_bridge as sb
+from ground_height_corrector.sim import sensors
 
 GAIT = Gait(step_length=0.35, step_duration=0.8, swing_height=0.03, double_support_ratio=0.2,
             body_height=0.9)
@@ -240,31 +241,16 @@ def test_fuzz(z, q_odom, q_imu, linear, angular, gyro, odom_age, imu_age, elapse
 
 # -- against the demo robot's own report -----------------------------------------------------
 def plant_messages(plant, now):
-    """Odometry and Imu a sensor on the demo robot would send before its next step.
+    """Odometry and Imu the demo robot sends before its next step, and its footholds.
 
-    Built from the plant's variables (model/walker.py): the body mass's world height
-    Z = P + z + (−x_b sin φ + z_p cos φ) and vertical speed
-    Ż = ż + (−ẋ_b sin φ + ż_p cos φ) − X φ̇ at phase 0 of the step, after the plant's
-    re-anchoring and re-pivoting onto the stance foothold (the state it reports).
+    The messages are the demo robot's own (``sim/sensors.py`` from the plant's
+    ``body_motion``); the footholds are the plant's re-anchored plans (the convention of
+    the state it reports) with the touchdown T_ds before the step starts.
     """
     k = plant.step
+    motion = plant.body_motion()
+    odom, imu_msg = sensors.odometry_imu(motion, now, 'map')
     delta = plant._anchor_delta()
-    (z, zd, ph, phd), d_pivot, d_shift = plant._start_of_step(delta)
-    pivot = plant.pivot + d_pivot
-    xb, xbd, _ = (float(v[0]) for v in body_x(plant.gait, np.array([0.0])))
-    xi = plant.pivot_shift + d_shift       # the plant's pattern shift ξ (the bridge has none)
-    xb += xi
-    zp, zpd = plant.gait.body_height, 0.0
-    c, s = math.cos(ph), math.sin(ph)
-    world_z = pivot + z + (-xb * s + zp * c)
-    world_x_rel = xb * c + zp * s
-    world_zd = zd + (-xbd * s + zpd * c) - world_x_rel * phd
-    world_xd = plant.gait.speed + (xbd * c + zpd * s) + (-xb * s + zp * c) * phd
-    # The twist in the base frame: Rᵀ v, R the rotation about +y by φ.
-    v_base = (c * world_xd - s * world_zd, 0.0, s * world_xd + c * world_zd)
-    odom = odometry(z=world_z, quat=about_y(ph), linear=v_base, angular=(0.0, phd, 0.0),
-                    stamp=now)
-    imu_msg = imu(quat=about_y(ph), gyro=(0.0, phd, 0.0), stamp=now)
     landed_plan = float(plant.planned[k + 1] + delta)        # the re-anchored plans
     previous_plan = float(plant.planned[k] + delta)
     feet = sb.Footholds(touchdown_time=now - plant.gait.t_ds,
@@ -272,7 +258,7 @@ def plant_messages(plant, now):
                         landed_plan=landed_plan, previous_plan=previous_plan,
                         landed_height=float(plant.real[k + 1]),
                         previous_height=float(plant.real[k]))
-    return odom, imu_msg, feet, xi
+    return odom, imu_msg, feet, motion.pattern_shift
 
 
 @pytest.mark.slow
@@ -290,7 +276,8 @@ def test_matches_the_demo_robots_report():
     heights = np.concatenate([[0.0, 0.0], np.cumsum(rng.uniform(-0.02, 0.02, 10))])
     plant = WalkingPlant(cfg, heights)
     gait = plant.gait
-    config = sb.BridgeConfig(contact_compression=0.0)   # the plant's odometry is its body
+    # The plant's odometry is its body; the demo's frame.
+    config = sb.BridgeConfig(odometry_frame='map', contact_compression=0.0)
     compared = 0
     for k in range(8):
         if k:

@@ -89,6 +89,8 @@ class Spec:
 PREDICTIONS = ('auto', 'periodic', 'state_plan')
 # The predictions that read the robot_state topic.
 STATE_PREDICTIONS = ('auto', 'state_plan')
+# Where the node's robot state comes from (node.robot_state_source).
+STATE_SOURCES = ('topic', 'odometry_imu')
 
 SCHEMA: dict[str, dict[str, Spec]] = {
     'robot': {
@@ -223,6 +225,28 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                            choices=PREDICTIONS),
         'robot_state_max_age': Spec(float, 0.001, 10.0, 's',
                                     'an older robot state gets the periodic answer'),
+        'markers': Spec(bool, doc='publish RViz markers of every answer on ~/markers '
+                                  '(visualization_msgs/MarkerArray)'),
+        'markers_max_rate': Spec(float, 0.0, 1000.0, 'Hz', 'at most this many marker arrays '
+                                 'per second; answers beyond it draw none (0: no bound)'),
+        'robot_state_source': Spec(str, doc='topic: the labelled robot_state topic; '
+                                   'odometry_imu: built from odometry_topic, imu_topic, the '
+                                   'walking parameters and the touchdowns',
+                                   choices=STATE_SOURCES),
+        'odometry_topic': Spec(str, doc='nav_msgs/Odometry input (robot_state_source: '
+                                        'odometry_imu)'),
+        'imu_topic': Spec(str, doc='sensor_msgs/Imu input (robot_state_source: odometry_imu)'),
+        'odometry_frame': Spec(str, doc='required header.frame_id of the odometry (empty: the '
+                                        "frame of the estimate it is used for)"),
+        'base_frame': Spec(str, doc='required child_frame_id of the odometry (empty: any)'),
+        'imu_frame': Spec(str, doc='required header.frame_id of the IMU (empty: any)'),
+        'gyro_limit': Spec(float, 0.1, 1000.0, 'rad/s', "the gyro's range: a reading at it is "
+                           'saturated and the IMU message rejected'),
+        'body_offset': Spec(float, -2.0, 2.0, 'm', "the model's body mass above the odometry "
+                            "base frame's origin, along its z axis"),
+        'subtract_compression': Spec(bool, doc="subtract the model's contact compression "
+                                     '(m g / k_c per loaded foot) from the odometry height '
+                                     "(false: the odometry is of the model's own body)"),
     },
     # The sensor-error model learned from touchdowns (sensor_model.py). Run-time settable:
     # what only changes how the stored touchdowns are weighted or used (they are refitted);

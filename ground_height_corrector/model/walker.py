@@ -48,7 +48,8 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model.params import GRAVITY
-from ground_height_corrector.model.pattern import Gait, _samples, build_pattern, pattern_table
+from ground_height_corrector.model.pattern import (Gait, _samples, body_x, build_pattern,
+                                                   pattern_table)
 from ground_height_corrector.model.robot_state import FEET, RobotState
 from ground_height_corrector.model.scenario import integer_step_dt, periodic_state
 
@@ -83,6 +84,24 @@ class StepRecord:
     fell: bool
     fall_reason: str
     swing_height: float = math.nan   # apex of the swing onto foothold k + 1 [m]
+
+
+@dataclasses.dataclass(frozen=True)
+class BodyMotion:
+    """The body mass in the world (x forward, z up) and the pitch: ``WalkingPlant.body_motion``.
+
+    ``x``, ``z`` [m], ``x_rate``, ``z_rate`` [m/s], ``pitch`` [rad] (φ, forward positive),
+    ``pitch_rate`` [rad/s], ``pattern_shift`` [m] (ξ, the re-pivoting's bookkeeping, which
+    a sensor does not see and the corrector's state bridge does not know).
+    """
+
+    x: float
+    z: float
+    x_rate: float
+    z_rate: float
+    pitch: float
+    pitch_rate: float
+    pattern_shift: float
 
 
 class WalkingPlant:
@@ -155,6 +174,32 @@ class WalkingPlant:
         rear_plan = float(self.planned[k] + delta)
         return RobotState(z, zd, ph, phd, 0.0, FEET[k % 2], 0.0,
                           float(self.real[k]) - rear_plan, float(self.real[k + 1]), rear_plan)
+
+    def body_motion(self) -> 'BodyMotion':
+        """Where the body mass is before the next step (phase 0), as a base sensor sees it.
+
+        What an odometry at the body mass and an IMU on the upper body read at the state
+        ``robot_state`` reports: after the re-anchoring and the pivot's move (which keep
+        every mass where it is), with c = cos φ, s = sin φ, the body at pattern place
+        (x_b + ξ, z_p), z_p = body_height (phase 0: no blend yet, ż_p = 0):
+        X = (x_b + ξ) c + z_p s, Z = P + z + (−(x_b + ξ) s + z_p c),
+        Ż = ż + (−ẋ_b s + ż_p c) − X φ̇, Ẋ = v + (ẋ_b c + ż_p s) + (−(x_b + ξ) s + z_p c) φ̇
+        (module doc; ``x`` is the frame origin's travel k s plus X, for the record only).
+        """
+        k = self.step
+        delta = self._anchor_delta()
+        (z, zd, ph, phd), d_pivot, d_shift = self._start_of_step(delta)
+        xb, xbd, _ = (float(v[0]) for v in body_x(self.gait, np.array([0.0]), GRAVITY))
+        xb += self.pivot_shift + d_shift
+        zp, zpd = self.gait.body_height, 0.0
+        c, s = math.cos(ph), math.sin(ph)
+        x_rel = xb * c + zp * s
+        return BodyMotion(x=k * self.gait.step_length + x_rel,
+                          z=self.pivot + d_pivot + z + (-xb * s + zp * c),
+                          x_rate=self.gait.speed + (xbd * c + zpd * s) + (-xb * s + zp * c) * phd,
+                          z_rate=zd + (-xbd * s + zpd * c) - x_rel * phd,
+                          pitch=float(ph), pitch_rate=float(phd),
+                          pattern_shift=float(self.pivot_shift + d_shift))
 
     def _start_of_step(self, delta: float) -> tuple[np.ndarray, float, float]:
         """(state, dR, dξ) after re-anchoring by ``delta`` and re-pivoting (module doc)."""

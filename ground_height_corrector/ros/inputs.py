@@ -272,7 +272,8 @@ class Inputs:
     """
 
     def __init__(self, stats, log, submit: Callable[..., object],
-                 set_walking: Callable[[list], tuple[bool, str]], feedback=None):
+                 set_walking: Callable[[list], tuple[bool, str]], feedback=None,
+                 state_source=None):
         self.stats = stats
         self.log = log
         self._submit = submit
@@ -282,6 +283,9 @@ class Inputs:
         self.backwards_run = 0            # stamp_backwards rejections in a row
         self.walking_received = False     # False: estimates use the configured walking
         self.robot_state: RobotState | None = None    # the newest readable robot_state
+        # node.robot_state_source odometry_imu: builds each estimate's state instead
+        # (ros/state_source.py) and hears the touchdowns.
+        self.state_source = state_source
 
     def reject(self, rejection: Rejection, consequence: str) -> None:
         """Count a rejected input by its reason and warn (rate-limited)."""
@@ -325,9 +329,12 @@ class Inputs:
         if checked.passthrough is None and self.feedback is not None:
             correction = self.feedback.correct(msg.header.frame_id, checked.stamp_ns,
                                                checked.mu, checked.sigma)
+        robot_state = self.robot_state
+        if self.state_source is not None and checked.passthrough is None:
+            robot_state = self.state_source.state(msg.header.frame_id, arrival, config)
         self._submit(msg, checked.mu, checked.sigma, walking, arrival,
                      arrival + deadline_s(config), checked.passthrough is not None,
-                     correction, robot_state=self.robot_state)
+                     correction, robot_state=robot_state)
 
     def robot_state_message(self, msg, arrival: float, ros_now: float) -> None:
         """Keep a readable robot_state message as the newest state (judged when used)."""
@@ -345,6 +352,8 @@ class Inputs:
             self.feedback.rejected(checked.reason, checked.message)
             return
         self.feedback.touchdown(checked.frame, checked.stamp_ns, checked.z)
+        if self.state_source is not None:
+            self.state_source.touchdown(checked)
 
     def walking(self, msg, config) -> None:
         """Apply a walking_parameters message through the parameter validation."""

@@ -4,7 +4,9 @@
 with ``position.z`` = z_exp,opt. A further per-estimate output (a second topic)
 gets its publisher here (a lifecycle publisher, ``create_lifecycle_publisher``, so
 that it is silent while the node is inactive) and is sent from :meth:`Outputs.emit`,
-next to the first.
+next to the first. Listeners (``listeners``) hear of every answer after it left: the
+RViz markers (``ros/marker_output.py``) and the state bridge's foothold plans
+(``ros/state_source.py``).
 
 ``~/solver_events`` (diagnostic_msgs/DiagnosticArray, reliable, keep last 100) says how
 each answer came about, for recordings: one status per message, the header that of the
@@ -99,9 +101,13 @@ def footstep_risk(estimate: PoseWithCovarianceStamped, answer, nominal_swing_hei
 class Outputs:
     """The publishers of the answers; ``emit`` is the dispatcher's emit callback."""
 
-    def __init__(self, node, topic: str, report_error, risk_topic: str | None = None):
+    def __init__(self, node, topic: str, report_error, risk_topic: str | None = None,
+                 listeners=()):
         self._node = node
         self._report_error = report_error      # (key, message), rate-limited
+        # Told of every answer sent, after it left: ``listener(request, answer)`` (the
+        # markers, the state bridge's foothold plans); None entries are skipped.
+        self.listeners = tuple(listener for listener in listeners if listener is not None)
         # Lifecycle publishers: silent while the node is inactive.
         self.corrected = node.create_lifecycle_publisher(PoseWithCovarianceStamped, topic,
                                                          output_qos())
@@ -130,6 +136,11 @@ class Outputs:
                 if self._node.context.ok():
                     self._report_error('publish', f'publishing the footstep risk failed: {exc}')
         self._event(request, 'answer', answer.source)
+        for listener in self.listeners:
+            try:
+                listener(request, answer)
+            except Exception as exc:  # noqa: BLE001 - the answer is out; report, go on
+                self._report_error('answer_listener', f'after an answer: {exc}')
         return True
 
     def solved(self, request, solution) -> None:

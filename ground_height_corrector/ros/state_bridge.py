@@ -186,11 +186,13 @@ def robot_state_from(odometry, imu, gait: Gait, footholds: Footholds, now: float
     """Build the model's RobotState from Odometry, Imu and the pattern (see the module doc).
 
     ``now`` [s]: the ROS time the state is built at (the clock of the messages' stamps
-    and of ``footholds.touchdown_time``). The state's ``stamp`` is the older message's
-    stamp, moved onto the clock of ``arrival`` (the caller's steady clock, as
-    ``ros.inputs.parse_robot_state`` does: arrival − (now − stamp)); without
-    ``arrival`` it stays on the ROS clock. ``model_config`` (a Config) is needed only
-    when ``config.contact_compression`` is None. Never raises on message contents.
+    and of ``footholds.touchdown_time``), which their age is checked against. The state
+    is the one the messages measured: its phase is the older message's stamp minus the
+    touchdown time, and its ``stamp`` is that stamp, moved onto the clock of ``arrival``
+    (the caller's steady clock, as ``ros.inputs.parse_robot_state`` does:
+    arrival − (now − stamp)); without ``arrival`` it stays on the ROS clock.
+    ``model_config`` (a Config) is needed only when ``config.contact_compression`` is
+    None. Never raises on message contents.
     """
     try:
         return _robot_state_from(odometry, imu, gait, footholds, float(now), config,
@@ -262,7 +264,9 @@ def _robot_state_from(odometry, imu, gait, footholds, now, config, arrival, mode
     if not _finite(*plans, footholds.touchdown_time):
         return Rejection('non_finite_plan', 'a planned or measured foothold height (or the '
                          'touchdown time) is not finite')
-    elapsed = now - float(footholds.touchdown_time)
+    # The state is the one the messages measured: its phase at their (older) stamp.
+    measured = min(odom_stamp, imu_stamp)
+    elapsed = measured - float(footholds.touchdown_time)
     if elapsed < -config.max_age:
         return Rejection('touchdown_future', f'last touchdown {-elapsed:.3f} s in the future')
     elapsed = max(elapsed, 0.0)
@@ -325,7 +329,6 @@ def _robot_state_from(odometry, imu, gait, footholds, now, config, arrival, mode
     z = body_z - stance_plan - (z_p * c - xb * s) - compression
     z_rate = body_zd + xbd * s - zd_p * c + (xb * c + z_p * s) * phi_rate
 
-    measured = min(odom_stamp, imu_stamp)
     stamp = measured if arrival is None else float(arrival) - (now - measured)
     state = RobotState(z=float(z), z_rate=float(z_rate), phi=float(phi),
                        phi_rate=float(phi_rate), phase=float(phase), stance_foot=stance_foot,

@@ -1,0 +1,80 @@
+"""``~/markers``: the RViz markers of every answered estimate (``node.markers``).
+
+One ``visualization_msgs/MarkerArray`` per answer (``ros/markers.py`` draws it): in the
+estimate's frame at its x/y, the perceived μ with its ±2σ band (σ from the estimate's
+``covariance[14]``), the planned z_exp, the recommended swing apex where one was chosen,
+coloured by the answer's predicted fall probability (grey without a K curve), with a
+lifetime of two step durations. At most ``node.markers_max_rate`` arrays per second:
+an answer beyond the bound draws nothing (counted as ``markers_skipped``), so a burst of
+estimates never spends the answering thread's time on pictures. A lifecycle publisher:
+silent while the node is inactive. A marker that cannot be built or sent is counted and
+logged (rate-limited); the answer it belongs to has left already.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from visualization_msgs.msg import MarkerArray
+
+from ground_height_corrector.ros import markers as mk
+from ground_height_corrector.ros.outputs import output_qos
+
+TOPIC = '~/markers'
+COUNTERS = ('markers_published', 'markers_skipped', 'markers_failed')
+
+
+def estimate_sigma(estimate) -> float:
+    """σ [m] of a PoseWithCovarianceStamped (covariance[14] = σ²; NaN if unusable)."""
+    try:
+        variance = float(estimate.pose.covariance[14])
+    except (IndexError, TypeError, ValueError):
+        return math.nan
+    return math.sqrt(variance) if math.isfinite(variance) and variance >= 0.0 else math.nan
+
+
+def answer_markers(request, answer) -> MarkerArray | None:
+    """Return the markers of one answer (a dispatcher Request, its Answer); None: none to draw."""
+    estimate = request.payload
+    position = estimate.pose.pose.position
+    p_fall = answer.risk[2] if answer.risk is not None else math.nan   # RISK_FIELDS order
+    return mk.estimate_markers(
+        estimate.header, position.x, position.y, request.mu_perceived, estimate_sigma(estimate),
+        answer.z_exp, answer.swing_height, p_fall,
+        lifetime=mk.default_lifetime(float(request.walking.step_duration)))
+
+
+class MarkerOutput:
+    """The ``~/markers`` publisher; :meth:`answered` is an answer listener of ``Outputs``."""
+
+    def __init__(self, node, max_rate: float, stats, report_error):
+        self._node = node
+        self._stats = stats
+        self._report_error = report_error       # (key, message), rate-limited
+        self._rate = mk.RateBound(max_rate)
+        self.publisher = node.create_lifecycle_publisher(MarkerArray, TOPIC, output_qos())
+
+    @classmethod
+    def create(cls, node, config, stats, report_error) -> 'MarkerOutput | None':
+        """Return the marker output of ``config.node`` (None with ``node.markers: false``)."""
+        if not config.node.markers:
+            return None
+        return cls(node, config.node.markers_max_rate, stats, report_error)
+
+    def answered(self, request, answer) -> None:
+        """Draw the answer of ``request`` if the rate bound allows it now."""
+        if not self.publisher.is_activated:
+            return
+        if not self._rate.allow(time.monotonic()):
+            self._stats.add('markers_skipped')
+            return
+        try:
+            markers = answer_markers(request, answer)
+            if markers is not None:
+                self.publisher.publish(markers)
+                self._stats.add('markers_published')
+        except Exception as exc:  # noqa: BLE001 - a picture must never cost an answer
+            self._stats.add('markers_failed')
+            if self._node.context.ok():
+                self._report_error('publish_markers', f'publishing the markers failed: {exc}')
