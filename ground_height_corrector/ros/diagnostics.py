@@ -63,6 +63,7 @@ def key_values(stats, solver, dispatcher, config, jit_failures: int = 0,
     out['robot_states'] = counts.get('robot_states', 0)
     out.update({k: v for k, v in counts.items() if k.startswith('state_fallback.')})
     out['plan_calm'] = solver.plan_calm if solver else 0
+    out.update({k: v for k, v in counts.items() if k.startswith(('state_bridge.', 'markers_'))})
     out.update({
         'default_walking': counts['default_walking'],
         'walking_messages': counts['walking_messages'],

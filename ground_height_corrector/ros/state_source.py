@@ -21,8 +21,9 @@ estimate's state is built from them when the estimate arrives
 A message the bridge refuses gives no state (the estimate gets the periodic answer, as
 for a stale ``robot_state``): counted as ``rejected.state_bridge.<reason>``
 (``state_bridge.REASONS``) and warned, rate-limited; before the first touchdown (the
-phase is unknown) and before both messages arrived it is counted only, like a robot
-that never published a state. A touchdown whose estimate this node did not answer is
+phase is unknown) and before both messages arrived it is counted only
+(``state_bridge.waiting.no_touchdown``, ``…no_messages``), like a robot that never
+published a state. A touchdown whose estimate this node did not answer is
 counted (``state_bridge.touchdown_unplanned``) and does not move the step timer.
 """
 
@@ -45,9 +46,10 @@ from ground_height_corrector.ros.inputs import stamp_ns
 # Reasons counted without a warning: the robot has not started walking (or sending) yet.
 QUIET = ('no_touchdown', 'no_messages')
 COUNTERS = (('state_bridge.states', 'state_bridge.odometry_messages', 'state_bridge.imu_messages',
-             'state_bridge.touchdown_unplanned', 'state_bridge.touchdown_non_finite',
-             'rejected.state_bridge.no_messages')
-            + tuple(f'rejected.state_bridge.{reason}' for reason in sb.REASONS))
+             'state_bridge.touchdown_unplanned', 'state_bridge.touchdown_non_finite')
+            + tuple(f'state_bridge.waiting.{reason}' for reason in QUIET)
+            + tuple(f'rejected.state_bridge.{reason}' for reason in sb.REASONS
+                    if reason not in QUIET))
 
 
 def bridge_config(node) -> sb.BridgeConfig:
@@ -132,8 +134,10 @@ class OdometryImuSource:
         return result
 
     def _rejected(self, rejection: Rejection) -> None:
-        self.stats.add(f'rejected.state_bridge.{rejection.reason}')
-        if rejection.reason not in QUIET:
+        if rejection.reason in QUIET:       # not walking (or sending) yet: no warning
+            self.stats.add(f'state_bridge.waiting.{rejection.reason}')
+        else:
+            self.stats.add(f'rejected.state_bridge.{rejection.reason}')
             self.log.warn(f'state_bridge.{rejection.reason}',
                           f'{rejection.message}; no robot state from odometry and IMU, '
                           'answering from the periodic gait')
