@@ -127,6 +127,7 @@ ground_height_corrector:
       imu_frame: ""              # required IMU frame ("" = any)
       gyro_limit: 34.9           # [rad/s] gyro range (2000 deg/s): a reading at it is saturated
       body_offset: 0.0           # [m] the model's body mass above the base frame origin
+      reanchor_plan: false       # the controller moves its plan by the error measured at each touchdown
       subtract_compression: true # subtract the model's contact compression from the odometry height
     sensor_model:
       # The sensor's real error, learned from touchdowns: e = z_touch − μ ~ N(b, c²σ² + σ_t²).

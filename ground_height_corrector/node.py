@@ -346,7 +346,7 @@ class GroundHeightCorrector(LifecycleNode):
         self._guarded('walking_parameters', self.inputs.walking, msg, self._config)
 
     def _on_touchdown(self, msg: PointStamped) -> None:
-        self._guarded('touchdown', self.inputs.touchdown, msg)
+        self._guarded('touchdown', self.inputs.touchdown, msg, self._config.walking.step_duration)
 
     def _on_robot_state(self, msg: Float64MultiArray) -> None:
         self._guarded('robot_state', self.inputs.robot_state_message, msg,

@@ -331,3 +331,68 @@ def test_foothold_tracker():
     assert tracker.touchdown('odom', 14, 0.0, NOW) is None
     with pytest.raises(ValueError):
         sb.FootholdTracker(first_foot='middle')
+
+
+def test_reanchored_footholds_are_the_plants_convention():
+    """reanchor: both footholds move by the landed one's measured error Δ (model/walker.py)."""
+    tracker = sb.FootholdTracker()
+    tracker.planned('map', 1, 0.02)
+    tracker.planned('map', 2, 0.05)
+    tracker.touchdown('map', 1, 0.024, NOW - 1.0)
+    tracker.touchdown('map', 2, 0.047, NOW - 0.2)
+    feet = tracker.footholds(reanchor=True)
+    assert feet.landed_plan == 0.047                     # planned where it was measured
+    assert feet.previous_plan == pytest.approx(0.024 + (0.047 - 0.05))
+    state = bridge(feet=feet)
+    assert state.stance_height == pytest.approx(0.0)
+    assert state.other_height == pytest.approx(0.003)   # −Δ
+    # The world height of the body is the same in both conventions (z + stance plan).
+    plain = bridge(feet=tracker.footholds())
+    assert plain.z + plain.stance_plan == pytest.approx(state.z + state.stance_plan, abs=1e-12)
+
+
+def test_exactly_one_missed_touchdown_is_missed():
+    """A fall reports no touchdown: one step later elapsed is T_ds + T to the rounding."""
+    elapsed = (7 + 1) * 0.8 - (6 + 1 - 0.2) * 0.8          # as the walk's clock computes it
+    assert bridge(feet=footholds(elapsed=elapsed)).reason == 'touchdown_missed'
+
+
+@pytest.mark.slow
+def test_closed_loop_state_matches_the_reported_one():
+    """The bridge's state in the closed loop (policy corrected_bridge) beside the report.
+
+    Same walk, every step: phase and pitch exact; z + stance plan (the body's height in
+    the world) within 1 mm, ż within 5 mm/s (the pattern shift ξ the bridge does not
+    know, ξ sin φ and ξ φ̇); the plans within 5-6 mm (the touchdowns' measurement noise, 1 mm
+    sd, which the plant's own re-anchoring does not have).
+    """
+    from ground_height_corrector.sim import evaluate as ev
+    from ground_height_corrector.sim.policies import PolicySpec
+    cfg = params.load_config()
+    setting = ev.PRESETS['hard']
+    steps = 60
+    terrain, mu, sigma = ev.seed_world(setting, 7000, steps)
+    plant = ev.make_plant(setting.plant, ev.plant_config(setting, cfg), terrain.heights)
+    policy = PolicySpec('corrected_bridge', 'corrected_bridge').build(cfg, seed=7000)
+    ev.walk(plant, policy, mu, sigma, steps, cfg.walking)
+    # The first state after a refused one (after a fall) is compared without its rear
+    # foothold: the plant stands up on the real heights, which no touchdown reported.
+    pairs = [(b, r, previous is None) for (b, r), (previous, _) in
+             zip(policy.states[1:], policy.states) if b is not None]
+    falls = sum(r.fell for r in plant.records)
+    # Refused: the first step (no touchdown yet) and the step after each fall.
+    assert len(pairs) == steps - 1 - falls
+    assert policy.bridge_rejections == {'no_touchdown': 1, **(
+        {'touchdown_missed': falls} if falls else {})}
+    for b, r, after_refusal in pairs:
+        assert b.phase == pytest.approx(r.phase, abs=1e-9)
+        assert b.phi == pytest.approx(r.phi, abs=1e-12)
+        assert b.phi_rate == pytest.approx(r.phi_rate, abs=1e-12)
+        assert b.z + b.stance_plan == pytest.approx(r.z + r.stance_plan, abs=1e-3)
+        assert b.z_rate == pytest.approx(r.z_rate, abs=5e-3)
+        assert b.stance_plan == pytest.approx(r.stance_plan, abs=5e-3)
+        assert b.stance_height == pytest.approx(r.stance_height, abs=1e-12)
+        if not after_refusal:
+            assert b.other_plan == pytest.approx(r.other_plan, abs=1e-2)
+            assert b.other_height == pytest.approx(r.other_height, abs=5e-3)
+    assert falls and sum(after for *_, after in pairs) == falls + 1     # the case was walked

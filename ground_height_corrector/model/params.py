@@ -244,6 +244,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
                            'saturated and the IMU message rejected'),
         'body_offset': Spec(float, -2.0, 2.0, 'm', "the model's body mass above the odometry "
                             "base frame's origin, along its z axis"),
+        'reanchor_plan': Spec(bool, doc='the controller moves its plan of both footholds it '
+                              'stands on by the error measured at each touchdown (the demo '
+                              'robot does); false: footholds stay planned as answered'),
         'subtract_compression': Spec(bool, doc="subtract the model's contact compression "
                                      '(m g / k_c per loaded foot) from the odometry height '
                                      "(false: the odometry is of the model's own body)"),

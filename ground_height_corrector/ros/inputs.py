@@ -345,7 +345,7 @@ class Inputs:
             return
         self.robot_state = parsed
 
-    def touchdown(self, msg) -> None:
+    def touchdown(self, msg, step_duration: float | None = None) -> None:
         """Check a touchdown and hand it to the sensor model (which counts and warns)."""
         checked = check_touchdown(msg)
         if isinstance(checked, Rejection):
@@ -353,7 +353,7 @@ class Inputs:
             return
         self.feedback.touchdown(checked.frame, checked.stamp_ns, checked.z)
         if self.state_source is not None:
-            self.state_source.touchdown(checked)
+            self.state_source.touchdown(checked, step_duration)
 
     def walking(self, msg, config) -> None:
         """Apply a walking_parameters message through the parameter validation."""

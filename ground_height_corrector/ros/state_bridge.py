@@ -270,7 +270,7 @@ def _robot_state_from(odometry, imu, gait, footholds, now, config, arrival, mode
     if elapsed < -config.max_age:
         return Rejection('touchdown_future', f'last touchdown {-elapsed:.3f} s in the future')
     elapsed = max(elapsed, 0.0)
-    if elapsed >= t_ds + T:
+    if elapsed >= t_ds + T - PHASE_TOLERANCE:
         return Rejection('touchdown_missed', f'no touchdown for {elapsed:.3f} s, more than a '
                          f'step ({T} s) after the last double support')
     landed = float(footholds.landed_plan)
@@ -368,12 +368,16 @@ class FootholdTracker:
         while len(self._plans) > self._keep:
             self._plans.pop(next(iter(self._plans)))
 
-    def touchdown(self, frame: str, stamp_ns: int, measured: float, time: float) -> str | None:
+    def touchdown(self, frame: str, stamp_ns: int, measured: float, time: float,
+                  step_duration: float | None = None) -> str | None:
         """Take a touchdown at ``time`` [s, ROS clock]; return why not (None: taken).
 
         'unplanned': no answer of this node is known for its estimate (the controller
         planned the foothold elsewhere); 'non_finite': a non-finite height (planned or
-        measured) or time.
+        measured) or time. With ``step_duration`` T [s]: a touchdown more than 1.5 T
+        after the last one follows a missed one (a fall, a stop); the foothold the other
+        foot stands on is then unknown, and it is taken to stand like this one (as at
+        the start).
         """
         plan = self._plans.pop((frame, int(stamp_ns)), None)
         if plan is None:
@@ -381,16 +385,27 @@ class FootholdTracker:
         if not _finite(plan, measured, time):
             return 'non_finite'
         if self._landed is not None:
-            self._previous = (self._landed[2], self._landed[3])
+            gap = step_duration is not None and time - self._landed[0] > 1.5 * step_duration
+            self._previous = None if gap else (self._landed[2], self._landed[3])
         foot = self._next_foot
         self._landed = (float(time), foot, plan, float(measured))
         self._next_foot = FEET[1 - FEET.index(foot)]
         return None
 
-    def footholds(self, next_plan: float | None = None) -> Footholds:
-        """Return the Footholds for :func:`robot_state_from` (touchdown_time None: none yet)."""
+    def footholds(self, next_plan: float | None = None, reanchor: bool = False) -> Footholds:
+        """Return the Footholds for :func:`robot_state_from` (touchdown_time None: none yet).
+
+        ``reanchor``: the controller moves its plan at each touchdown by the error it
+        measured there, Δ = measured − planned, for both footholds it stands on (as the
+        demo robot does, ``model/walker.py``): the landed foothold is then planned where
+        it was measured and the other one Δ off its measured height.
+        """
         if self._landed is None:
             return Footholds(None, self._next_foot, 0.0, 0.0, next_plan)
         time, foot, plan, measured = self._landed
         previous_plan, previous_z = self._previous or (plan, measured)
+        if reanchor:
+            # The other foothold's plan: where it was measured (re-anchored when it landed).
+            previous_plan = previous_z + (measured - plan)
+            plan = measured
         return Footholds(time, foot, plan, previous_plan, next_plan, measured, previous_z)

@@ -11,7 +11,8 @@ estimate's state is built from them when the estimate arrives
   on the node's ROS clock is taken as the touchdown time);
 * the footholds' plans from the node's own answers (``FootholdTracker``: the z_exp each
   estimate was answered with, keyed by its header like the touchdown that names it) and
-  their measured heights from the touchdowns;
+  their measured heights from the touchdowns; with ``node.reanchor_plan`` moved as a
+  controller that re-anchors its plan at each touchdown moves them;
 * the checks of ``BridgeConfig`` from ``node.*``: the odometry's frame must be
   ``node.odometry_frame`` (empty: the estimate's frame, in which the plans are),
   ``node.base_frame`` and ``node.imu_frame`` if set, both messages younger than
@@ -106,11 +107,11 @@ class OdometryImuSource:
         with self._lock:
             self.tracker.planned(header.frame_id, stamp_ns(header.stamp), answer.z_exp)
 
-    def touchdown(self, touchdown) -> None:
-        """Restart the step timer at a checked ``inputs.Touchdown``."""
+    def touchdown(self, touchdown, step_duration: float) -> None:
+        """Restart the step timer at a checked ``inputs.Touchdown`` (T: ``step_duration``)."""
         with self._lock:
             why = self.tracker.touchdown(touchdown.frame, touchdown.stamp_ns, touchdown.z,
-                                         self._ros_now())
+                                         self._ros_now(), step_duration)
         if why is not None:
             self.stats.add(f'state_bridge.touchdown_{why}')
 
@@ -124,7 +125,7 @@ class OdometryImuSource:
         if not checks.odometry_frame:
             checks = dataclasses.replace(checks, odometry_frame=frame)
         with self._lock:
-            footholds = self.tracker.footholds()
+            footholds = self.tracker.footholds(reanchor=config.node.reanchor_plan)
         result = sb.robot_state_from(odometry, imu, Gait.from_config(config), footholds,
                                      self._ros_now(), checks, arrival=arrival,
                                      model_config=config)

@@ -351,7 +351,10 @@ def add_arguments(parser) -> None:
                              'corrected (the node\'s configuration fed the plant\'s state and '
                              'touchdowns: by default the gated look-ahead with touchdown '
                              'feedback), corrected_swing (corrected choosing the swing apex '
-                             'too); periodic, corrected and corrected_swing also as KIND=FILE: '
+                             'too), corrected_bridge (corrected with the state the node '
+                             'builds from the plant\'s odometry and IMU, '
+                             'node.robot_state_source odometry_imu); periodic, corrected and '
+                             'corrected_swing also as KIND=FILE: '
                              'that corrector with the params file FILE merged over the '
                              'configuration, label KIND:<stem>')
     parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
@@ -365,6 +368,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--search-fixed', default=None, metavar='START:STOP:COUNT',
                         help='instead: walk fixed offsets START … STOP (COUNT values, m) and '
                              'report the one with the fewest falls on these seeds')
+    parser.add_argument('--baseline', default='baseline', metavar='LABEL',
+                        help='the policy the others are compared with, seed by seed '
+                             '(default %(default)s; e.g. corrected beside corrected_bridge)')
     parser.add_argument('--jobs', type=int, default=2, help='worker processes (default 2)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -419,8 +425,11 @@ def main(args) -> int:
     print(f'ground_height_corrector evaluate: {len(settings)} setting(s) × {len(policies)} '
           f'policies × {len(seeds)} seeds × {args.steps} steps, s = '
           f'{config.walking.step_length} m, {args.jobs} job(s)', flush=True)
+    baseline = getattr(args, 'baseline', 'baseline')
+    if baseline != 'baseline' and baseline not in [p.label for p in policies]:
+        raise ConfigError(f'--baseline: {baseline!r} is not one of the policies run')
     summaries = evaluate(config, settings, policies, seeds, args.steps, args.jobs,
-                         progress=not args.quiet)
+                         progress=not args.quiet, baseline=baseline)
     for summary in summaries:
         print(stats.format_setting(summary))
     if args.search_fixed is not None:

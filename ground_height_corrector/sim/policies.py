@@ -68,6 +68,11 @@ class PlantView:
         report = getattr(self._plant, 'robot_state', None)
         return None if report is None else report()
 
+    def body_motion(self):
+        """Return the body's motion before the step (``WalkingPlant.body_motion``), or None."""
+        motion = getattr(self._plant, 'body_motion', None)
+        return None if motion is None else motion()
+
 
 @dataclasses.dataclass(frozen=True)
 class StepRequest:
@@ -183,19 +188,27 @@ class Corrected(Periodic):
         p = self.model.corrected(request.mu, request.sigma, FRAME)
         solver, walking = self.solver, request.walking
         if solver.config.node.prediction in STATE_PREDICTIONS:
-            # As the node's worker: the corrected (μ, σ) and p, from the reported state.
+            # As the node's worker: the corrected (μ, σ) and p, from the robot's state.
             self.last = solver.solve_from_state_plan(p.mu, p.sigma, walking,
-                                                     request.plant.robot_state(),
+                                                     self.robot_state(request),
                                                      distribution=p.distribution)
         else:
             self.last = solver.solve(p.mu, p.sigma, walking, distribution=p.distribution)
         return self.last.z_exp
 
+    def robot_state(self, request):
+        """Return the state the prediction starts from: the one the plant reports."""
+        return request.plant.robot_state()
+
     def observe(self, record):
         """Pair the touchdown on the foothold just walked with its estimate."""
         if not record.fell:
-            self.model.touchdown(FRAME, record.foothold,
-                                 record.real + TOUCHDOWN_NOISE * self.rng.standard_normal())
+            measured = record.real + TOUCHDOWN_NOISE * self.rng.standard_normal()
+            self.model.touchdown(FRAME, record.foothold, measured)
+            self.touched(record, measured)
+
+    def touched(self, record, measured: float) -> None:
+        """Tell a subclass that a touchdown at ``measured`` [m] was reported."""
 
     @property
     def rejections(self):
@@ -203,7 +216,70 @@ class Corrected(Periodic):
         return self.solver.state_rejections
 
 
-KINDS = ('baseline', 'fixed', 'periodic', 'corrected', 'corrected_swing')
+class CorrectedBridge(Corrected):
+    """``corrected`` with the state built as ``node.robot_state_source: odometry_imu`` does.
+
+    Instead of the plant's report, the state comes from the plant's odometry and IMU
+    (``sim/sensors.py``), the footholds the policy answered and the touchdowns it
+    reported (``state_bridge.FootholdTracker``), through ``state_bridge.robot_state_from``
+    with the node's checks (``node.*`` with ``BRIDGE_ROBOT``: the plant re-anchors its
+    plan at each touchdown, and its odometry is the model's body, so no contact
+    compression is subtracted). The step timer runs on the walk's own clock:
+    step k starts at k T, its touchdown at k T + T_ss. A state the bridge refuses gives
+    the periodic answer, its reason counted in ``bridge_rejections``. Pairs with
+    ``corrected`` on the same seeds: the same touchdown noise, the same sensor model.
+    """
+
+    name = 'corrected_bridge'
+
+    def __init__(self, solver, model, rng: np.random.Generator):
+        super().__init__(solver, model, rng)
+        from ground_height_corrector.ros import state_bridge, state_source
+        self._bridge = state_bridge
+        self.tracker = state_bridge.FootholdTracker()
+        self.checks = dataclasses.replace(state_source.bridge_config(solver.config.node),
+                                          odometry_frame=FRAME, contact_compression=0.0)
+        self.bridge_rejections: dict[str, int] = {}
+        self.states: list = []          # (bridge state, reported state) per step
+
+    def plan(self, request):
+        """Return z_exp from the bridge's state; remember it for the foothold."""
+        z = super().plan(request)
+        self.tracker.planned(FRAME, request.foothold, z)
+        return z
+
+    def robot_state(self, request):
+        """Return the bridge's state from the plant's odometry and IMU (None: refused)."""
+        from ground_height_corrector.model.pattern import Gait
+        from ground_height_corrector.sim.sensors import odometry_imu
+        motion = request.plant.body_motion()
+        if motion is None:
+            return None
+        w = request.walking
+        gait = Gait(w.step_length, w.step_duration, w.swing_height, w.double_support_ratio,
+                    self.solver.config.robot.body_height)
+        now = request.plant.step * gait.step_duration
+        odom, imu = odometry_imu(motion, now, FRAME)
+        feet = self.tracker.footholds(reanchor=self.solver.config.node.reanchor_plan)
+        state = self._bridge.robot_state_from(odom, imu, gait, feet, now, self.checks)
+        if isinstance(state, self._bridge.Rejection):
+            reasons = self.bridge_rejections
+            reasons[state.reason] = reasons.get(state.reason, 0) + 1
+            state = None
+        self.states.append((state, request.plant.robot_state()))
+        return state
+
+    def touched(self, record, measured):
+        """Restart the step timer at the touchdown: T_ss into step ``record.index``."""
+        w = self.solver.config.walking
+        time = (record.index + 1.0 - w.double_support_ratio) * w.step_duration
+        self.tracker.touchdown(FRAME, record.foothold, measured, time, w.step_duration)
+
+
+# How the demo robot's controller and odometry are (node.*), for the state bridge.
+BRIDGE_ROBOT = {'robot_state_source': 'odometry_imu', 'reanchor_plan': True,
+                'subtract_compression': False}
+KINDS = ('baseline', 'fixed', 'periodic', 'corrected', 'corrected_swing', 'corrected_bridge')
 
 # Candidates of corrected_swing when the configuration names none (solver.swing_heights).
 DEFAULT_SWING_HEIGHTS = (0.03, 0.04, 0.05, 0.06)
@@ -247,8 +323,12 @@ class PolicySpec:
         if self.kind == 'periodic':
             return Periodic(solver)
         from ground_height_corrector.sensor_model import SensorModel
-        return Corrected(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
-                         np.random.default_rng([seed, 2]))
+        kind = Corrected
+        if self.kind == 'corrected_bridge':     # the demo robot: re-anchors, odometry = body
+            kind, solver = CorrectedBridge, Solver(corrector.replace(node=BRIDGE_ROBOT),
+                                                   num_threads=num_threads)
+        return kind(solver, SensorModel.from_config(corrector, clock=lambda: 0.0),
+                    np.random.default_rng([seed, 2]))
 
 
 def _frozen_groups(groups: dict) -> tuple:
