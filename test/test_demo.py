@@ -79,3 +79,36 @@ def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_p
     assert all(abs(r.recorded - r.z_exp) <= replay.TOLERANCE for r in answered
                if not r.timing_dependent)
     assert result.counts['planned_checked'] >= len(answered)
+
+    # The RViz markers: one array per answer the rate bound let through, each drawn at its
+    # answer (z_exp) in the estimate's frame and place.
+    markers_topic = '/ground_height_corrector/markers'
+    assert 1 <= counts[markers_topic] <= counts['/corrected_surface']
+    answers = {(m.message.header.stamp.sec, m.message.header.stamp.nanosec):
+               m.message.pose.pose.position for m in reader.messages(['/corrected_surface'])}
+    drawn = 0
+    for m in reader.messages([markers_topic]):
+        plan = {marker.ns: marker for marker in m.message.markers}['ground_height_corrector/z_exp']
+        answer = answers[(plan.header.stamp.sec, plan.header.stamp.nanosec)]
+        assert plan.header.frame_id == 'map' and plan.lifetime.sec + plan.lifetime.nanosec > 0
+        assert (plan.pose.position.x, plan.pose.position.y, plan.pose.position.z) == (
+            answer.x, answer.y, answer.z)
+        drawn += 1
+    assert drawn == counts[markers_topic]
+
+
+@pytest.mark.ros
+def test_short_demo_with_the_state_from_odometry_and_imu(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, '-m', 'ground_height_corrector.cli', 'demo', '--steps', '8',
+         '--seed', '4', '--no-plot', '--bridge'],
+        env=dict(os.environ), capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [line.split() for line in proc.stdout.splitlines() if line.split()[:1] == ['4']]
+    assert [r[1] for r in rows] == ['baseline', 'periodic', 'corrected', 'corrected_bridge']
+    (line,) = [x for x in proc.stdout.splitlines()
+               if x.startswith('corrector of the corrected_bridge runs')]
+    # Every step after the first touchdown: a state from the robot's odometry and IMU.
+    states = int(line.split('states from odometry and IMU ')[1].split()[0])
+    assert states >= 6, line
+    assert 'robot states received 0' in line          # the labelled topic is not read

@@ -41,11 +41,15 @@ class RunKind:
     publishes_state: bool       # robot_state before every footstep request
     touchdowns: bool            # every touchdown, for the corrector's sensor model
     swing: bool = False         # the corrector chooses the swing apex; the robot walks it
+    # The corrector builds the state from the robot's odometry and IMU (its step timer from
+    # the touchdowns: the robot waits the double support out after each one).
+    bridge: bool = False
 
 
 RUNS = (RunKind('baseline', False, False, False), RunKind('periodic', True, False, False),
         RunKind('corrected', True, True, True), RunKind('corrected_swing', True, True, True,
-                                                        swing=True))
+                                                        swing=True),
+        RunKind('corrected_bridge', True, True, True, bridge=True))
 
 
 def add_arguments(parser) -> None:
@@ -62,6 +66,11 @@ def add_arguments(parser) -> None:
                              '0.03,0.04,0.05,0.06; footstep_risk) and the robot walks it')
     parser.add_argument('--no-feedback', action='store_true',
                         help='the robot of the corrected runs reports no touchdowns')
+    parser.add_argument('--bridge', action='store_true',
+                        help='add a corrected_bridge run: the corrector builds the robot state '
+                             'from the robot\'s odometry and IMU (node.robot_state_source '
+                             'odometry_imu); the robot waits each double support out in real '
+                             'time')
     parser.add_argument('--prediction', default=None, choices=PREDICTIONS,
                         help="the corrector's node.prediction (default: the configuration's)")
 
@@ -95,6 +104,7 @@ def recorded_topics(config):
     from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
+    from visualization_msgs.msg import MarkerArray
 
     from ground_height_corrector.bags.recorder import RecordedTopic
     node = config.node
@@ -106,7 +116,15 @@ def recorded_topics(config):
         RecordedTopic(node.touchdown_topic, PointStamped),
         RecordedTopic('/diagnostics', DiagnosticArray),
         RecordedTopic(events_topic(), DiagnosticArray),
-    ) + ((RecordedTopic(node.risk_topic, JointState),) if config.solver.swing_heights else ())
+    ) + ((RecordedTopic(markers_topic(), MarkerArray),) if node.markers else ()) + (
+        (RecordedTopic(node.risk_topic, JointState),) if config.solver.swing_heights else ())
+
+
+def markers_topic(namespace: str = '/') -> str:
+    """Return the corrector's ``~/markers`` as an absolute name (for the recorder)."""
+    from ground_height_corrector.model.params import NODE_NAME
+    from ground_height_corrector.ros.marker_output import TOPIC
+    return namespace.rstrip('/') + '/' + NODE_NAME + TOPIC[1:]
 
 
 def events_topic(namespace: str = '/') -> str:
@@ -198,7 +216,8 @@ class DemoGraph:
                                 else 'baseline', context=self.context, swing=kind.swing,
                                 on_step=lambda r: progress.advance(1, f'seed {seed} {mode}'),
                                 touchdown_rng=np.random.default_rng([seed, 2]) if touchdowns
-                                else None, publish_state=kind.publishes_state)
+                                else None, publish_state=kind.publishes_state,
+                                double_support=plant.gait.t_ds if kind.bridge else 0.0)
         start = time.perf_counter()
         self.executor.add_node(perception)
         self.executor.add_node(robot)
@@ -266,8 +285,15 @@ def prediction_line(values) -> str:
                         if k.startswith('answers.') and v)
     fallbacks = ', '.join(f'{k.split(".", 1)[1]} {v}' for k, v in sorted(values.items())
                           if k.startswith('state_fallback.') and v)
+    bridge = ''
+    if 'state_bridge.odometry_messages' in values:
+        refused = ', '.join(f'{k.rsplit(".", 1)[1]} {v}' for k, v in sorted(values.items())
+                            if k.startswith(('rejected.state_bridge.', 'state_bridge.waiting.'))
+                            and v)
+        bridge = (f'; states from odometry and IMU {values["state_bridge.states"]} '
+                  f'(refused: {refused or "none"})')
     return (f'answers {answers or "none"}; robot states received {values["robot_states"]}, '
-            f'periodic instead of the look-ahead: {fallbacks or "none"}')
+            f'periodic instead of the look-ahead: {fallbacks or "none"}{bridge}')
 
 
 def _overrides(config):
@@ -340,11 +366,14 @@ def demo_config(args):
 
 def kinds_to_run(args, config):
     """Return the run kinds of this demo, each with its corrector's configuration."""
-    kinds = [(k, config) for k in RUNS if k.name != 'corrected_swing']
+    kinds = [(k, config) for k in RUNS if not k.swing and not k.bridge]
     if getattr(args, 'swing_heights', None):
         from ground_height_corrector.sim.evaluate import parse_swing_heights
         swing = config.replace(solver={'swing_heights': parse_swing_heights(args.swing_heights)})
-        kinds.append((RUNS[-1], swing))
+        kinds.append((RUNS[3], swing))
+    if getattr(args, 'bridge', False):
+        from ground_height_corrector.sim.policies import BRIDGE_ROBOT
+        kinds.append((RUNS[4], config.replace(node=BRIDGE_ROBOT)))
     return kinds
 
 

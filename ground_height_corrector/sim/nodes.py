@@ -8,6 +8,8 @@ They talk to each other and to the corrector only over topics:
     walking_robot_sim --walking_parameters--> ground_height_corrector
     walking_robot_sim --touchdown (PointStamped, z = measured foothold height)--> corrector
     walking_robot_sim --robot_state (Float64MultiArray, labelled; publish_state)--> corrector
+    walking_robot_sim --odometry (nav_msgs/Odometry), imu (sensor_msgs/Imu); publish_state-->
+        corrector (read with node.robot_state_source: odometry_imu)
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from ground_height_corrector.ros.events import no_event_handlers
 from ground_height_corrector.ros.inputs import state_fields
 from ground_height_corrector.sim.policies import FRAME, TOUCHDOWN_NOISE
+from ground_height_corrector.sim.sensors import odometry_imu
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=10)
@@ -100,12 +103,18 @@ class WalkingRobotSim(Node):
     ``footstep_risk`` message with the same stamp and swings onto the foothold at its
     ``swing_height``. With ``publish_state`` (and a plant that reports one,
     ``robot_state()``) the robot publishes its state before every footstep request,
-    stamped with its clock.
+    stamped with its clock, and what its base sensors read then (``odometry``, ``imu``:
+    ``sim/sensors.py``, for a plant with a ``body_motion``). The plant walks a step at
+    once; with ``double_support`` [s] the robot waits that long after each touchdown
+    before it sends its sensors and the next request, so that the time since the
+    touchdown on the ROS clock is the double support the step really had (what the
+    corrector's step timer takes the phase from, ``node.robot_state_source:
+    odometry_imu``); 0: at once.
     """
 
     def __init__(self, plant, steps, mode, on_step=None, retry_after=1.0,
                  touchdown_rng: np.random.Generator | None = None, swing: bool = False,
-                 publish_state=False,
+                 publish_state=False, double_support: float = 0.0,
                  **kwargs):
         super().__init__('walking_robot_sim', **kwargs)
         if mode not in ('baseline', 'corrected'):
@@ -129,6 +138,14 @@ class WalkingRobotSim(Node):
         if publish_state and hasattr(plant, 'robot_state'):
             self._state_pub = self.create_publisher(Float64MultiArray, 'robot_state', RELIABLE)
         self.states_published = 0
+        self._sensor_pubs = None
+        if publish_state and hasattr(plant, 'body_motion'):
+            from nav_msgs.msg import Odometry
+            from sensor_msgs.msg import Imu
+            self._sensor_pubs = (self.create_publisher(Odometry, 'odometry', RELIABLE),
+                                 self.create_publisher(Imu, 'imu', RELIABLE))
+        self.double_support = float(double_support)
+        self._delayed = None
         topic = 'surface_estimate' if mode == 'baseline' else 'corrected_surface'
         # No QoS event handlers: they stall a multi-threaded executor (ros/events.py).
         self.create_subscription(PoseWithCovarianceStamped, topic, self._on_height, RELIABLE,
@@ -156,6 +173,13 @@ class WalkingRobotSim(Node):
             self._state_pub.publish(state_message(
                 state, 1e-9 * self.get_clock().now().nanoseconds))
             self.states_published += 1
+        if self._sensor_pubs is not None:
+            foot_y = FOOT_Y if self.plant.step % 2 else -FOOT_Y
+            odom, imu = odometry_imu(self.plant.body_motion(),
+                                     1e-9 * self.get_clock().now().nanoseconds, FRAME,
+                                     y=0.5 * foot_y)
+            self._sensor_pubs[0].publish(odom)
+            self._sensor_pubs[1].publish(imu)
         msg = PointStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = FRAME
@@ -222,7 +246,19 @@ class WalkingRobotSim(Node):
         if self.plant.step >= self.steps:
             self.done.set()
             return
+        if self.double_support > 0.0 and self._touchdown_rng is not None and not record.fell:
+            self._requested_at = 0.0        # the watchdog waits too
+            self._delayed = self.create_timer(self.double_support, self._after_double_support)
+            return
         self._request()
+
+    def _after_double_support(self) -> None:
+        with self._lock:
+            if self._delayed is not None:
+                self.destroy_timer(self._delayed)
+                self._delayed = None
+            if not self.done.is_set():
+                self._request()
 
     def _touchdown(self, header, record) -> None:
         touchdown = PointStamped()
