@@ -64,6 +64,10 @@ class RclpyFloorNode(LifecycleNode):
         self._events = self.create_lifecycle_publisher(
             DiagnosticArray, outputs.EVENTS_TOPIC,
             outputs.output_qos(outputs.EVENTS_QOS_DEPTH))
+        if node.markers:
+            from visualization_msgs.msg import MarkerArray
+            from ground_height_corrector.ros.marker_output import TOPIC
+            self.create_lifecycle_publisher(MarkerArray, TOPIC, outputs.output_qos())
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, lambda: None, clock=steady, autostart=False,
@@ -75,7 +79,9 @@ class RclpyFloorNode(LifecycleNode):
         for msg_type, topic, callback in (
                 (PoseWithCovarianceStamped, node.surface_topic, self._on_estimate),
                 (Float64MultiArray, node.walking_topic, self._on_walking),
-                (PointStamped, node.touchdown_topic, lambda msg: None)):
+                (PointStamped, node.touchdown_topic, lambda msg: None),
+                *(((Float64MultiArray, node.robot_state_topic, lambda msg: None),)
+                  if node.prediction in params.STATE_PREDICTIONS else ())):
             self.create_subscription(msg_type, topic, callback, qos,
                                      callback_group=MutuallyExclusiveCallbackGroup(),
                                      event_callbacks=no_event_handlers())

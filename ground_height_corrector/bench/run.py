@@ -13,6 +13,7 @@ import numba
 from ground_height_corrector.bench.batch import bench_numpy_batch
 from ground_height_corrector.bench.cold_start import bench_cold_start
 from ground_height_corrector.bench.common import ITEMS, log
+from ground_height_corrector.bench import markers as marker_bench
 from ground_height_corrector.bench.new_gait import bench_breakdown
 from ground_height_corrector.bench.node_e2e import bench_node, bench_varying
 from ground_height_corrector.bench.report import (
@@ -87,13 +88,14 @@ def main(argv=None) -> int:
     Solver(config).warm_up()
     functions = {'1': bench_single_run, '2': bench_solve, '3': bench_numpy_batch,
                  '4': bench_node, '5': bench_cold_start, '6': bench_breakdown,
-                 '7': bench_varying, '8': bench_swing}
+                 '7': bench_varying, '8': bench_swing, '9': marker_bench.bench_markers}
     titles = {'1': 'one simulation: kernel vs NumPy reference vs solve_ivp',
               '2': 'full solve: grids x threads x horizons', '3': 'NumPy-vectorised batch',
               '4': 'node end to end', '5': 'cold start',
               '6': 'new-gait solve part by part',
               '7': 'node end to end, walking parameters varying every step, with/without table',
-              '8': 'joint solve (4 swing heights) vs single-height solve'}
+              '8': 'joint solve (4 swing heights) vs single-height solve',
+              '9': 'RViz markers on vs off: node CPU per estimate'}
     results = {}
     loads = {}
     info['loads'] = loads
@@ -113,12 +115,13 @@ def main(argv=None) -> int:
     elapsed = time.perf_counter() - start
     plots = plot(results, opts.out)
     text = render_markdown(results, info, command, elapsed, opts)
+    text += '\n'.join(marker_bench.markdown(results.get('9'))) + '\n'
     with open(os.path.join(opts.out, 'results.md'), 'w', encoding='utf-8') as stream:
         stream.write(text)
     with open(os.path.join(opts.out, 'results.json'), 'w', encoding='utf-8') as stream:
         json.dump({'command': command, 'machine': info, 'elapsed_s': elapsed,
                    'results': results, 'plots': plots}, stream, indent=1, default=str)
-    for name, measured, ok in targets(results):
+    for name, measured, ok in targets(results) + marker_bench.targets(results.get('9')):
         log(f'{"MET   " if ok else "MISSED"} {name}: {measured}')
     log(f'wrote {os.path.join(opts.out, "results.md")} in {elapsed:.0f} s')
     return 1 if failed else 0

@@ -169,7 +169,7 @@ class Graph:
                     and self.probe.touchdowns.get_subscription_count() >= 1
                     and (self.probe.robot_states.get_subscription_count() >= 1
                          or self.node.config.node.prediction not in STATE_PREDICTIONS
-                         or self.node.state_source is not None)
+                         or getattr(self.node, 'state_source', None) is not None)
                     and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
                 return
             time.sleep(0.02)
