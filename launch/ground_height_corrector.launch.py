@@ -4,7 +4,8 @@
         namespace:=robot surface_topic:=/perception/foothold
 
 The arguments (doc/launch.md lists them with their defaults): ``params_file``, the
-topic each input and the output is remapped to, ``autostart`` (false: the node waits
+topic each input and the output is remapped to, ``robot_state_source`` (where the robot
+state comes from), ``autostart`` (false: the node waits
 for a lifecycle manager to configure and activate it) and ``namespace``. A remapping
 renames the node's default topic name (the ``node.*_topic`` value of the packaged
 parameters file); a parameters file that renames a topic itself needs no remapping.
@@ -27,8 +28,11 @@ REMAPPED = {
     'walking_topic': 'walking_parameters',
     'touchdown_topic': 'touchdown',
     'robot_state_topic': 'robot_state',
+    'odometry_topic': 'odometry',
+    'imu_topic': 'imu',
     'output_topic': 'corrected_surface',
 }
+STATE_SOURCES = ('topic', 'odometry_imu')      # node.robot_state_source
 
 
 def _node(context):
@@ -37,13 +41,20 @@ def _node(context):
     autostart = LaunchConfiguration('autostart').perform(context).strip().lower()
     if autostart not in ('true', 'false'):
         raise ValueError(f"autostart:={autostart!r}: expected 'true' or 'false'")
+    source = LaunchConfiguration('robot_state_source').perform(context).strip()
+    if source and source not in STATE_SOURCES:
+        raise ValueError(f'robot_state_source:={source!r}: expected one of {STATE_SOURCES} '
+                         'or empty (the parameters file decides)')
+    overrides = {'node.autostart': autostart == 'true'}
+    if source:
+        overrides['node.robot_state_source'] = source
     return [Node(
         package=PACKAGE,
         executable=EXECUTABLE,
         name=PACKAGE,
         namespace=LaunchConfiguration('namespace'),
         output='screen',
-        parameters=[params_file, {'node.autostart': autostart == 'true'}],
+        parameters=[params_file, overrides],
         remappings=[(default, LaunchConfiguration(argument))
                     for argument, default in REMAPPED.items()],
     )]
@@ -75,6 +86,16 @@ def generate_launch_description():
         DeclareLaunchArgument(
             'robot_state_topic', default_value='robot_state',
             description='input: labelled robot state (Float64MultiArray)'),
+        DeclareLaunchArgument(
+            'robot_state_source', default_value='',
+            description='node.robot_state_source: topic (robot_state_topic) or odometry_imu '
+                        '(odometry_topic, imu_topic); empty: as the parameters file says'),
+        DeclareLaunchArgument(
+            'odometry_topic', default_value='odometry',
+            description='input: base odometry (nav_msgs/Odometry), with odometry_imu'),
+        DeclareLaunchArgument(
+            'imu_topic', default_value='imu',
+            description='input: trunk IMU (sensor_msgs/Imu), with odometry_imu'),
         DeclareLaunchArgument(
             'output_topic', default_value='corrected_surface',
             description='output: the height to plan with (PoseWithCovarianceStamped)'),

@@ -26,7 +26,9 @@ LAUNCH_FILE = REPO_ROOT / 'launch' / 'ground_height_corrector.launch.py'
 DOC = REPO_ROOT / 'doc' / 'launch.md'
 CONFIG = REPO_ROOT / 'config' / 'ground_height_corrector.yaml'
 TOPIC_PARAMETERS = ('surface_topic', 'walking_topic', 'touchdown_topic', 'robot_state_topic',
-                    'output_topic')
+                    'odometry_topic', 'imu_topic', 'output_topic')
+# Topics without a remapping argument: footstep_risk, an optional output (its parameter).
+NOT_REMAPPED = ('risk_topic',)
 
 
 def tree():
@@ -129,6 +131,8 @@ def test_arguments_are_the_documented_ones():
 def test_every_topic_parameter_is_remappable():
     """Each node.*_topic of the packaged file has an argument remapping its default name."""
     node_params = yaml.safe_load(CONFIG.read_text())[PACKAGE]['ros__parameters']['node']
+    assert set(TOPIC_PARAMETERS) | set(NOT_REMAPPED) == {
+        name for name in node_params if name.endswith('_topic')}
     remapped = module_constant('REMAPPED')
     assert set(remapped) == set(TOPIC_PARAMETERS)
     for parameter in TOPIC_PARAMETERS:

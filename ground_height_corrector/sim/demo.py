@@ -286,7 +286,7 @@ def prediction_line(values) -> str:
     fallbacks = ', '.join(f'{k.split(".", 1)[1]} {v}' for k, v in sorted(values.items())
                           if k.startswith('state_fallback.') and v)
     bridge = ''
-    if 'state_bridge.odometry_messages' in values:
+    if values.get('state_bridge.odometry_messages'):     # node.robot_state_source odometry_imu
         refused = ', '.join(f'{k.rsplit(".", 1)[1]} {v}' for k, v in sorted(values.items())
                             if k.startswith(('rejected.state_bridge.', 'state_bridge.waiting.'))
                             and v)
