@@ -95,6 +95,13 @@ def test_short_demo_runs_both_modes_writes_the_figure_and_a_replayable_bag(tmp_p
             answer.x, answer.y, answer.z)
         drawn += 1
     assert drawn == counts[markers_topic]
+    # The README's picture is drawn from such a recording by doc/figures/markers.py.
+    png = tmp_path / 'markers.png'
+    script = os.path.join(os.path.dirname(__file__), '..', 'doc', 'figures', 'markers.py')
+    drew = subprocess.run([sys.executable, script, str(bag), str(png)], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert drew.returncode == 0, drew.stderr[-2000:]
+    assert 'marker arrays of run -1 of 4' in drew.stdout and png.stat().st_size > 10000
 
 
 @pytest.mark.ros
