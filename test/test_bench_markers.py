@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
 from ground_height_corrector.bench import markers as marker_bench
@@ -19,7 +20,8 @@ def test_item_9_measures_both_variants_and_reports_the_target(tmp_path):
     assert result['received'] == result['sent'] > 0
     for value in (result['on_ms'], result['off_ms'], result['build_ms']):
         assert math.isfinite(value) and value > 0.0
-    assert result['cost_ms'] == pytest.approx(result['on_ms'] - result['off_ms'])
+    assert len(result['block_costs_ms']) == result['blocks'] == 2        # quick
+    assert result['cost_ms'] == pytest.approx(float(np.median(result['block_costs_ms'])))
     text = (tmp_path / 'results.md').read_text()
     assert '## Item 9: RViz markers on vs off' in text
     ((name, measured, met),) = marker_bench.targets(result)

@@ -153,3 +153,23 @@ def test_rate_bound():
     for bad in (-1.0, math.nan, math.inf):
         with pytest.raises(ValueError):
             mk.RateBound(bad)
+
+
+def test_a_reused_pool_draws_what_new_markers_draw():
+    """The node refills four Marker objects per answer: nothing of the previous one stays."""
+    pool = [Marker() for _ in range(4)]
+    calls = [(header(), 1.4, -0.1, 0.10, 0.01, 0.108, 0.05, 0.3),
+             (header(sec=13), 0.7, 0.1, -0.02, 0.004, -0.019, math.nan, math.nan),
+             (header(sec=14), 2.1, 0.0, 0.2, 0.0, 0.2, 0.04, 0.0)]
+    for args in calls:
+        fresh = mk.estimate_markers(*args)
+        reused = mk.estimate_markers(*args, pool=pool)
+        assert reused.markers == fresh.markers
+        assert all(m is p for m, p in zip(reused.markers, pool))
+
+
+def test_without_swing_heights_no_apex_is_deleted():
+    out = mk.estimate_markers(header(), 0.0, 0.0, 0.1, 0.01, 0.1, delete_apex=False)
+    assert [m.ns for m in out.markers] == [mk.NS_MU, mk.NS_BAND, mk.NS_PLAN]
+    drawn = mk.estimate_markers(header(), 0.0, 0.0, 0.1, 0.01, 0.1, 0.04, delete_apex=False)
+    assert drawn.markers[-1].ns == mk.NS_APEX and drawn.markers[-1].action == Marker.ADD

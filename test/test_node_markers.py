@@ -92,7 +92,10 @@ def test_the_rate_bound_skips_drawing_not_answering():
 
 
 def test_a_passthrough_is_drawn_grey_without_apex():
-    """σ = 0: μ published unchanged, no K curve: the markers say so (grey, no apex)."""
+    """σ = 0: μ published unchanged, no K curve: the markers say so (grey, no apex).
+
+    Without solver.swing_heights no apex is ever drawn, so none is deleted either.
+    """
     with graph() as g:
         received = listen(g)
         g.set_walking(**GAIT)
@@ -102,4 +105,13 @@ def test_a_passthrough_is_drawn_grey_without_apex():
         plan = drawn[mk.NS_PLAN]
         assert plan.pose.position.z == pytest.approx(MU)
         assert (plan.color.r, plan.color.g, plan.color.b) == pytest.approx(mk.GREY)
-        assert drawn[mk.NS_APEX].action == Marker.DELETE
+        assert set(drawn) == {mk.NS_MU, mk.NS_BAND, mk.NS_PLAN}
+
+
+def test_with_swing_heights_an_answer_without_apex_deletes_the_old_arrow():
+    with graph(overrides={'solver.swing_heights': [0.03, 0.05]}) as g:
+        received = listen(g)
+        g.set_walking(**GAIT)
+        stamp = g.send(estimate(variance=0.0, stamp=(41, 0)))
+        g.probe.output_for(stamp)
+        assert markers_for(g, received, stamp)[mk.NS_APEX].action == Marker.DELETE

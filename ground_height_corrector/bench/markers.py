@@ -1,12 +1,15 @@
 """Item 9: what ``~/markers`` costs per estimate: the node with markers on vs off.
 
-The same cached estimates through a fresh node per block (``node_e2e.run_alternating``),
+The same cached estimates through a fresh node per block (``NodeBench.run``),
 ``node.markers`` true (every answer drawn: ``node.markers_max_rate`` 0) and false, in
-alternating blocks so that both see the same machine load; a subscriber of the markers
-in the probe, as RViz would be (its CPU is the probe's, not counted). The figure is the
-node's CPU time per estimate (process CPU minus the probe's threads): CPU, not wall time,
-so that waiting behind other processes on a shared machine does not count. Beside it,
-the drawing alone (``markers.cpu_per_call``: building one MarkerArray).
+alternating blocks so that both see the same machine load (the order reversed every other
+block); a subscriber of the markers in the probe, as RViz would be. The figure is the
+node's CPU time per estimate (process CPU minus the probe's executor threads; the probe's
+DDS threads receiving the markers still count, so it errs high): CPU, not wall time, so
+that waiting behind other processes on a shared machine does not count. Its noise on a
+shared machine is of the size of the cost, so the cost is the median over the blocks of
+each block's on − off difference, reported with their range. Beside it,
+the drawing alone (``markers.cpu_per_call``: filling one MarkerArray, as the node does).
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ from __future__ import annotations
 from ground_height_corrector.bench.common import log
 
 TARGET_MS = 0.2          # [ms CPU] markers on minus off, per estimate
-BLOCKS = 4               # alternating blocks per variant (quick: 2)
+BLOCKS = 8               # alternating blocks per variant (quick: 2)
+ESTIMATES = 800          # measured estimates per variant at least (quick: --estimates)
 VARIANTS = {'markers_on': {'node.markers': True, 'node.markers_max_rate': 0.0},
             'markers_off': {'node.markers': False}}
 
@@ -23,37 +27,59 @@ def bench_markers(config, opts) -> dict:
     """Run item 9 (see the module docstring)."""
     from visualization_msgs.msg import MarkerArray
 
-    from ground_height_corrector.bench.node_e2e import NodeBench, run_alternating
+    import numpy as np
+
+    from ground_height_corrector.bench.node_e2e import Blocked, merge_blocks, NodeBench
     from ground_height_corrector.model.params import NODE_NAME
     from ground_height_corrector.ros import markers as mk
     blocks = 2 if opts.quick else BLOCKS
-    per_block = max(1, opts.estimates // blocks)
+    # At least ESTIMATES per variant (the default --estimates is too few for this noise).
+    per_block = max(1, max(opts.estimates, 0 if opts.quick else ESTIMATES) // blocks)
     drawn = []
+    parts = {name: [] for name in VARIANTS}
     with NodeBench(config, opts) as bench:
         # Relative: the node's ~/markers in the bench's namespace.
         bench.probe.create_subscription(MarkerArray, f'{NODE_NAME}/markers',
                                         lambda msg: drawn.append(1), 10)
-        merged = run_alternating(bench, VARIANTS, blocks, per_block, opts, 'cached',
-                                 label='markers')
+        for block in range(blocks):
+            for name in list(VARIANTS)[::1 if block % 2 == 0 else -1]:
+                log(f'  markers: block {block + 1}/{blocks}, {name}')
+                parts[name].append(bench.run('single', 'cached', None, VARIANTS[name],
+                                             Blocked(opts, per_block)))
     log('  markers: the drawing alone')
-    build_ms = 1e3 * mk.cpu_per_call(2000 if opts.quick else 20000)
-    on = merged['markers_on']['node_cpu_per_estimate_ms']
-    off = merged['markers_off']['node_cpu_per_estimate_ms']
+    build_ms = 1e3 * mk.cpu_per_call(2000 if opts.quick else 20000, pool=True)
+
+    def per_estimate(part):
+        return 1e3 * part['node_cpu_s'] / max(1, part['latency']['n'])
+    differences = [per_estimate(a) - per_estimate(b)
+                   for a, b in zip(parts['markers_on'], parts['markers_off'])]
+    merged = {name: merge_blocks(p) for name, p in parts.items()}
+    on_counts = merged['markers_on']['counters']
+    # Inside the node: the thread CPU of the markers' own code per marker array sent.
+    inside_ms = 1e-3 * on_counts.get('markers_cpu_us', 0) / max(
+        1, on_counts.get('markers_published', 0))
     for variant in merged.values():
         variant.pop('latencies_ms', None)
         variant.pop('z_exp', None)
     return {'blocks': blocks, 'estimates': blocks * per_block, 'variants': merged,
-            'on_ms': on, 'off_ms': off, 'cost_ms': on - off, 'build_ms': build_ms,
-            'received': len(drawn), 'sent': blocks * (per_block + opts.node_warmup)}
+            'on_ms': merged['markers_on']['node_cpu_per_estimate_ms'],
+            'off_ms': merged['markers_off']['node_cpu_per_estimate_ms'],
+            'cost_ms': float(np.median(differences)), 'block_costs_ms': differences,
+            'build_ms': build_ms, 'inside_ms': inside_ms,
+            'published': on_counts.get('markers_published', 0), 'received': len(drawn),
+            'sent': blocks * (per_block + opts.node_warmup)}
 
 
 def targets(result) -> list:
     """Return the (target, measured, met) row of item 9 (none if it did not run)."""
     if not (isinstance(result, dict) and 'cost_ms' in result):
         return []
-    return [('RViz markers: node CPU per estimate with markers on minus off <= 0.2 ms',
-             f"{result['cost_ms']:.3f} ms ({result['on_ms']:.3f} on, {result['off_ms']:.3f} "
-             f"off; drawing alone {result['build_ms']:.3f} ms)",
+    costs = result['block_costs_ms']
+    return [('RViz markers: node CPU per estimate with markers on minus off <= 0.2 ms '
+             '(median over blocks)',
+             f"{result['cost_ms']:.3f} ms (blocks {min(costs):.3f} … {max(costs):.3f}; pooled "
+             f"{result['on_ms']:.3f} on, {result['off_ms']:.3f} off; inside the node "
+             f"{result['inside_ms']:.3f} ms, drawing alone {result['build_ms']:.3f} ms)",
              result['cost_ms'] <= TARGET_MS)]
 
 
@@ -61,6 +87,7 @@ def markdown(result) -> list[str]:
     """Lines of the report's item 9 section (none if it did not run)."""
     if not (isinstance(result, dict) and 'cost_ms' in result):
         return []
+    blocks = ', '.join(f'{c:.3f}' for c in result['block_costs_ms'])
     rows = [f"| {name} | {v['node_cpu_per_estimate_ms']:.3f} | {v['cpu_per_estimate_ms']:.3f} "
             f"| {v['latency']['median']:.3f} |" for name, v in result['variants'].items()]
     return ['## Item 9: RViz markers on vs off', '',
@@ -69,7 +96,10 @@ def markdown(result) -> list[str]:
             'subscriber in the probe. CPU time, not wall time: the machine is shared.', '',
             '| variant | node CPU / estimate [ms] | process CPU / estimate [ms] | '
             'latency median [ms] |', '|---|---|---|---|', *rows, '',
-            f"Markers cost {result['cost_ms']:.3f} ms CPU per estimate (target <= "
-            f"{TARGET_MS} ms); building one MarkerArray alone {result['build_ms']:.3f} ms; "
+            f"Markers cost {result['cost_ms']:.3f} ms CPU per estimate, the median of the "
+            f"blocks' on − off differences ({blocks}; target <= {TARGET_MS} ms); filling "
+            f"one MarkerArray alone {result['build_ms']:.3f} ms; the markers' own code "
+            f"inside the node (thread CPU of drawing and publishing, ``markers_cpu_us``) "
+            f"{result['inside_ms']:.3f} ms per array; "
             f"the probe received {result['received']} marker arrays for the "
             f"{result['sent']} estimates of the markers_on blocks (warm-up included).", '']

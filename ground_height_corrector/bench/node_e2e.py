@@ -323,7 +323,7 @@ class NodeBench:
             node.destroy_node()
             thread.join(2.0)
         counters = {k: after[k] - before.get(k, 0) for k in after
-                    if k.startswith(('answers.', 'fallback')) or k in (
+                    if k.startswith(('answers.', 'fallback', 'markers_')) or k in (
                         'estimates', 'published', 'deadline_misses', 'superseded',
                         'worker_faults', 'simulations', 'table_refines')}
         return {'executor': kind, 'mode': mode, 'latency': summary(latencies), 'lost': lost,

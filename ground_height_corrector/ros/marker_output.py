@@ -7,8 +7,10 @@ coloured by the answer's predicted fall probability (grey without a K curve), wi
 lifetime of two step durations. At most ``node.markers_max_rate`` arrays per second:
 an answer beyond the bound draws nothing (counted as ``markers_skipped``), so a burst of
 estimates never spends the answering thread's time on pictures. A lifecycle publisher:
-silent while the node is inactive. A marker that cannot be built or sent is counted and
-logged (rate-limited); the answer it belongs to has left already.
+silent while the node is inactive. Without ``solver.swing_heights`` no apex is ever drawn,
+so none is deleted either (three markers per answer, not four). A marker that cannot be
+built or sent is counted and logged (rate-limited); the answer it belongs to has left
+already.
 """
 
 from __future__ import annotations
@@ -16,13 +18,13 @@ from __future__ import annotations
 import math
 import time
 
-from visualization_msgs.msg import MarkerArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from ground_height_corrector.ros import markers as mk
 from ground_height_corrector.ros.outputs import output_qos
 
 TOPIC = '~/markers'
-COUNTERS = ('markers_published', 'markers_skipped', 'markers_failed')
+COUNTERS = ('markers_published', 'markers_skipped', 'markers_failed', 'markers_cpu_us')
 
 
 def estimate_sigma(estimate) -> float:
@@ -34,25 +36,35 @@ def estimate_sigma(estimate) -> float:
     return math.sqrt(variance) if math.isfinite(variance) and variance >= 0.0 else math.nan
 
 
-def answer_markers(request, answer) -> MarkerArray | None:
-    """Return the markers of one answer (a dispatcher Request, its Answer); None: none to draw."""
+def answer_markers(request, answer, *, delete_apex: bool = True, pool=None
+                   ) -> MarkerArray | None:
+    """Return the markers of one answer (a dispatcher Request, its Answer); None: none to draw.
+
+    ``delete_apex``, ``pool``: as ``markers.estimate_markers``.
+    """
     estimate = request.payload
     position = estimate.pose.pose.position
     p_fall = answer.risk[2] if answer.risk is not None else math.nan   # RISK_FIELDS order
     return mk.estimate_markers(
         estimate.header, position.x, position.y, request.mu_perceived, estimate_sigma(estimate),
         answer.z_exp, answer.swing_height, p_fall,
-        lifetime=mk.default_lifetime(float(request.walking.step_duration)))
+        lifetime=mk.default_lifetime(float(request.walking.step_duration)),
+        delete_apex=delete_apex, pool=pool)
 
 
 class MarkerOutput:
     """The ``~/markers`` publisher; :meth:`answered` is an answer listener of ``Outputs``."""
 
-    def __init__(self, node, max_rate: float, stats, report_error):
+    def __init__(self, node, max_rate: float, stats, report_error, swing: bool = True):
         self._node = node
         self._stats = stats
         self._report_error = report_error       # (key, message), rate-limited
         self._rate = mk.RateBound(max_rate)
+        self._swing = swing                     # an apex may be drawn (solver.swing_heights)
+        # Filled anew for every answer: publish serialises before the next one is drawn
+        # (answers leave one at a time, under the dispatcher's lock).
+        self._pool = [Marker() for _ in range(4)]
+        self._cpu_s = 0.0                       # thread CPU spent drawing and sending
         self.publisher = node.create_lifecycle_publisher(MarkerArray, TOPIC, output_qos())
 
     @classmethod
@@ -60,7 +72,8 @@ class MarkerOutput:
         """Return the marker output of ``config.node`` (None with ``node.markers: false``)."""
         if not config.node.markers:
             return None
-        return cls(node, config.node.markers_max_rate, stats, report_error)
+        return cls(node, config.node.markers_max_rate, stats, report_error,
+                   swing=bool(config.solver.swing_heights))
 
     def answered(self, request, answer) -> None:
         """Draw the answer of ``request`` if the rate bound allows it now."""
@@ -69,8 +82,9 @@ class MarkerOutput:
         if not self._rate.allow(time.monotonic()):
             self._stats.add('markers_skipped')
             return
+        start = time.thread_time()
         try:
-            markers = answer_markers(request, answer)
+            markers = answer_markers(request, answer, delete_apex=self._swing, pool=self._pool)
             if markers is not None:
                 self.publisher.publish(markers)
                 self._stats.add('markers_published')
@@ -78,3 +92,8 @@ class MarkerOutput:
             self._stats.add('markers_failed')
             if self._node.context.ok():
                 self._report_error('publish_markers', f'publishing the markers failed: {exc}')
+        finally:
+            # markers_cpu_us: the thread CPU [µs] spent here (drawing and publishing).
+            before = int(1e6 * self._cpu_s)
+            self._cpu_s += time.thread_time() - start
+            self._stats.add('markers_cpu_us', int(1e6 * self._cpu_s) - before)

@@ -95,16 +95,24 @@ def _duration(seconds: float) -> Duration:
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _marker(header, ns: str, marker_id: int, kind: int, lifetime: Duration, color) -> Marker:
-    m = Marker()
+def _marker(reuse, header, ns: str, marker_id: int, kind: int, lifetime: Duration,
+            color) -> Marker:
+    """Return a marker with every field this module uses set (``reuse``: an old one or None)."""
+    m = Marker() if reuse is None else reuse
     m.header = header
     m.ns = ns
     m.id = marker_id
     m.type = kind
     m.action = Marker.ADD
-    m.pose.orientation.w = 1.0
+    position, orientation = m.pose.position, m.pose.orientation
+    position.x = position.y = position.z = 0.0
+    orientation.x = orientation.y = orientation.z = 0.0
+    orientation.w = 1.0
+    m.scale.x = m.scale.y = m.scale.z = 0.0
     m.lifetime = lifetime
     m.color = color
+    if reuse is not None:
+        m.points = []
     return m
 
 
@@ -117,7 +125,8 @@ def _finite(*values) -> bool:
 
 def estimate_markers(header, x: float, y: float, mu: float, sigma: float, z_exp: float,
                      swing_apex: float = math.nan, p_fall: float = math.nan, *,
-                     lifetime: float = 1.6, marker_id: int | None = None
+                     lifetime: float = 1.6, marker_id: int | None = None,
+                     delete_apex: bool = True, pool: list | None = None
                      ) -> MarkerArray | None:
     """Return the markers of one answered estimate, or None when there is nothing to draw.
 
@@ -126,7 +135,11 @@ def estimate_markers(header, x: float, y: float, mu: float, sigma: float, z_exp:
     ``z_exp`` [m]: the answer; ``swing_apex`` [m]: the recommended swing height above
     the foothold (NaN: none); ``p_fall`` [-]: the predicted fall probability at z_exp
     (NaN: unknown, grey). ``lifetime`` [s] (0: until replaced); ``marker_id``: the id
-    of the footstep (default :func:`footstep_id` of x, y).
+    of the footstep (default :func:`footstep_id` of x, y). ``delete_apex`` False: no
+    DELETE of an apex arrow when there is none (for a node that never draws one).
+    ``pool``: a list of four Marker objects to fill instead of making new ones (a
+    publisher that serialises each array before the next call; constructing the
+    messages is most of the drawing's cost).
     """
     if not _finite(x, y, mu, sigma, z_exp) or float(sigma) < 0.0:
         return None
@@ -137,22 +150,23 @@ def estimate_markers(header, x: float, y: float, mu: float, sigma: float, z_exp:
         marker_id = footstep_id(x, y)
     life = _duration(float(lifetime) if _finite(lifetime) else 0.0)
     color = risk_color(p_fall)
+    old = list(pool) if pool is not None and len(pool) == 4 else [None] * 4
 
-    perceived = _marker(header, NS_MU, marker_id, Marker.CYLINDER, life,
+    perceived = _marker(old[0], header, NS_MU, marker_id, Marker.CYLINDER, life,
                         ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.9))
     perceived.pose.position.x, perceived.pose.position.y = x, y
     perceived.pose.position.z = mu
     perceived.scale.x = perceived.scale.y = DISC_DIAMETER
     perceived.scale.z = DISC_THICKNESS
 
-    band = _marker(header, NS_BAND, marker_id, Marker.CYLINDER, life,
+    band = _marker(old[1], header, NS_BAND, marker_id, Marker.CYLINDER, life,
                    ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.35))
     band.pose.position.x, band.pose.position.y = x, y
     band.pose.position.z = mu                       # the cylinder is centred: μ ± 2σ
     band.scale.x = band.scale.y = BAND_DIAMETER
     band.scale.z = max(4.0 * sigma, MIN_BAND_HEIGHT)
 
-    plan = _marker(header, NS_PLAN, marker_id, Marker.CYLINDER, life, color)
+    plan = _marker(old[2], header, NS_PLAN, marker_id, Marker.CYLINDER, life, color)
     plan.pose.position.x, plan.pose.position.y = x, y
     plan.pose.position.z = z_exp
     plan.scale.x = plan.scale.y = DISC_DIAMETER
@@ -160,35 +174,37 @@ def estimate_markers(header, x: float, y: float, mu: float, sigma: float, z_exp:
 
     markers = [perceived, band, plan]
     if _finite(swing_apex) and float(swing_apex) > 0.0 and _finite(z_exp + float(swing_apex)):
-        apex = _marker(header, NS_APEX, marker_id, Marker.ARROW, life, color)
+        apex = _marker(old[3], header, NS_APEX, marker_id, Marker.ARROW, life, color)
         # An arrow by two points: start and tip in the header frame; pose stays identity.
         apex.points = [Point(x=x, y=y, z=z_exp), Point(x=x, y=y, z=z_exp + float(swing_apex))]
         apex.scale.x, apex.scale.y, apex.scale.z = ARROW_SHAFT, ARROW_HEAD, 0.0
         markers.append(apex)
-    else:
+    elif delete_apex:
         # Take down an apex arrow an earlier estimate of this footstep may have drawn.
-        gone = _marker(header, NS_APEX, marker_id, Marker.ARROW, life, color)
+        gone = _marker(old[3], header, NS_APEX, marker_id, Marker.ARROW, life, color)
         gone.action = Marker.DELETE
         markers.append(gone)
     return MarkerArray(markers=markers)
 
 
-def cpu_per_call(calls: int = 5000) -> float:
+def cpu_per_call(calls: int = 5000, pool: bool = False) -> float:
     """Measure the CPU time [s] of one :func:`estimate_markers` call (every marker drawn).
 
-    Process CPU time (``time.process_time``) over ``calls`` calls with varying inputs,
-    so that waiting for the CPU behind other processes does not count.
+    Thread CPU time (``time.thread_time``) over ``calls`` calls with varying inputs, so
+    that waiting for the CPU behind other processes does not count; ``pool``: filling
+    four reused Marker objects, as the node does.
     """
     from std_msgs.msg import Header
     header = Header(frame_id='map')
     header.stamp.sec = 12
     calls = max(int(calls), 1)
+    reuse = [Marker() for _ in range(4)] if pool else None
     estimate_markers(header, 1.0, 0.1, 0.1, 0.01, 0.105, 0.04, 0.02)    # imports, caches
-    start = time.process_time()
+    start = time.thread_time()
     for i in range(calls):
         estimate_markers(header, 0.35 * i, 0.1, 0.1, 0.01, 0.105 + 1e-6 * i, 0.04, 0.02,
-                         lifetime=1.6)
-    return (time.process_time() - start) / calls
+                         lifetime=1.6, pool=reuse)
+    return (time.thread_time() - start) / calls
 
 
 class RateBound:
