@@ -240,7 +240,7 @@ class GroundHeightCorrector(LifecycleNode):
                                      schedule=self.deadline.schedule,
                                      before_solve=faults if faults.active else None,
                                      refinement=Refinement(self._config.solver.table_refine),
-                                     solved=self.outputs.solved,
+                                     solved=self.outputs.solved, answered=self.outputs.answered,
                                      prediction=node.prediction,
                                      state_max_age=node.robot_state_max_age)
         self.feedback = sensor_feedback.SensorFeedback(self._config, self.stats, self.log)

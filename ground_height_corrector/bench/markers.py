@@ -9,7 +9,8 @@ DDS threads receiving the markers still count, so it errs high): CPU, not wall t
 that waiting behind other processes on a shared machine does not count. Its noise on a
 shared machine is of the size of the cost, so the cost is the median over the blocks of
 each block's on − off difference, reported with their range. Beside it,
-the drawing alone (``markers.cpu_per_call``: filling one MarkerArray, as the node does).
+the drawing alone (``marker_wire.cpu_per_call``: one answer's specs and bytes, as the node
+makes them; ``markers.cpu_per_call``: the same as message objects).
 """
 
 from __future__ import annotations
@@ -47,7 +48,11 @@ def bench_markers(config, opts) -> dict:
                 parts[name].append(bench.run('single', 'cached', None, VARIANTS[name],
                                              Blocked(opts, per_block)))
     log('  markers: the drawing alone')
-    build_ms = 1e3 * mk.cpu_per_call(2000 if opts.quick else 20000, pool=True)
+    from ground_height_corrector.ros import marker_wire
+    # What the node does per answer: the specs and their bytes (the message path's
+    # building beside it, for a layout the wire cannot write).
+    build_ms = 1e3 * marker_wire.cpu_per_call(2000 if opts.quick else 20000)
+    message_ms = 1e3 * mk.cpu_per_call(2000 if opts.quick else 20000, pool=True)
 
     def per_estimate(part):
         return 1e3 * part['node_cpu_s'] / max(1, part['latency']['n'])
@@ -65,7 +70,7 @@ def bench_markers(config, opts) -> dict:
             'on_ms': merged['markers_on']['node_cpu_per_estimate_ms'],
             'off_ms': merged['markers_off']['node_cpu_per_estimate_ms'],
             'cost_ms': float(np.median(differences)), 'block_costs_ms': differences,
-            'build_ms': build_ms, 'inside_ms': inside_ms,
+            'build_ms': build_ms, 'message_ms': message_ms, 'inside_ms': inside_ms,
             'published': on_counts.get('markers_published', 0), 'received': len(drawn),
             'sent': blocks * (per_block + opts.node_warmup)}
 
@@ -97,8 +102,10 @@ def markdown(result) -> list[str]:
             '| variant | node CPU / estimate [ms] | process CPU / estimate [ms] | '
             'latency median [ms] |', '|---|---|---|---|', *rows, '',
             f"Markers cost {result['cost_ms']:.3f} ms CPU per estimate, the median of the "
-            f"blocks' on − off differences ({blocks}; target <= {TARGET_MS} ms); filling "
-            f"one MarkerArray alone {result['build_ms']:.3f} ms; the markers' own code "
+            f"blocks' on − off differences ({blocks}; target <= {TARGET_MS} ms); one "
+            f"answer's markers alone, specs and bytes as the node makes them, "
+            f"{result['build_ms']:.3f} ms (as message objects "
+            f"{result['message_ms']:.3f} ms); the markers' own code "
             f"inside the node (thread CPU of drawing and publishing, ``markers_cpu_us``) "
             f"{result['inside_ms']:.3f} ms per array; "
             f"the probe received {result['received']} marker arrays for the "

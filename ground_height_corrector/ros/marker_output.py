@@ -21,6 +21,7 @@ import time
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ground_height_corrector.ros import markers as mk
+from ground_height_corrector.ros.marker_wire import MarkerWire
 from ground_height_corrector.ros.outputs import output_qos
 
 TOPIC = '~/markers'
@@ -36,20 +37,26 @@ def estimate_sigma(estimate) -> float:
     return math.sqrt(variance) if math.isfinite(variance) and variance >= 0.0 else math.nan
 
 
-def answer_markers(request, answer, *, delete_apex: bool = True, pool=None
-                   ) -> MarkerArray | None:
-    """Return the markers of one answer (a dispatcher Request, its Answer); None: none to draw.
+def answer_specs(request, answer, *, delete_apex: bool = True):
+    """Return the marker specs of one answer (a dispatcher Request, its Answer), or None.
 
-    ``delete_apex``, ``pool``: as ``markers.estimate_markers``.
+    ``delete_apex``: as ``markers.estimate_markers``.
     """
     estimate = request.payload
     position = estimate.pose.pose.position
     p_fall = answer.risk[2] if answer.risk is not None else math.nan   # RISK_FIELDS order
-    return mk.estimate_markers(
-        estimate.header, position.x, position.y, request.mu_perceived, estimate_sigma(estimate),
-        answer.z_exp, answer.swing_height, p_fall,
+    return mk.marker_specs(
+        position.x, position.y, request.mu_perceived, estimate_sigma(estimate), answer.z_exp,
+        answer.swing_height, p_fall,
         lifetime=mk.default_lifetime(float(request.walking.step_duration)),
-        delete_apex=delete_apex, pool=pool)
+        delete_apex=delete_apex)
+
+
+def answer_markers(request, answer, *, delete_apex: bool = True, pool=None
+                   ) -> MarkerArray | None:
+    """Return the MarkerArray of one answer (None: nothing to draw); ``pool``: see ``build``."""
+    specs = answer_specs(request, answer, delete_apex=delete_apex)
+    return None if specs is None else mk.build(request.payload.header, specs, pool)
 
 
 class MarkerOutput:
@@ -61,9 +68,11 @@ class MarkerOutput:
         self._report_error = report_error       # (key, message), rate-limited
         self._rate = mk.RateBound(max_rate)
         self._swing = swing                     # an apex may be drawn (solver.swing_heights)
-        # Filled anew for every answer: publish serialises before the next one is drawn
-        # (answers leave one at a time, under the dispatcher's lock).
+        # Filled anew for an answer whose layout MarkerWire cannot write: publish
+        # serialises before the next one is drawn (answers leave one at a time, under the
+        # dispatcher's lock).
         self._pool = [Marker() for _ in range(4)]
+        self._wire = MarkerWire()               # the bytes, without rclpy's conversion
         self._cpu_s = 0.0                       # thread CPU spent drawing and sending
         self.publisher = node.create_lifecycle_publisher(MarkerArray, TOPIC, output_qos())
 
@@ -84,9 +93,12 @@ class MarkerOutput:
             return
         start = time.thread_time()
         try:
-            markers = answer_markers(request, answer, delete_apex=self._swing, pool=self._pool)
-            if markers is not None:
-                self.publisher.publish(markers)
+            specs = answer_specs(request, answer, delete_apex=self._swing)
+            if specs is not None:
+                header = request.payload.header
+                data = self._wire.serialize(header, specs)
+                self.publisher.publish(data if data is not None
+                                       else mk.build(header, specs, self._pool))
                 self._stats.add('markers_published')
         except Exception as exc:  # noqa: BLE001 - a picture must never cost an answer
             self._stats.add('markers_failed')

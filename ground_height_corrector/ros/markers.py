@@ -23,6 +23,7 @@ probability draws grey.
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 import zlib
@@ -57,17 +58,21 @@ def default_lifetime(step_duration: float) -> float:
     return 2.0 * float(step_duration)
 
 
-def risk_color(p_fall: float, alpha: float = 1.0) -> ColorRGBA:
+def risk_rgb(p_fall: float) -> tuple[float, float, float]:
     """Green (0) -> yellow (0.25) -> red (>= ``RED_AT``); grey for an unknown (NaN) value."""
     try:
         p = float(p_fall)
     except (TypeError, ValueError):
         p = math.nan
     if not math.isfinite(p):
-        r, g, b = GREY
-    else:
-        u = min(max(p / RED_AT, 0.0), 1.0)
-        r, g, b = min(1.0, 2.0 * u), min(1.0, 2.0 * (1.0 - u)), 0.0
+        return GREY
+    u = min(max(p / RED_AT, 0.0), 1.0)
+    return min(1.0, 2.0 * u), min(1.0, 2.0 * (1.0 - u)), 0.0
+
+
+def risk_color(p_fall: float, alpha: float = 1.0) -> ColorRGBA:
+    """Return :func:`risk_rgb` as a ColorRGBA with ``alpha``."""
+    r, g, b = risk_rgb(p_fall)
     return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(alpha))
 
 
@@ -88,32 +93,12 @@ def footstep_id(x: float, y: float, resolution: float = FOOTSTEP_RESOLUTION) -> 
     return zlib.crc32(key) & 0x7FFFFFFF
 
 
-def _duration(seconds: float) -> Duration:
+def _duration(seconds: float) -> tuple[int, int]:
+    """(sec, nanosec) of a lifetime; (0, 0): the marker stays until replaced."""
     if not (math.isfinite(seconds) and seconds > 0.0):
-        return Duration(sec=0, nanosec=0)          # 0: the marker stays until replaced
+        return 0, 0
     ns = int(round(min(seconds, MAX_LIFETIME) * 1e9))
-    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _marker(reuse, header, ns: str, marker_id: int, kind: int, lifetime: Duration,
-            color) -> Marker:
-    """Return a marker with every field this module uses set (``reuse``: an old one or None)."""
-    m = Marker() if reuse is None else reuse
-    m.header = header
-    m.ns = ns
-    m.id = marker_id
-    m.type = kind
-    m.action = Marker.ADD
-    position, orientation = m.pose.position, m.pose.orientation
-    position.x = position.y = position.z = 0.0
-    orientation.x = orientation.y = orientation.z = 0.0
-    orientation.w = 1.0
-    m.scale.x = m.scale.y = m.scale.z = 0.0
-    m.lifetime = lifetime
-    m.color = color
-    if reuse is not None:
-        m.points = []
-    return m
+    return ns // 1_000_000_000, ns % 1_000_000_000
 
 
 def _finite(*values) -> bool:
@@ -121,6 +106,75 @@ def _finite(*values) -> bool:
         return all(math.isfinite(float(v)) for v in values)
     except (TypeError, ValueError):
         return False
+
+
+# One marker as plain numbers: ``values`` in the order of VALUE_FIELDS, ``points`` the
+# arrow's (x, y, z) start and tip (empty for the others).
+MarkerSpec = collections.namedtuple('MarkerSpec', 'ns type action values points')
+VALUE_FIELDS = ('id', 'pose.position.x', 'pose.position.y', 'pose.position.z',
+                'pose.orientation.x', 'pose.orientation.y', 'pose.orientation.z',
+                'pose.orientation.w', 'scale.x', 'scale.y', 'scale.z', 'color.r', 'color.g',
+                'color.b', 'color.a', 'lifetime.sec', 'lifetime.nanosec')
+_MU_RGBA = (0.2, 0.4, 1.0, 0.9)
+_BAND_RGBA = (0.2, 0.4, 1.0, 0.35)
+
+
+def marker_specs(x: float, y: float, mu: float, sigma: float, z_exp: float,
+                 swing_apex: float = math.nan, p_fall: float = math.nan, *,
+                 lifetime: float = 1.6, marker_id: int | None = None,
+                 delete_apex: bool = True) -> list[MarkerSpec] | None:
+    """Return the markers of one answer as plain numbers (see :func:`estimate_markers`)."""
+    if not _finite(x, y, mu, sigma, z_exp) or float(sigma) < 0.0:
+        return None
+    x, y, mu, sigma, z_exp = float(x), float(y), float(mu), float(sigma), float(z_exp)
+    if not _finite(mu - 2.0 * sigma, mu + 2.0 * sigma, 4.0 * sigma):
+        return None
+    if marker_id is None:
+        marker_id = footstep_id(x, y)
+    life = _duration(float(lifetime) if _finite(lifetime) else 0.0)
+    risk = risk_rgb(p_fall) + (1.0,)
+    upright = (0.0, 0.0, 0.0, 1.0)
+
+    def cylinder(ns, z, diameter, height, rgba):
+        return MarkerSpec(ns, Marker.CYLINDER, Marker.ADD,
+                          (marker_id, x, y, z) + upright + (diameter, diameter, height)
+                          + tuple(rgba) + life, ())
+    specs = [cylinder(NS_MU, mu, DISC_DIAMETER, DISC_THICKNESS, _MU_RGBA),
+             # The cylinder is centred: μ ± 2σ.
+             cylinder(NS_BAND, mu, BAND_DIAMETER, max(4.0 * sigma, MIN_BAND_HEIGHT),
+                      _BAND_RGBA),
+             cylinder(NS_PLAN, z_exp, DISC_DIAMETER, DISC_THICKNESS, risk)]
+    arrow = (marker_id, 0.0, 0.0, 0.0) + upright
+    if _finite(swing_apex) and float(swing_apex) > 0.0 and _finite(z_exp + float(swing_apex)):
+        # An arrow by two points: start and tip in the header frame; pose stays identity.
+        specs.append(MarkerSpec(NS_APEX, Marker.ARROW, Marker.ADD,
+                                arrow + (ARROW_SHAFT, ARROW_HEAD, 0.0) + risk + life,
+                                ((x, y, z_exp), (x, y, z_exp + float(swing_apex)))))
+    elif delete_apex:
+        # Take down an apex arrow an earlier estimate of this footstep may have drawn.
+        specs.append(MarkerSpec(NS_APEX, Marker.ARROW, Marker.DELETE,
+                                arrow + (0.0, 0.0, 0.0) + risk + life, ()))
+    return specs
+
+
+def build(header, specs, pool: list | None = None) -> MarkerArray:
+    """Return the MarkerArray of ``specs`` in ``header`` (``pool``: Marker objects to fill)."""
+    markers = []
+    for index, spec in enumerate(specs):
+        m = pool[index] if pool is not None and index < len(pool) else Marker()
+        m.header = header
+        m.ns, m.type, m.action = spec.ns, spec.type, spec.action
+        (m.id, px, py, pz, ox, oy, oz, ow, sx, sy, sz, r, g, b, a, life_sec,
+         life_nanosec) = spec.values
+        position, orientation, scale = m.pose.position, m.pose.orientation, m.scale
+        position.x, position.y, position.z = px, py, pz
+        orientation.x, orientation.y, orientation.z, orientation.w = ox, oy, oz, ow
+        scale.x, scale.y, scale.z = sx, sy, sz
+        m.color = ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+        m.lifetime = Duration(sec=life_sec, nanosec=life_nanosec)
+        m.points = [Point(x=px_, y=py_, z=pz_) for px_, py_, pz_ in spec.points]
+        markers.append(m)
+    return MarkerArray(markers=markers)
 
 
 def estimate_markers(header, x: float, y: float, mu: float, sigma: float, z_exp: float,
@@ -137,54 +191,11 @@ def estimate_markers(header, x: float, y: float, mu: float, sigma: float, z_exp:
     (NaN: unknown, grey). ``lifetime`` [s] (0: until replaced); ``marker_id``: the id
     of the footstep (default :func:`footstep_id` of x, y). ``delete_apex`` False: no
     DELETE of an apex arrow when there is none (for a node that never draws one).
-    ``pool``: a list of four Marker objects to fill instead of making new ones (a
-    publisher that serialises each array before the next call; constructing the
-    messages is most of the drawing's cost).
+    ``pool``: Marker objects to fill instead of making new ones.
     """
-    if not _finite(x, y, mu, sigma, z_exp) or float(sigma) < 0.0:
-        return None
-    x, y, mu, sigma, z_exp = float(x), float(y), float(mu), float(sigma), float(z_exp)
-    if not _finite(mu - 2.0 * sigma, mu + 2.0 * sigma, 4.0 * sigma):
-        return None
-    if marker_id is None:
-        marker_id = footstep_id(x, y)
-    life = _duration(float(lifetime) if _finite(lifetime) else 0.0)
-    color = risk_color(p_fall)
-    old = list(pool) if pool is not None and len(pool) == 4 else [None] * 4
-
-    perceived = _marker(old[0], header, NS_MU, marker_id, Marker.CYLINDER, life,
-                        ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.9))
-    perceived.pose.position.x, perceived.pose.position.y = x, y
-    perceived.pose.position.z = mu
-    perceived.scale.x = perceived.scale.y = DISC_DIAMETER
-    perceived.scale.z = DISC_THICKNESS
-
-    band = _marker(old[1], header, NS_BAND, marker_id, Marker.CYLINDER, life,
-                   ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.35))
-    band.pose.position.x, band.pose.position.y = x, y
-    band.pose.position.z = mu                       # the cylinder is centred: μ ± 2σ
-    band.scale.x = band.scale.y = BAND_DIAMETER
-    band.scale.z = max(4.0 * sigma, MIN_BAND_HEIGHT)
-
-    plan = _marker(old[2], header, NS_PLAN, marker_id, Marker.CYLINDER, life, color)
-    plan.pose.position.x, plan.pose.position.y = x, y
-    plan.pose.position.z = z_exp
-    plan.scale.x = plan.scale.y = DISC_DIAMETER
-    plan.scale.z = DISC_THICKNESS
-
-    markers = [perceived, band, plan]
-    if _finite(swing_apex) and float(swing_apex) > 0.0 and _finite(z_exp + float(swing_apex)):
-        apex = _marker(old[3], header, NS_APEX, marker_id, Marker.ARROW, life, color)
-        # An arrow by two points: start and tip in the header frame; pose stays identity.
-        apex.points = [Point(x=x, y=y, z=z_exp), Point(x=x, y=y, z=z_exp + float(swing_apex))]
-        apex.scale.x, apex.scale.y, apex.scale.z = ARROW_SHAFT, ARROW_HEAD, 0.0
-        markers.append(apex)
-    elif delete_apex:
-        # Take down an apex arrow an earlier estimate of this footstep may have drawn.
-        gone = _marker(old[3], header, NS_APEX, marker_id, Marker.ARROW, life, color)
-        gone.action = Marker.DELETE
-        markers.append(gone)
-    return MarkerArray(markers=markers)
+    specs = marker_specs(x, y, mu, sigma, z_exp, swing_apex, p_fall, lifetime=lifetime,
+                         marker_id=marker_id, delete_apex=delete_apex)
+    return None if specs is None else build(header, specs, pool)
 
 
 def cpu_per_call(calls: int = 5000, pool: bool = False) -> float:

@@ -105,8 +105,9 @@ class Outputs:
                  listeners=()):
         self._node = node
         self._report_error = report_error      # (key, message), rate-limited
-        # Told of every answer sent, after it left: ``listener(request, answer)`` (the
-        # markers, the state bridge's foothold plans); None entries are skipped.
+        # Told of every answer sent, after it left and was counted (``answered``, the
+        # dispatcher's callback): ``listener(request, answer)`` (the markers, the state
+        # bridge's foothold plans); None entries are skipped.
         self.listeners = tuple(listener for listener in listeners if listener is not None)
         # Lifecycle publishers: silent while the node is inactive.
         self.corrected = node.create_lifecycle_publisher(PoseWithCovarianceStamped, topic,
@@ -136,12 +137,15 @@ class Outputs:
                 if self._node.context.ok():
                     self._report_error('publish', f'publishing the footstep risk failed: {exc}')
         self._event(request, 'answer', answer.source)
+        return True
+
+    def answered(self, request, answer) -> None:
+        """Tell the listeners of an answer that left (the dispatcher's ``answered``)."""
         for listener in self.listeners:
             try:
                 listener(request, answer)
             except Exception as exc:  # noqa: BLE001 - the answer is out; report, go on
                 self._report_error('answer_listener', f'after an answer: {exc}')
-        return True
 
     def solved(self, request, solution) -> None:
         """Tell ``~/solver_events`` that the worker finished the solve of ``request``."""

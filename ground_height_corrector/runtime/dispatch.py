@@ -146,7 +146,8 @@ class Dispatcher:
                  before_solve: Callable[[int, threading.Event], bool] | None = None,
                  refinement: Refinement | None = None,
                  solved: Callable[[Request, Solution], None] | None = None,
-                 prediction: str = 'periodic', state_max_age: float | None = None):
+                 prediction: str = 'periodic', state_max_age: float | None = None,
+                 answered: Callable[[Request, Answer], None] | None = None):
         if prediction not in PREDICTIONS:
             raise ValueError(f'prediction must be one of {PREDICTIONS}')
         self.solver = solver
@@ -161,6 +162,7 @@ class Dispatcher:
         self._schedule = schedule
         self._before_solve = before_solve
         self._solved = solved
+        self._answered = answered       # after an answer left and was counted
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -356,6 +358,8 @@ class Dispatcher:
         if self._emit(request, answer):
             self.stats.answered(answer.z_exp, answer.offset, answer.source, answer.compute_ms,
                                 1e3 * (self.clock() - request.arrival), answer.risk)
+            if self._answered is not None:
+                self._answered(request, answer)
         if answer.warning is not None:
             self.log.warn(*answer.warning)
 
