@@ -64,6 +64,10 @@ class RclpyFloorNode(LifecycleNode):
         self._events = self.create_lifecycle_publisher(
             DiagnosticArray, outputs.EVENTS_TOPIC,
             outputs.output_qos(outputs.EVENTS_QOS_DEPTH))
+        if node.markers:
+            from visualization_msgs.msg import MarkerArray
+            from ground_height_corrector.ros.marker_output import TOPIC
+            self.create_lifecycle_publisher(MarkerArray, TOPIC, outputs.output_qos())
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, lambda: None, clock=steady, autostart=False,
