@@ -192,6 +192,16 @@ class Graph:
         assert all(math.isclose(getattr(w, k), v) for k, v in values.items()), (w, values)
 
     def diag(self):
+        """Return the node's diagnostics once no answer is half sent.
+
+        The dispatcher publishes an answer and then counts it, both under its lock: a
+        probe can hear the answer before it is counted. Taking the lock first makes every
+        answer heard so far counted.
+        """
+        dispatcher = getattr(self.node, 'dispatcher', None)
+        if dispatcher is not None:
+            with dispatcher._lock:
+                pass
         return self.node.diagnostic_values()
 
     def record_warnings(self):
