@@ -36,8 +36,9 @@ import numpy as np
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import indicators as ind
 from ground_height_corrector.model import lanes
+from ground_height_corrector.model import pair_units
 from ground_height_corrector.model.pattern import (GAIT_SWING_HEIGHT, PlanSampler,
-                                                   build_pattern, plan_rows)
+                                                   build_pattern)
 from ground_height_corrector.model.pattern import swing_rows as pattern_swing_rows
 from ground_height_corrector.model.robot_state import RobotState
 from ground_height_corrector.model.scenario import ground_schedule
@@ -196,19 +197,20 @@ class StatePredictor:
                                       self.dt, self.prm, vec, acc, np.zeros(1))
         return c, split, ground, vec[:, 0], acc[:, 0], table
 
-    def _table_buffers(self, count: int) -> np.ndarray:
-        """(count, rows, columns) buffer for the candidates' tables, kept per thread.
+    def _table_buffers(self, count: int, own: int) -> tuple[np.ndarray, np.ndarray]:
+        """(count, rows, columns) and (own, rows, columns) table buffers, kept per thread.
 
-        The look-ahead fills one table per candidate for every estimate; reusing the
-        buffer saves allocating (and page-faulting) megabytes each time. Per thread, so
-        that two threads answering at once (the node's worker and a tool, a test) never
-        share one candidate's table during a batch.
+        The look-ahead fills one table per δ and the swing rows of each raised pair for
+        every estimate; reusing the buffer saves allocating (and page-faulting)
+        megabytes each time. Per thread, so that two threads answering at once (the
+        node's worker and a tool, a test) never share one candidate's table during a
+        batch. Both are views of one buffer.
         """
         buffers = getattr(self._local, 'tables', None)
-        if buffers is None or buffers.shape[0] < count:
-            buffers = np.empty((count, *self.table.shape))
+        if buffers is None or buffers.shape[0] < count + own:
+            buffers = np.empty((count + own, *self.table.shape))
             self._local.tables = buffers
-        return buffers[:count]
+        return buffers[:count], buffers[count:count + own]
 
     def arm_from(self, c: int, start: int) -> np.ndarray:
         """Plate-switch flags for a batch from ``start``.
@@ -292,16 +294,20 @@ class StatePredictor:
         the real ground at μ + e_q (error nodes e_q, weights w_q, relative to μ).
         ``with_falls``: return (J, P) with P(δ) = Σ_q w_q fell_q, the fall probability.
         ``swing_heights``: per candidate, the apex of its swing onto that foothold.
+        K and the fall mask of all lanes at once (elementwise, so each lane's as alone).
         """
         nodes = np.asarray(nodes, dtype=np.float64)
-        raw = self.plan_batch(state, mu, candidates, nodes, parallel, n_threads, swing_heights)
+        acc = self._plan_lanes(state, mu, candidates, nodes, parallel, n_threads,
+                               swing_heights)
         indicator = self.config.indicator if indicator is None else indicator
+        k, fell = ind.cost_and_falls(ind.raw_indicators(acc), self.reference, indicator,
+                                     self.half_sole)
+        n = nodes.size
         out = np.empty(len(candidates))
         falls = np.empty(len(candidates))
-        for i, block in enumerate(raw):
-            k, fell = ind.cost_and_falls(block, self.reference, indicator, self.half_sole)
-            out[i] = float(np.dot(weights, k))
-            falls[i] = float(np.dot(weights, fell))
+        for i in range(len(candidates)):
+            out[i] = float(np.dot(weights, k[i * n:(i + 1) * n]))
+            falls[i] = float(np.dot(weights, fell[i * n:(i + 1) * n]))
         return (out, falls) if with_falls else out
 
     def plan_batch(self, state: RobotState, mu: float, candidates, nodes: np.ndarray,
@@ -309,12 +315,24 @@ class StatePredictor:
                    swing_heights=None) -> list[dict]:
         """Raw indicators per candidate δ of the runs at z̃ = nodes − δ on the plan μ + δ.
 
-        One job of the lane pool whose work unit is a whole candidate (``_plan_units``):
-        its pattern table, its prefix from the state and its lanes from the prefix, so
-        the helper thread shares the tables and prefixes instead of waiting for them.
         Every lane is bit for bit the run ``cost(state, nodes − δ, next_plan=μ + δ,
         swing_height=h)`` makes (tested). ``swing_heights``: candidate i swings onto the
         changed foothold at apex ``swing_heights[i]`` (default: the gait's, every one).
+        How the batch shares its work: ``_plan_lanes``.
+        """
+        nodes = np.asarray(nodes, dtype=np.float64)
+        acc = self._plan_lanes(state, mu, candidates, nodes, parallel, n_threads,
+                               swing_heights)
+        n = nodes.size
+        return [ind.raw_indicators(acc[:, i * n:(i + 1) * n]) for i in range(len(candidates))]
+
+    def _plan_lanes(self, state: RobotState, mu: float, candidates, nodes: np.ndarray,
+                    parallel: bool, n_threads: int | None, swing_heights) -> np.ndarray:
+        """Accumulators (N_ACC, len(candidates) · nodes.size) of the pairs' lanes.
+
+        One job of the lane pool (``pair_units``): one table per distinct δ, shared by
+        its pairs; a pair at a raised apex samples only its swing's rows again; then
+        each pair's prefix from the state and its lanes from the prefix.
         """
         n0 = self.phase_sample(state.phase)
         c = self.changed_foothold(n0)
@@ -325,32 +343,40 @@ class StatePredictor:
             swing_heights, dtype=np.float64)
         if apexes.shape != (count,):
             raise ValueError('one swing height per candidate')
-        plans = [self.plans(state, c, mu + delta) for delta in candidates]
+        deltas = {}                            # δ -> its table's index, in first-seen order
+        pair_delta = np.array([deltas.setdefault(float(d), len(deltas)) for d in candidates],
+                              dtype=np.int64)
+        plans = [self.plans(state, c, mu + delta) for delta in deltas]
         flat = np.array([p is None or not np.any(p) for p in plans])
         heights = np.stack([self._heights if p is None else p for p in plans])
         grounds = np.stack([self.ground(state, c, p) for p in plans])
         rows = self.rows_read(n0, c)
         self._plan_tables.check(*rows, heights.shape[1])
-        # The swing rows of a candidate at another apex are sampled again with it.
-        gait = self._plan_tables.kernel_arrays()[-1]
-        gaits = np.repeat(gait.reshape(1, -1), count, axis=0)
-        gaits[:, GAIT_SWING_HEIGHT] = apexes
+        kernel_arrays = self._plan_tables.kernel_arrays()
         raised = apexes != h0
+        pair_own = np.where(raised, np.cumsum(raised) - 1, -1).astype(np.int64)
+        gaits = np.repeat(kernel_arrays[-1].reshape(1, -1), count, axis=0)
+        gaits[:, GAIT_SWING_HEIGHT] = apexes
         swing_lo, swing_hi = self.swing_rows(c, within=rows)
+        raised_a, raised_b = pair_units.raised_samples(swing_lo, swing_hi, n0, self.end[c])
+        tables, own_tables = self._table_buffers(len(deltas), int(raised.sum()))
         state_lanes = np.empty((4, count * n))
         acc = np.empty((dyn.N_ACC, count * n))
         offsets = np.ascontiguousarray(
             np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
-        args = (self._table_buffers(count), self.table, flat, heights, grounds, *rows,
-                *self._plan_tables.kernel_arrays(), gaits, raised, swing_lo, swing_hi,
-                self.changed[c], self.arm,
+        args = (tables, own_tables, self.table, flat, heights, grounds, *rows, *kernel_arrays,
+                pair_delta, pair_own, gaits, swing_lo, swing_hi, raised_a, raised_b,
+                np.zeros(len(deltas), dtype=np.int64), self.changed[c], self.arm,
                 self.arm_from(c, split), n0, split, self.end[c], self.dt, self.prm,
                 np.array(state.vector, dtype=np.float64), self.normal_acc[:, 0].copy(),
                 offsets, state_lanes, acc, n)
         threads = (numba.get_num_threads() if n_threads is None else n_threads) \
             if parallel else 1
-        lanes.pool().run_kernel(_plan_units, args, np.arange(count, dtype=np.int64), threads)
-        return [ind.raw_indicators(acc[:, i * n:(i + 1) * n]) for i in range(count)]
+        # Tables first in the claim order; a single pair has no work to share (its unit
+        # waits for its table), so it runs on the calling thread alone.
+        order = np.arange(len(deltas) + count, dtype=np.int64)
+        lanes.pool().run_kernel(pair_units.pair_units, args, order, min(threads, count))
+        return acc
 
     # -- states of the model itself ----------------------------------------------------------
     def orbit_state(self, phase: float = 0.0) -> RobotState:
@@ -361,58 +387,3 @@ class StatePredictor:
         dyn.simulate_lanes_serial(self.table, flat, flat, flat, 0, n0, self.dt, self.prm, vec,
                                   dyn.new_accumulators(1), np.zeros(1))
         return RobotState.from_vector(vec[:, 0], n0 * self.dt)
-
-
-@numba.njit(**dyn.KERNEL)
-def _plan_units(tables, flat_table, flat, heights, grounds, row_lo, row_hi, body, body_k,
-                feet, foot_j, swinging, gait, gaits, raised, swing_lo, swing_hi, changed,
-                arm_prefix, arm_batch, n0, split, end, dt, prm, start, start_acc, offsets,
-                state, acc, n_nodes, order, sync, slot):
-    """Run the look-ahead's work units: candidate ``order[u]`` for each u this thread claims.
-
-    Unit i: table i (rows row_lo … row_hi − 1: the flat table's, or ``plan_rows`` of
-    plan ``heights[i]``; if ``raised[i]``, rows swing_lo … swing_hi − 1 again with
-    ``gaits[i]``, its swing apex), the single-lane prefix from ``start`` from sample n0 to
-    split on it, then lanes i·n_nodes … (i + 1)·n_nodes − 1 of ``state``/``acc`` from
-    the prefix's end to ``end``, in chunks. The same kernels, in the same order, as
-    ``StatePredictor.prefix`` followed by a lane batch, so bit for bit their result.
-    The claim protocol of ``lanes.shared_lanes``.
-    """
-    if not lanes.join(sync, slot):
-        return 0
-    no_trace = np.empty((0, dyn.N_TRACE))
-    zero = np.zeros(1)
-    first_lane = n0 - n0      # a run-time 0: keeps one compiled chunk kernel (see dynamics)
-    done = 0
-    while True:
-        u = lanes.claim(sync)
-        if u >= order.size:
-            break
-        i = order[u]
-        table = tables[i]
-        if flat[i]:
-            table[row_lo:row_hi] = flat_table[row_lo:row_hi]
-        else:
-            plan_rows(table, row_lo, row_hi, body, body_k, feet, foot_j, swinging,
-                      heights[i], gait)
-        if raised[i] and swing_hi > swing_lo:
-            plan_rows(table, swing_lo, swing_hi, body, body_k, feet, foot_j, swinging,
-                      heights[i], gaits[i])
-        vec = start.copy().reshape((4, 1))
-        run_acc = start_acc.copy().reshape((dyn.N_ACC, 1))
-        if split > n0:
-            dyn._simulate_chunk(table, grounds[i], changed, arm_prefix, n0, split, dt, prm,
-                                vec, run_acc, zero, first_lane, first_lane + 1, no_trace)
-        lo, hi = i * n_nodes, (i + 1) * n_nodes
-        for j in range(lo, hi):
-            for r in range(4):
-                state[r, j] = vec[r, 0]
-            for r in range(dyn.N_ACC):
-                acc[r, j] = run_acc[r, 0]
-        for chunk in range(lo, hi, dyn.CHUNK):
-            dyn._simulate_chunk(table, grounds[i], changed, arm_batch, split, end, dt, prm,
-                                state, acc, offsets, chunk, min(chunk + dyn.CHUNK, hi),
-                                no_trace)
-        done += 1
-    lanes.leave(sync, slot)
-    return done
