@@ -205,8 +205,21 @@ class LanePool:
             if serial == self._serial and now - at < SPIN_SECONDS:
                 return
             self._last_wake = (self._serial, now)
+            self._posted[0] = self._serial        # undo a release(): spin for the next batch
             self._wake += 1
             self._cond.notify_all()
+
+    def release(self) -> None:
+        """Send helpers that ``prepare`` woke back to sleep: no batch follows (cheap).
+
+        A spinning helper sees the posted count jump past its batch, finds no job and
+        sleeps again, instead of spinning on a core for up to SPIN_SECONDS (the
+        look-ahead's risk gate found a calm state). The next ``prepare`` or batch
+        resets the count.
+        """
+        with self._cond:
+            self._last_wake = (-1, 0.0)
+            self._posted[0] = np.iinfo(np.int64).max
 
     def _calibrate(self) -> int:
         iterations = 200_000

@@ -146,6 +146,10 @@ class CurveCache:
         """Wake the batch's helper threads: a simulation follows soon (cheap, any thread)."""
         lanes.pool().prepare(self.num_threads)
 
+    def release(self) -> None:
+        """Let helpers that ``prepare`` woke sleep again: no simulation follows (cheap)."""
+        lanes.pool().release()
+
     # -- scenarios ----------------------------------------------------------------------
     def scenario(self, walking) -> Scenario:
         """Return the (cached) Scenario of a walking-parameter set."""

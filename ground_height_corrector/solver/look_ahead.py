@@ -27,7 +27,6 @@ import dataclasses
 import math
 import time
 
-import numba
 import numpy as np
 
 from ground_height_corrector.model import robot_state
@@ -114,8 +113,10 @@ class LookAhead:
         distribution = self.cache.distribution(sigma) if distribution is None else distribution
         e, w = quantile_nodes(distribution, max(2, nodes))
         predictor = self.predictor(walking)
+        # The helpers wake while the probe runs. Every batch here names its threads, so
+        # numba's own thread count is left alone (setting it is a call without the GIL,
+        # which a waking helper can then hold for milliseconds).
         self.cache.prepare()
-        numba.set_num_threads(self.cache.num_threads)
         probe = None
         if gate and sol.plan_min_risk > 0.0 and 0.0 in candidates:
             # A calm state costs this one unit and the (usually cached) periodic answer
@@ -124,6 +125,7 @@ class LookAhead:
             probe = predictor.expected_costs(state, mu, [0.0], e, w,
                                              n_threads=self.cache.num_threads, with_falls=True)
             if probe[1][0] < sol.plan_min_risk:
+                self.cache.release()           # no lane work follows: helpers sleep again
                 return self._calm_answer(mu, sigma, walking, distribution, e.size, start)
         if self.cache.swing_heights:
             return self._with_swing(predictor, state, mu, sigma, walking, candidates, e, w,
