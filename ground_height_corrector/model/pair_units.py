@@ -9,7 +9,10 @@ apex, only its swing rows (in a buffer of its own, with the few neighbouring row
 sample reads copied from its δ's table). A *pair unit* then runs the pair's
 single-lane prefix from the state and its lanes from the prefix, each in up to three
 segments: on the δ table before and after the samples that read a swing row, on the
-pair's own rows between them.
+pair's own rows between them. After those samples every pair of one δ reads the same
+table, so a *tail unit* runs all their lanes on from there together, in full chunks
+of CHUNK lanes (20 lanes of four apexes: a chunk of 16 and one of 4, instead of four
+chunks of 5 each padded to 8).
 
 Bit for bit: every row a run reads holds the value the pair's full table holds
 (the same ``plan_rows`` arithmetic on the same heights and apex, or a copy of it),
@@ -20,7 +23,8 @@ pair and against stored answers.
 
 Order and hand-off: the D table units come first in the claim order, so a pair unit
 is claimed only once every table is being filled; it waits (spinning, no GIL) for
-its δ's ready flag, at most one table fill. The claim protocol is
+its δ's ready flag, at most one table fill. Tails come last, so a tail waits at
+most for the pairs of its δ still running on the other thread. The claim protocol is
 ``lanes.shared_lanes``'.
 """
 
@@ -66,11 +70,28 @@ def _segments(table, own, a, b, ground, changed, arm, n0, n1, dt, prm, state, ac
 
 
 @numba.njit(**dyn.KERNEL)
+def _chunks(table, own, a, b, ground, changed, arm, n0, n1, dt, prm, state, acc, offsets, lo,
+            hi, no_trace):
+    """Lanes lo..hi from n0 to n1 in chunks of CHUNK lanes (``_segments`` each)."""
+    for chunk in range(lo, hi, dyn.CHUNK):
+        _segments(table, own, a, b, ground, changed, arm, n0, n1, dt, prm, state, acc,
+                  offsets, chunk, min(chunk + dyn.CHUNK, hi), no_trace)
+
+
+@numba.njit(**dyn.KERNEL)
+def _wait(flags, index, value):
+    """Spin (no GIL) until flags[index] >= value: another thread is finishing that work."""
+    while lanes._atomic_add(flags, index, 0) < value:
+        pass
+
+
+@numba.njit(**dyn.KERNEL)
 def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, row_hi, body,
                body_k, feet, foot_j, swinging, gait, pair_delta, pair_own, gaits, swing_lo,
-               swing_hi, raised_a, raised_b, ready, changed, arm_prefix, arm_batch, n0, split,
-               end, dt, prm, start, start_acc, offsets, state, acc, n_nodes, order, sync, slot):
-    """Run the units ``order[u]`` this thread claims: tables first, then pairs.
+               swing_hi, raised_a, raised_b, tail_from, group_lo, group_hi, group_size, ready,
+               pairs_done, changed, arm_prefix, arm_batch, n0, split, end, dt, prm, start,
+               start_acc, offsets, state, acc, n_nodes, order, sync, slot):
+    """Run the units ``order[u]`` this thread claims: tables, then pairs, then tails.
 
     Unit d < D (D = ``flat.size``): δ d's table, rows row_lo … row_hi − 1 of
     ``tables[d]`` (``plan_rows`` of ``heights[d]`` with the nominal ``gait``; nothing
@@ -79,7 +100,12 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
     swing_hi − 1 again with ``gaits[i]`` in ``own_tables[pair_own[i]]`` and the rows
     its samples raised_a … raised_b − 1 also read copied from the δ table; then the
     prefix from ``start`` (n0 to split, one lane) and lanes i·n_nodes … (i + 1)·n_nodes − 1
-    of ``state``/``acc`` from the prefix's end to ``end``, in chunks.
+    of ``state``/``acc`` from the prefix's end to ``end``, in chunks — only to
+    ``tail_from`` if its δ has a tail (``group_size[d]`` > 1), then ``pairs_done[d]``
+    counts it. Unit D + P + d: the tail of δ d, once its ``group_size[d]`` pairs are
+    done: lanes group_lo[d] … group_hi[d] − 1 (its pairs' lanes, adjacent) from
+    ``tail_from`` to ``end`` on the δ table, which every pair of δ reads there, in
+    chunks of CHUNK lanes across its pairs instead of one padded chunk per pair.
     """
     if not lanes.join(sync, slot):
         return 0
@@ -87,23 +113,30 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
     zero = np.zeros(1)
     first_lane = n0 - n0      # a run-time 0: keeps one compiled chunk kernel (see dynamics)
     n_tables = flat.size
+    n_pairs = pair_delta.size
     done = 0
     while True:
         u = lanes.claim(sync)
         if u >= order.size:
             break
         unit = order[u]
+        done += 1
         if unit < n_tables:
             if not flat[unit]:
                 plan_rows(tables[unit], row_lo, row_hi, body, body_k, feet, foot_j, swinging,
                           heights[unit], gait)
             lanes._atomic_add(ready, unit, 1)
-            done += 1
+            continue
+        if unit >= n_tables + n_pairs:
+            d = unit - n_tables - n_pairs
+            _wait(pairs_done, d, group_size[d])
+            table = flat_table if flat[d] else tables[d]
+            _chunks(table, table, n0, n0, grounds[d], changed, arm_batch, tail_from, end, dt,
+                    prm, state, acc, offsets, group_lo[d], group_hi[d], no_trace)
             continue
         i = unit - n_tables
         d = pair_delta[i]
-        while lanes._atomic_add(ready, d, 0) == 0:
-            pass                              # the other thread is filling δ d's table
+        _wait(ready, d, 1)
         table = flat_table if flat[d] else tables[d]
         own = table
         a, b = n0, n0
@@ -127,9 +160,10 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
                 state[r, j] = vec[r, 0]
             for r in range(dyn.N_ACC):
                 acc[r, j] = run_acc[r, 0]
-        for chunk in range(lo, hi, dyn.CHUNK):
-            _segments(table, own, a, b, grounds[d], changed, arm_batch, split, end, dt, prm,
-                      state, acc, offsets, chunk, min(chunk + dyn.CHUNK, hi), no_trace)
-        done += 1
+        stop = tail_from if group_size[d] > 1 else end
+        if stop > split:
+            _chunks(table, own, a, b, grounds[d], changed, arm_batch, split, stop, dt, prm,
+                    state, acc, offsets, lo, hi, no_trace)
+        lanes._atomic_add(pairs_done, d, 1)
     lanes.leave(sync, slot)
     return done

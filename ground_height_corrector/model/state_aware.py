@@ -346,6 +346,11 @@ class StatePredictor:
         deltas = {}                            # δ -> its table's index, in first-seen order
         pair_delta = np.array([deltas.setdefault(float(d), len(deltas)) for d in candidates],
                               dtype=np.int64)
+        # Pairs in the batch sorted by δ (stable), so that the lanes of one δ's pairs are
+        # adjacent for its tail unit; the accumulators go back to the callers' order.
+        perm = np.argsort(pair_delta, kind='stable')
+        pair_delta = pair_delta[perm]
+        apexes = apexes[perm]
         plans = [self.plans(state, c, mu + delta) for delta in deltas]
         flat = np.array([p is None or not np.any(p) for p in plans])
         heights = np.stack([self._heights if p is None else p for p in plans])
@@ -358,25 +363,37 @@ class StatePredictor:
         gaits = np.repeat(kernel_arrays[-1].reshape(1, -1), count, axis=0)
         gaits[:, GAIT_SWING_HEIGHT] = apexes
         swing_lo, swing_hi = self.swing_rows(c, within=rows)
-        raised_a, raised_b = pair_units.raised_samples(swing_lo, swing_hi, n0, self.end[c])
+        end = self.end[c]
+        raised_a, raised_b = pair_units.raised_samples(swing_lo, swing_hi, n0, end)
+        tail_from = max(raised_b, split)
+        group_size = np.bincount(pair_delta, minlength=len(deltas)).astype(np.int64)
+        group_hi = np.cumsum(group_size) * n
+        group_lo = group_hi - group_size * n
+        tails = [len(deltas) + count + d for d in range(len(deltas))
+                 if group_size[d] > 1 and tail_from < end]
+        if not tails:
+            group_size[:] = np.minimum(group_size, 1)   # no tail: every pair runs to the end
         tables, own_tables = self._table_buffers(len(deltas), int(raised.sum()))
         state_lanes = np.empty((4, count * n))
         acc = np.empty((dyn.N_ACC, count * n))
         offsets = np.ascontiguousarray(
-            np.concatenate([nodes - delta for delta in candidates]), dtype=np.float64)
+            np.concatenate([nodes - candidates[k] for k in perm]), dtype=np.float64)
         args = (tables, own_tables, self.table, flat, heights, grounds, *rows, *kernel_arrays,
                 pair_delta, pair_own, gaits, swing_lo, swing_hi, raised_a, raised_b,
-                np.zeros(len(deltas), dtype=np.int64), self.changed[c], self.arm,
-                self.arm_from(c, split), n0, split, self.end[c], self.dt, self.prm,
-                np.array(state.vector, dtype=np.float64), self.normal_acc[:, 0].copy(),
-                offsets, state_lanes, acc, n)
+                tail_from, group_lo, group_hi, group_size,
+                np.zeros(len(deltas), dtype=np.int64), np.zeros(len(deltas), dtype=np.int64),
+                self.changed[c], self.arm, self.arm_from(c, split), n0, split, end, self.dt,
+                self.prm, np.array(state.vector, dtype=np.float64),
+                self.normal_acc[:, 0].copy(), offsets, state_lanes, acc, n)
         threads = (numba.get_num_threads() if n_threads is None else n_threads) \
             if parallel else 1
-        # Tables first in the claim order; a single pair has no work to share (its unit
-        # waits for its table), so it runs on the calling thread alone.
-        order = np.arange(len(deltas) + count, dtype=np.int64)
+        # Tables first in the claim order, tails last; a single pair has no work to share
+        # (its unit waits for its table), so it runs on the calling thread alone.
+        order = np.array([*range(len(deltas) + count), *tails], dtype=np.int64)
         lanes.pool().run_kernel(pair_units.pair_units, args, order, min(threads, count))
-        return acc
+        out = np.empty_like(acc)
+        out[:, (perm[:, None] * n + np.arange(n)).reshape(-1)] = acc
+        return out
 
     # -- states of the model itself ----------------------------------------------------------
     def orbit_state(self, phase: float = 0.0) -> RobotState:
