@@ -319,7 +319,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of the ``ground-height-corrector`` console script."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if getattr(args, 'command', None) == 'bench':
+        # Everything after `bench` is the benchmark's own command line (its options too).
+        raw = sys.argv[1:] if argv is None else list(argv)
+        args.bench_args = raw[raw.index('bench') + 1:]
+    elif extra:
+        parser.error(f'unrecognized arguments: {" ".join(extra)}')
     try:
         return args.func(args)
     except (ConfigError, BagError, ValueError) as exc:   # a bad argument: one line, no traceback

@@ -12,7 +12,9 @@ SIGMA = 0.01                 # [m] perceived σ of every benchmarked estimate (l
 SINGLE_RUN_OFFSET = 0.01     # [m] z̃ of the single-run comparison (an EC that does not fall)
 GRIDS = (41, 81, 161, 321)
 HORIZONS = (3.2, 4.8, 7.2, 9.6)
-ITEMS = ('1', '2', '3', '4', '5', '6', '7', '8')
+ITEMS = ('1', '2', '3', '4', '5', '6', '7', '8', '9')
+# Items also selected by name (``--only``).
+ITEM_NAMES = {'look_ahead': '9'}
 # Tolerances of the agreement checks (what "the same outputs" means here).
 TOL_ROUND_OFF = 1e-12        # [m, rad] kernel vs NumPy reference, same RK4 on the same samples
 TOL_CONTINUOUS = 5e-5        # [m, rad] fixed 1.5 ms RK4 vs solve_ivp on the continuous pattern

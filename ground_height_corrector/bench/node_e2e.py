@@ -202,10 +202,13 @@ class NodeBench:
             self.heights[stamp] = msg.pose.pose.position.z
             self.cond.notify_all()
 
-    def run(self, kind, mode, gaits=None, overrides=None, opts=None, node_class=None) -> dict:
+    def run(self, kind, mode, gaits=None, overrides=None, opts=None, node_class=None,
+            sigma=SIGMA, before_estimate=None) -> dict:
         """Measure one node: ``gaits`` (one per estimate, warm-up included) or unchanged.
 
-        ``node_class``: the node under test (default: the corrector).
+        ``node_class``: the node under test (default: the corrector); ``sigma``: the
+        estimates' σ [m]; ``before_estimate(i, node)``: called on this thread before
+        estimate i is published (a robot state, say; not counted to the node's CPU).
         """
         import rclpy
         from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -227,7 +230,7 @@ class NodeBench:
             msg.pose.pose.position.z = float(mu)
             msg.pose.pose.orientation.w = 1.0
             covariance = [0.0] * 36
-            covariance[14] = SIGMA ** 2
+            covariance[14] = sigma ** 2
             msg.pose.covariance = covariance
             return msg
 
@@ -292,6 +295,8 @@ class NodeBench:
             for i in range(total):
                 if gaits is not None:
                     send_walking(gaits[i])
+                if before_estimate is not None:
+                    before_estimate(i, node)
                 msg = estimate(0.02 * math.sin(0.7 * i))
                 stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
                 sent = time.monotonic()

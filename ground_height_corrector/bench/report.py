@@ -161,25 +161,9 @@ def targets(results) -> list:
                          'within 0.2 mm of the exact solve (the same estimates through the '
                          'node without the table)',
                          _z_error_text(z), z['max'] <= 2e-4))
-    swing = results.get('8')
-    if isinstance(swing, dict) and 'ratio' in swing:
-        from ground_height_corrector.bench.swing import TARGET_MS, TARGET_RATIO
-        med = swing['joint']['median']
-        rows.append(('Joint solve, 4 swing heights x 161 points, new walking parameters, '
-                     '2 threads: median <= 16 ms and <= 2.5x the single-height solve',
-                     f"{_f(med)} ms = {_f(swing['ratio'])}x the single-height "
-                     f"{_f(swing['single']['median'])} ms; cached "
-                     f"{_f(swing['joint_cached']['median'], 3)} ms",
-                     med <= TARGET_MS and swing['ratio'] <= TARGET_RATIO))
-        node = swing.get('node')
-        if node:
-            from ground_height_corrector.bench.swing import TARGET_E2E_FRACTION
-            on, off = node['variants']['on']['latency'], node['variants']['off']['latency']
-            rows.append(('End to end with swing heights on, cached walking parameters: '
-                         'p99 <= 2 % of T (16 ms)',
-                         f"{_f(on['p99'])} ms = {_f(100 * on['p99'] / node['period_ms'])} % of "
-                         f"T (swing heights off: {_f(off['p99'])} ms)",
-                         on['p99'] <= TARGET_E2E_FRACTION * node['period_ms']))
+    for item, module in _OWN_SECTIONS:
+        if _ok(results.get(item)):
+            rows += _section(module).targets(results[item])
     single = results.get('1')
     if isinstance(single, dict) and 'ratio_solve_ivp' in single:
         rows.append(('One run: >= 100x faster than solve_ivp',
@@ -192,6 +176,15 @@ def targets(results) -> list:
                      f"{_f(batch['ratio_numpy_vs_1thr'], 0)}x (1 thread)",
                      batch['ratio_numpy_vs_1thr'] >= TARGETS['vs_numpy_batch']))
     return rows
+
+
+# Items whose module renders its own targets and section: (item, bench module).
+_OWN_SECTIONS = (('8', 'swing'), ('9', 'look_ahead'))
+
+
+def _section(name):
+    import importlib
+    return importlib.import_module(f'ground_height_corrector.bench.{name}')
 
 
 def render_markdown(results, info, command, elapsed, opts) -> str:
@@ -243,9 +236,9 @@ def render_markdown(results, info, command, elapsed, opts) -> str:
     out += _md_start(results.get('5'))
     out += _md_new_gait(results.get('6'))
     out += _md_varying(results.get('7'))
-    if _ok(results.get('8')):
-        from ground_height_corrector.bench import swing
-        out += swing.markdown(results['8'])
+    for item, module in _OWN_SECTIONS:
+        if _ok(results.get(item)):
+            out += _section(module).markdown(results[item])
     return '\n'.join(out) + '\n'
 
 

@@ -12,7 +12,8 @@ import numba
 
 from ground_height_corrector.bench.batch import bench_numpy_batch
 from ground_height_corrector.bench.cold_start import bench_cold_start
-from ground_height_corrector.bench.common import ITEMS, log
+from ground_height_corrector.bench.look_ahead import bench_look_ahead
+from ground_height_corrector.bench.common import ITEM_NAMES, ITEMS, log
 from ground_height_corrector.bench.new_gait import bench_breakdown
 from ground_height_corrector.bench.node_e2e import bench_node, bench_varying
 from ground_height_corrector.bench.report import (
@@ -36,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', default='bench', help='output directory (default: bench)')
     parser.add_argument('--items', default=','.join(ITEMS),
                         help=f'comma-separated subset of {",".join(ITEMS)} (default: all)')
+    parser.add_argument('--only', default=None, metavar='ITEMS',
+                        help=f'the same as --items, by number or name ({", ".join(ITEM_NAMES)})')
+    parser.add_argument('--json', default=None, metavar='FILE',
+                        help="also write the run's headline figures (and every result) to FILE")
     parser.add_argument('--config', default=None, help='parameter file merged over the defaults')
     parser.add_argument('--reps', type=int, default=None,
                         help='repetitions of every full-solve variant (default 100, quick 30)')
@@ -69,9 +74,11 @@ def main(argv=None) -> int:
     opts.executors = [e.strip() for e in opts.executors.split(',') if e.strip()]
     if any(e not in ('multi', 'single') for e in opts.executors):
         build_parser().error('--executors takes multi, single or multi,single')
-    items = [i.strip() for i in opts.items.split(',') if i.strip()]
+    selected = opts.items if opts.only is None else opts.only
+    items = [ITEM_NAMES.get(i.strip(), i.strip()) for i in selected.split(',') if i.strip()]
     if any(i not in ITEMS for i in items):
-        build_parser().error(f'--items takes a subset of {",".join(ITEMS)}')
+        build_parser().error(f'--items takes a subset of {",".join(ITEMS)} '
+                             f'(--only also {",".join(ITEM_NAMES)})')
     os.makedirs(opts.out, exist_ok=True)
     config = load_config(opts.config)
     command = 'python -m ground_height_corrector.bench' + ''.join(f' {a}' for a in argv)
@@ -87,13 +94,14 @@ def main(argv=None) -> int:
     Solver(config).warm_up()
     functions = {'1': bench_single_run, '2': bench_solve, '3': bench_numpy_batch,
                  '4': bench_node, '5': bench_cold_start, '6': bench_breakdown,
-                 '7': bench_varying, '8': bench_swing}
+                 '7': bench_varying, '8': bench_swing, '9': bench_look_ahead}
     titles = {'1': 'one simulation: kernel vs NumPy reference vs solve_ivp',
               '2': 'full solve: grids x threads x horizons', '3': 'NumPy-vectorised batch',
               '4': 'node end to end', '5': 'cold start',
               '6': 'new-gait solve part by part',
               '7': 'node end to end, walking parameters varying every step, with/without table',
-              '8': 'joint solve (4 swing heights) vs single-height solve'}
+              '8': 'joint solve (4 swing heights) vs single-height solve',
+              '9': 'look-ahead answer against its lane floor, and through the node'}
     results = {}
     loads = {}
     info['loads'] = loads
@@ -118,6 +126,14 @@ def main(argv=None) -> int:
     with open(os.path.join(opts.out, 'results.json'), 'w', encoding='utf-8') as stream:
         json.dump({'command': command, 'machine': info, 'elapsed_s': elapsed,
                    'results': results, 'plots': plots}, stream, indent=1, default=str)
+    if opts.json:
+        headline = {}
+        for value in results.values():
+            if isinstance(value, dict):
+                headline.update(value.get('headline', {}))
+        with open(opts.json, 'w', encoding='utf-8') as stream:
+            json.dump({**headline, 'command': command, 'machine': info, 'results': results},
+                      stream, indent=1, default=str)
     for name, measured, ok in targets(results):
         log(f'{"MET   " if ok else "MISSED"} {name}: {measured}')
     log(f'wrote {os.path.join(opts.out, "results.md")} in {elapsed:.0f} s')

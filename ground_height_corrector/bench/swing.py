@@ -110,3 +110,22 @@ def markdown(r) -> list:
                        f"{v['lost']} |")
         out.append('')
     return out
+
+
+def targets(r) -> list:
+    """(target, measured, met) rows of item 8."""
+    med = r['joint']['median']
+    rows = [('Joint solve, 4 swing heights x 161 points, new walking parameters, '
+             '2 threads: median <= 16 ms and <= 2.5x the single-height solve',
+             f"{med:.2f} ms = {r['ratio']:.2f}x the single-height "
+             f"{r['single']['median']:.2f} ms; cached {r['joint_cached']['median']:.3f} ms",
+             med <= TARGET_MS and r['ratio'] <= TARGET_RATIO)]
+    node = r.get('node')
+    if node:
+        on, off = node['variants']['on']['latency'], node['variants']['off']['latency']
+        rows.append(('End to end with swing heights on, cached walking parameters: '
+                     'p99 <= 2 % of T (16 ms)',
+                     f"{on['p99']:.2f} ms = {100 * on['p99'] / node['period_ms']:.2f} % of "
+                     f"T (swing heights off: {off['p99']:.2f} ms)",
+                     on['p99'] <= TARGET_E2E_FRACTION * node['period_ms']))
+    return rows
