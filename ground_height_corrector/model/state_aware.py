@@ -127,6 +127,15 @@ class StatePredictor:
             heights[2] += state.other_height  # foothold 1: just landed on, double support
         return np.ascontiguousarray(heights[self.plate_index])
 
+    def _grounds(self, state: RobotState, c: int, plans: np.ndarray) -> np.ndarray:
+        """``ground`` of every row of ``plans`` (one plan per row) at once, elementwise."""
+        heights = plans.copy()
+        heights[:, 0] += state.other_height
+        heights[:, 1] += state.stance_height
+        if c == 2:
+            heights[:, 2] += state.other_height
+        return np.ascontiguousarray(heights[:, self.plate_index])
+
     @functools.cached_property
     def _plan_tables(self) -> PlanSampler:
         # Planned (non-flat) tables: the look-ahead builds one per candidate plan over the
@@ -354,7 +363,7 @@ class StatePredictor:
         plans = [self.plans(state, c, mu + delta) for delta in deltas]
         flat = np.array([p is None or not np.any(p) for p in plans])
         heights = np.stack([self._heights if p is None else p for p in plans])
-        grounds = np.stack([self.ground(state, c, p) for p in plans])
+        grounds = self._grounds(state, c, heights)
         rows = self.rows_read(n0, c)
         self._plan_tables.check(*rows, heights.shape[1])
         kernel_arrays = self._plan_tables.kernel_arrays()
