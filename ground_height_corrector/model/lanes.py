@@ -37,11 +37,8 @@ from numba.extending import intrinsic
 from ground_height_corrector.model import dynamics as dyn
 
 # Helper states, one int64 slot per helper and batch.
-IDLE, JOINED, DONE, CLOSED, RELEASED = 0, 1, 2, 3, 4
+IDLE, JOINED, DONE, CLOSED = 0, 1, 2, 3
 SPIN_SECONDS = 0.02       # [s] longest a prepared helper waits spinning for a batch
-# Spins (atomic loads, well under 10 ms) a helper that finished its part waits, without
-# the GIL, for the caller to be back in Python (``leave``).
-LINGER_SPINS = 1_000_000
 
 
 @intrinsic
@@ -141,18 +138,9 @@ def leave(sync, slot):
     """End a thread's part: a helper marks DONE; the caller closes or waits for every helper.
 
     After this returns in the caller, no helper touches the lanes' state any more.
-
-    A helper then waits spinning (bounded by LINGER_SPINS) until the caller has
-    returned to Python and marked it RELEASED (``LanePool._run``): the caller finishes
-    its last unit while the helper has none, and both would then want the GIL at
-    once; a helper that took it and lost its core on a busy machine stalled the
-    answer by milliseconds (doc/state_aware/profile_look_ahead.txt).
     """
     if slot > 0:
         _atomic_add(sync, slot, DONE - JOINED)
-        for _ in range(LINGER_SPINS):
-            if _atomic_add(sync, slot, 0) != DONE:
-                break
     else:
         for s in range(1, sync.size):
             if _atomic_cas(sync, s, IDLE, CLOSED) == JOINED:
@@ -289,7 +277,6 @@ class LanePool:
                     self._cond.notify_all()
             kernel(*job[1], 0)
             if helpers:
-                sync[1:] = RELEASED            # back in Python: lingering helpers go on
                 with self._cond:
                     if self._job is job:
                         self._job = None       # let go of the arrays
