@@ -35,6 +35,7 @@ import numpy as np
 
 from ground_height_corrector.model import dynamics as dyn
 from ground_height_corrector.model import lanes
+from ground_height_corrector.model.packed_prefix import run_group
 from ground_height_corrector.model.pattern import plan_rows
 
 
@@ -89,18 +90,22 @@ def _wait(flags, index, value):
 def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, row_hi, body,
                body_k, feet, foot_j, swinging, gait, pair_delta, pair_own, gaits, swing_lo,
                swing_hi, raised_a, raised_b, tail_from, group_lo, group_hi, group_size, ready,
-               pairs_done, changed, arm_prefix, arm_batch, n0, split, end, dt, prm, start,
-               start_acc, offsets, state, acc, n_nodes, order, sync, slot):
+               pairs_done, prefix_state, prefix_acc, prefixes_done, changed, arm_prefix,
+               arm_batch, n0, split, end, dt, prm, start, start_acc, offsets, state, acc,
+               n_nodes, order, sync, slot):
     """Run the units ``order[u]`` this thread claims: tables, then pairs, then tails.
 
     Unit d < D (D = ``flat.size``): δ d's table, rows row_lo … row_hi − 1 of
     ``tables[d]`` (``plan_rows`` of ``heights[d]`` with the nominal ``gait``; nothing
-    for a level plan, which reads ``flat_table``), then ``ready[d]`` is set. Unit D + i:
-    pair i on δ ``pair_delta[i]``; if ``pair_own[i]`` >= 0 its swing rows swing_lo …
-    swing_hi − 1 again with ``gaits[i]`` in ``own_tables[pair_own[i]]`` and the rows
-    its samples raised_a … raised_b − 1 also read copied from the δ table; then the
-    prefix from ``start`` (n0 to split, one lane) and lanes i·n_nodes … (i + 1)·n_nodes − 1
-    of ``state``/``acc`` from the prefix's end to ``end``, in chunks — only to
+    for a level plan, which reads ``flat_table``), then ``ready[d]`` is set. Unit D + g
+    (g < G = ``prefixes_done.size``): the pairs g·VECTOR_LANES … of prefix group g:
+    for each with ``pair_own[i]`` >= 0 its swing rows swing_lo … swing_hi − 1 again
+    with ``gaits[i]`` in ``own_tables[pair_own[i]]`` and the rows its samples raised_a …
+    raised_b − 1 also read copied from the δ table; then their prefixes from ``start``
+    (n0 to split) side by side (``packed_prefix.run_group``) into columns i of
+    ``prefix_state``/``prefix_acc``, and ``prefixes_done[g]`` is set. Unit D + G + i:
+    pair i on δ ``pair_delta[i]``: lanes i·n_nodes … (i + 1)·n_nodes − 1 of
+    ``state``/``acc`` from its prefix's end to ``end``, in chunks — only to
     ``tail_from`` if its δ has a tail (``group_size[d]`` > 1), then ``pairs_done[d]``
     counts it. Unit D + P + d: the tail of δ d, once its ``group_size[d]`` pairs are
     done: lanes group_lo[d] … group_hi[d] − 1 (its pairs' lanes, adjacent) from
@@ -110,9 +115,8 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
     if not lanes.join(sync, slot):
         return 0
     no_trace = np.empty((0, dyn.N_TRACE))
-    zero = np.zeros(1)
-    first_lane = n0 - n0      # a run-time 0: keeps one compiled chunk kernel (see dynamics)
     n_tables = flat.size
+    n_groups = prefixes_done.size
     n_pairs = pair_delta.size
     done = 0
     while True:
@@ -127,39 +131,49 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
                           heights[unit], gait)
             lanes._atomic_add(ready, unit, 1)
             continue
-        if unit >= n_tables + n_pairs:
-            d = unit - n_tables - n_pairs
+        if unit < n_tables + n_groups:
+            g = unit - n_tables
+            first = g * dyn.VECTOR_LANES
+            last = min(first + dyn.VECTOR_LANES, n_pairs)
+            for i in range(first, last):
+                d = pair_delta[i]
+                _wait(ready, d, 1)
+                if pair_own[i] >= 0:
+                    table = flat_table if flat[d] else tables[d]
+                    own = own_tables[pair_own[i]]
+                    for r in range(2 * raised_a, swing_lo):
+                        own[r] = table[r]
+                    for r in range(swing_hi, 2 * raised_b + 1):
+                        own[r] = table[r]
+                    plan_rows(own, swing_lo, swing_hi, body, body_k, feet, foot_j, swinging,
+                              heights[d], gaits[i])
+            run_group(tables, own_tables, flat_table, flat, grounds, pair_delta, pair_own,
+                      raised_a, raised_b, first, last, changed, arm_prefix, n0, split, dt, prm,
+                      start, start_acc, prefix_state, prefix_acc)
+            lanes._atomic_add(prefixes_done, g, 1)
+            continue
+        if unit >= n_tables + n_groups + n_pairs:
+            d = unit - n_tables - n_groups - n_pairs
             _wait(pairs_done, d, group_size[d])
             table = flat_table if flat[d] else tables[d]
             _chunks(table, table, n0, n0, grounds[d], changed, arm_batch, tail_from, end, dt,
                     prm, state, acc, offsets, group_lo[d], group_hi[d], no_trace)
             continue
-        i = unit - n_tables
+        i = unit - n_tables - n_groups
         d = pair_delta[i]
-        _wait(ready, d, 1)
+        _wait(prefixes_done, i // dyn.VECTOR_LANES, 1)
         table = flat_table if flat[d] else tables[d]
         own = table
         a, b = n0, n0
         if pair_own[i] >= 0:
             own = own_tables[pair_own[i]]
             a, b = raised_a, raised_b
-            for r in range(2 * a, swing_lo):
-                own[r] = table[r]
-            for r in range(swing_hi, 2 * b + 1):
-                own[r] = table[r]
-            plan_rows(own, swing_lo, swing_hi, body, body_k, feet, foot_j, swinging,
-                      heights[d], gaits[i])
-        vec = start.copy().reshape((4, 1))
-        run_acc = start_acc.copy().reshape((dyn.N_ACC, 1))
-        if split > n0:
-            _segments(table, own, a, b, grounds[d], changed, arm_prefix, n0, split, dt, prm,
-                      vec, run_acc, zero, first_lane, first_lane + 1, no_trace)
         lo, hi = i * n_nodes, (i + 1) * n_nodes
         for j in range(lo, hi):
             for r in range(4):
-                state[r, j] = vec[r, 0]
+                state[r, j] = prefix_state[r, i]
             for r in range(dyn.N_ACC):
-                acc[r, j] = run_acc[r, 0]
+                acc[r, j] = prefix_acc[r, i]
         stop = tail_from if group_size[d] > 1 else end
         if stop > split:
             _chunks(table, own, a, b, grounds[d], changed, arm_batch, split, stop, dt, prm,

@@ -378,7 +378,8 @@ class StatePredictor:
         group_size = np.bincount(pair_delta, minlength=len(deltas)).astype(np.int64)
         group_hi = np.cumsum(group_size) * n
         group_lo = group_hi - group_size * n
-        tails = [len(deltas) + count + d for d in range(len(deltas))
+        groups = -(-count // dyn.VECTOR_LANES)      # prefix groups (pair_units)
+        tails = [len(deltas) + groups + count + d for d in range(len(deltas))
                  if group_size[d] > 1 and tail_from < end]
         if not tails:
             group_size[:] = np.minimum(group_size, 1)   # no tail: every pair runs to the end
@@ -391,14 +392,16 @@ class StatePredictor:
                 pair_delta, pair_own, gaits, swing_lo, swing_hi, raised_a, raised_b,
                 tail_from, group_lo, group_hi, group_size,
                 np.zeros(len(deltas), dtype=np.int64), np.zeros(len(deltas), dtype=np.int64),
-                self.changed[c], self.arm, self.arm_from(c, split), n0, split, end, self.dt,
+                np.empty((4, count)), np.empty((dyn.N_ACC, count)),
+                np.zeros(groups, dtype=np.int64), self.changed[c], self.arm,
+                self.arm_from(c, split), n0, split, end, self.dt,
                 self.prm, np.array(state.vector, dtype=np.float64),
                 self.normal_acc[:, 0].copy(), offsets, state_lanes, acc, n)
         threads = (numba.get_num_threads() if n_threads is None else n_threads) \
             if parallel else 1
         # Tables first in the claim order, tails last; a single pair has no work to share
         # (its unit waits for its table), so it runs on the calling thread alone.
-        order = np.array([*range(len(deltas) + count), *tails], dtype=np.int64)
+        order = np.array([*range(len(deltas) + groups + count), *tails], dtype=np.int64)
         lanes.pool().run_kernel(pair_units.pair_units, args, order, min(threads, count))
         out = np.empty_like(acc)
         out[:, (perm[:, None] * n + np.arange(n)).reshape(-1)] = acc
