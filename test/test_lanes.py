@@ -95,6 +95,27 @@ def test_one_wake_up_per_batch_however_often_it_is_prepared(scenario):
     assert pool._wake == 2
 
 
+def test_released_helpers_stop_spinning_and_the_next_batch_still_gets_them(scenario):
+    """release() after prepare(): the helper sleeps again (no CPU); prepare + batch work on."""
+    import time
+    pool = lanes.LanePool()
+    pool.prepare(2)
+    time.sleep(0.002)                  # the helper is spinning for the batch now
+    pool.release()
+    time.sleep(0.005)
+    helper = pool._threads[0]
+    before = time.clock_gettime(time.pthread_getcpuclockid(helper.ident))
+    time.sleep(0.03)                   # longer than a prepared helper would spin
+    spent = time.clock_gettime(time.pthread_getcpuclockid(helper.ident)) - before
+    assert spent < 0.005
+    pool.prepare(2)
+    assert pool._posted[0] == pool._serial       # the release is undone
+    offsets = np.linspace(-0.02, 0.02, 40)
+    want = _integrate(scenario, offsets, lambda a: dyn.simulate_lanes_serial(*a))
+    got = _integrate(scenario, offsets, lambda a: pool.run(a, 2))
+    np.testing.assert_array_equal(got[1], want[1])
+
+
 def test_block_chunks_cut_each_block_without_mixing_tables():
     from ground_height_corrector.model import dynamics as dyn
     from ground_height_corrector.model.lanes import block_chunks

@@ -128,13 +128,23 @@ class StatePredictor:
         return np.ascontiguousarray(heights[self.plate_index])
 
     def _grounds(self, state: RobotState, c: int, plans: np.ndarray) -> np.ndarray:
-        """``ground`` of every row of ``plans`` (one plan per row) at once, elementwise."""
+        """``ground`` of every row of ``plans`` (one plan per row) at once, elementwise.
+
+        Into a buffer kept per thread (half a megabyte for eleven offsets, which a fresh
+        array page-faults in every answer); valid until this thread's next call.
+        """
         heights = plans.copy()
         heights[:, 0] += state.other_height
         heights[:, 1] += state.stance_height
         if c == 2:
             heights[:, 2] += state.other_height
-        return np.ascontiguousarray(heights[:, self.plate_index])
+        buffer = getattr(self._local, 'grounds', None)
+        if buffer is None or buffer.shape[0] < len(plans):
+            buffer = np.empty((len(plans), *self.plate_index.shape))
+            self._local.grounds = buffer
+        out = buffer[:len(plans)]
+        np.take(heights, self.plate_index, axis=1, out=out)
+        return out
 
     @functools.cached_property
     def _plan_tables(self) -> PlanSampler:
