@@ -41,7 +41,8 @@ def test_the_headline_has_every_key_of_the_risky_swing_answer_and_the_node():
     node = {'latency': {'median': 5.0, 'p99': 9.0}, 'node_cpu_per_estimate_ms': 8.0}
     r = {name: dict(v) for name in ('plain_calm', 'plain_risky', 'swing_calm', 'swing_risky')}
     r.update(lane_floor_ms=2.0, floor_ratio=2.0, lane_floor_cpu_ms=3.0, floor_ratio_cpu=7 / 3,
-             lane_floor_to_fall_ms=3.0, floor_ratio_to_fall=4 / 3,
+             lane_floor_to_fall_ms=3.0, floor_ratio_to_fall=4 / 3, lane_floor_cpu_1thread_ms=3.0,
+             floor_ratio_cpu_1thread=2.0,
              node={'variants': {'risky': node, 'calm': node}})
     headline = look_ahead.headline(r)
     assert all(headline[k] is not None for k in KEYS)

@@ -1,6 +1,7 @@
 """Benchmarks: throughput, solve latency, scaling and start-up, side by side.
 
-    python -m ground_height_corrector.bench [--quick] [--out bench] [--items 1,2,3,4,5,6,7]
+    python -m ground_height_corrector.bench [--quick] [--out bench] [--items 1,2,...,9]
+        [--only look_ahead] [--json FILE]
 
 (also ``make bench`` and ``ground-height-corrector bench ...``). Everything runs
 in one process and one run, and compared variants are interleaved repetition by
@@ -26,7 +27,13 @@ repetition, so that their ratios mean something on a noisy machine:
 7. the robot's common case through the node: walking parameters a small random step
    away from the previous ones before every estimate, inside a K table, the node
    without and with ``solver.table_file`` in alternating blocks (latency p50/p99,
-   CPU per estimate).
+   CPU per estimate);
+8. the joint solve over swing heights against the single-height solve, and the node
+   with swing heights off and on;
+9. ``look_ahead`` (also ``--only look_ahead``): the look-ahead from a robot state, calm and
+   risky, without and with swing heights, against its lane floor (its lane-seconds at
+   the periodic batch's measured time per lane-second), and through the node with swing
+   heights on and a robot state before every estimate (``--json FILE``: the headline).
 
 Every comparison also checks that the variants compute the same thing (to the
 tolerance stated next to it), and targets are reported as met or missed. Results
@@ -34,8 +41,8 @@ go to ``<out>/results.md`` (with the command that produced them), ``results.json
 and PNG plots.
 
 One module per item (``single_run``, ``solve``, ``batch``, ``node_e2e`` (4 and 7),
-``cold_start``, ``new_gait`` (6)), ``common`` for what they share, ``report`` for
-results.md and the plots, ``run`` for the command line.
+``cold_start``, ``new_gait`` (6), ``swing`` (8), ``look_ahead`` (9)), ``common`` for what
+they share, ``report`` for results.md and the plots, ``run`` for the command line.
 """
 
 import os

@@ -101,17 +101,24 @@ def bench_look_ahead(config, opts) -> dict:
     def batch(_state):
         return scenario.batch(grid, parallel=True)
 
-    variants = {'periodic_batch': batch}
-    for name, solver in solvers.items():
+    # One thread too: the work itself, which a machine shared with other load changes
+    # less than it changes wall times and the two threads' hand-offs.
+    one = Solver(config.replace(solver={'swing_heights': list(HEIGHTS)}), num_threads=1)
+    one.warm_up()
+    variants = {'periodic_batch': batch,
+                'periodic_batch_1thread': lambda _s: scenario.batch(grid, parallel=False)}
+    for name, solver in (*solvers.items(), ('swing1', one)):
         for kind, sigma in SIGMAS.items():
             variants[f'{name}_{kind}'] = (lambda s, _solver=solver, _sigma=sigma:
                                           _solver.solve_from_state_plan(MU, _sigma, state=s))
+    variants['swing_risky_1thread'] = variants.pop('swing1_risky')
+    variants.pop('swing1_calm')
     for state in states[:5]:                        # compile, fill the periodic caches
         for fn in variants.values():
             fn(state)
     wall = {k: [] for k in variants}
     cpu = {k: [] for k in variants}
-    sources = {k: {} for k in variants if k != 'periodic_batch'}
+    sources = {k: {} for k in variants if not k.startswith('periodic_batch')}
     lanes = {k: [] for k in sources}
     names = list(variants)
     for rep, state in enumerate(states[5:]):
@@ -142,6 +149,9 @@ def bench_look_ahead(config, opts) -> dict:
     risky_to_fall = float(np.median([look_ahead_to_fall(solvers['swing'], s,
                                                         SIGMAS['risky']) for s in states[:5]]))
     floor_to_fall = risky_to_fall * out['periodic_batch']['median'] / periodic_to_fall
+    one_floor = risky_lane_s * out['periodic_batch_1thread']['cpu_median'] / periodic_lane_s
+    out.update({'lane_floor_cpu_1thread_ms': one_floor,
+                'floor_ratio_cpu_1thread': out['swing_risky_1thread']['cpu_median'] / one_floor})
     out.update({'periodic_lane_seconds_to_fall': periodic_to_fall,
                 'lane_seconds_to_fall': risky_to_fall, 'lane_floor_to_fall_ms': floor_to_fall,
                 'floor_ratio_to_fall': risky['median'] / floor_to_fall,
@@ -175,6 +185,8 @@ def headline(r) -> dict:
             'look_ahead_swing_cpu_ms': r['swing_risky']['cpu_median'],
             'lane_floor_ms': r['lane_floor_ms'], 'floor_ratio': r['floor_ratio'],
             'lane_floor_cpu_ms': r['lane_floor_cpu_ms'], 'floor_ratio_cpu': r['floor_ratio_cpu'],
+            'lane_floor_cpu_1thread_ms': r['lane_floor_cpu_1thread_ms'],
+            'floor_ratio_cpu_1thread': r['floor_ratio_cpu_1thread'],
             'lane_floor_to_fall_ms': r['lane_floor_to_fall_ms'],
             'floor_ratio_to_fall': r['floor_ratio_to_fall'],
             'node_e2e_p50_ms': node.get('latency', {}).get('median'),
@@ -254,7 +266,8 @@ def markdown(r) -> list:
            f"swing heights {r['heights']} m. CPU: the process's (worker and helper).", '',
            '| variant | p50 [ms] | p99 [ms] | CPU p50 [ms] | lanes | answers |',
            '|---|---|---|---|---|---|']
-    for name in ('periodic_batch', 'plain_calm', 'plain_risky', 'swing_calm', 'swing_risky'):
+    for name in ('periodic_batch', 'plain_calm', 'plain_risky', 'swing_calm', 'swing_risky',
+                 'periodic_batch_1thread', 'swing_risky_1thread'):
         v = r[name]
         lanes = v.get('lanes', r['periodic_lanes'])
         out.append(f"| {name} | {v['median']:.2f} | {v['p99']:.2f} | {v['cpu_median']:.2f} | "
@@ -266,6 +279,10 @@ def markdown(r) -> list:
             f"with swing heights simulates {r['lane_seconds']:.0f} lane-s: lane floor "
             f"{r['lane_floor_ms']:.2f} ms (CPU {r['lane_floor_cpu_ms']:.2f} ms); its p50 is "
             f"{r['floor_ratio']:.2f}x the floor (CPU {r['floor_ratio_cpu']:.2f}x).",
+            '', f"On one thread (the work alone): floor {r['lane_floor_cpu_1thread_ms']:.2f} ms "
+            f"of CPU, the risky answer with swing heights "
+            f"{r['swing_risky_1thread']['cpu_median']:.2f} ms = "
+            f"{r['floor_ratio_cpu_1thread']:.2f}x.",
             '', f"Counting each lane only up to its fall: the periodic batch simulates "
             f"{r['periodic_lane_seconds_to_fall']:.0f} lane-s, the look-ahead "
             f"{r['lane_seconds_to_fall']:.0f} lane-s; floor {r['lane_floor_to_fall_ms']:.2f} ms, "

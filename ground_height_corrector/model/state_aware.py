@@ -23,6 +23,12 @@ use the periodic Scenario's ideal-contact run: the cost of a state already off
 its gait is measured against normal walking, not against its own z̃ = 0 run.
 From the periodic state at phase 0, with ``further_steps`` making the same
 horizon after the change, the K curve is the Scenario's to round-off.
+
+The look-ahead's batch over (δ, h) pairs (``plan_batch``, ``expected_costs``) runs as
+one job of the lane pool (``pair_units``): a table per δ shared by its apexes, a raised
+apex re-sampling only its swing's rows, the pairs' prefixes packed eight to a chunk
+(``packed_prefix``), and the lanes of one δ's pairs run on together once they read
+the same table; every lane bit for bit its own ``cost`` run.
 """
 
 from __future__ import annotations
