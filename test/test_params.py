@@ -88,7 +88,6 @@ def test_replace_revalidates():
 
 
 def test_cost_indicator_names_of_the_schema_are_the_defined_cost_indicators():
-    from ground_height_corrector.model import params
     from ground_height_corrector.model.indicators import COST_INDICATORS
     assert tuple(COST_INDICATORS) == params.COST_INDICATOR_NAMES
     with pytest.raises(ConfigError, match='unknown; choose from'):
@@ -97,7 +96,6 @@ def test_cost_indicator_names_of_the_schema_are_the_defined_cost_indicators():
 
 
 def test_walking_fields_follow_the_walking_schema():
-    from ground_height_corrector.model import params
     assert params.WALKING_FIELDS == ('step_length', 'step_duration', 'swing_height',
                                      'double_support_ratio')
     assert params.WALKING_FIELDS == tuple(f.name for f in
