@@ -149,7 +149,8 @@ class StatePredictor:
             buffer = np.empty((len(plans), *self.plate_index.shape))
             self._local.grounds = buffer
         out = buffer[:len(plans)]
-        np.take(heights, self.plate_index, axis=1, out=out)
+        # mode='clip': the indices are in range, and 'raise' would buffer the whole output.
+        np.take(heights, self.plate_index, axis=1, out=out, mode='clip')
         return out
 
     @functools.cached_property

@@ -406,7 +406,11 @@ class Dispatcher:
                                                                      self._stop):
             return None
         start = time.perf_counter()
-        self.solver.prepare()      # the batch's helpers wake while the Scenario is built
+        if request.robot_state is None:
+            # The batch's helpers wake while the Scenario is built. Not for the look-ahead:
+            # its risk gate answers most states without lane work, and a helper woken for
+            # nothing competes with this thread for the GIL (LookAhead.solve).
+            self.solver.prepare()
         if self.policy.gait_falls(request.walking) is not None:    # builds the Scenario
             return Solution(request.mu, request.sigma, request.mu, 0.0, 'gait_falls', 0,
                             1e3 * (time.perf_counter() - start))

@@ -113,10 +113,11 @@ class LookAhead:
         distribution = self.cache.distribution(sigma) if distribution is None else distribution
         e, w = quantile_nodes(distribution, max(2, nodes))
         predictor = self.predictor(walking)
-        # The helpers wake while the probe runs. Every batch here names its threads, so
-        # numba's own thread count is left alone (setting it is a call without the GIL,
-        # which a waking helper can then hold for milliseconds).
-        self.cache.prepare()
+        # No early wake-up of the pool's helpers: most states are calm and need none, and
+        # a helper woken now takes the GIL whenever this thread lets it go (a NumPy call,
+        # numba's thread-count setter), which on a busy machine stalled the answer by
+        # milliseconds; a risky state's batch wakes them when it is posted. Every batch
+        # here names its threads, so numba's own thread count is left alone.
         probe = None
         if gate and sol.plan_min_risk > 0.0 and 0.0 in candidates:
             # A calm state costs this one unit and the (usually cached) periodic answer
@@ -125,7 +126,7 @@ class LookAhead:
             probe = predictor.expected_costs(state, mu, [0.0], e, w,
                                              n_threads=self.cache.num_threads, with_falls=True)
             if probe[1][0] < sol.plan_min_risk:
-                self.cache.release()           # no lane work follows: helpers sleep again
+                self.cache.release()           # a caller's prepare(): no lane work follows
                 return self._calm_answer(mu, sigma, walking, distribution, e.size, start)
         if self.cache.swing_heights:
             return self._with_swing(predictor, state, mu, sigma, walking, candidates, e, w,
