@@ -21,10 +21,12 @@ of a lane's state in ``state``/``acc``; a lane that fell is left untouched, so a
 segment after every lane fell changes nothing). Tested against one ``cost`` run per
 pair and against stored answers.
 
-Order and hand-off: the D table units come first in the claim order, so a pair unit
-is claimed only once every table is being filled; it waits (spinning, no GIL) for
-its δ's ready flag, at most one table fill. Tails come last, so a tail waits at
-most for the pairs of its δ still running on the other thread. The claim protocol is
+Order and hand-off: the D table units come first in the claim order, then the prefix
+groups, so a unit is claimed only once what it needs is being made; it waits
+(spinning, no GIL) for that, at most one table fill or prefix group. A tail is not a
+unit: the thread that finishes the last pair of its δ runs it, so nobody waits for
+it (tail units waited 0.6 ms per answer on the busy machine for pairs that the other
+thread held when the OS took its core). The claim protocol is
 ``lanes.shared_lanes``'.
 """
 
@@ -93,7 +95,7 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
                pairs_done, prefix_state, prefix_acc, prefixes_done, changed, arm_prefix,
                arm_batch, n0, split, end, dt, prm, start, start_acc, offsets, state, acc,
                n_nodes, order, sync, slot):
-    """Run the units ``order[u]`` this thread claims: tables, then pairs, then tails.
+    """Run the units ``order[u]`` this thread claims: tables, prefix groups, then pairs.
 
     Unit d < D (D = ``flat.size``): δ d's table, rows row_lo … row_hi − 1 of
     ``tables[d]`` (``plan_rows`` of ``heights[d]`` with the nominal ``gait``; nothing
@@ -107,10 +109,10 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
     pair i on δ ``pair_delta[i]``: lanes i·n_nodes … (i + 1)·n_nodes − 1 of
     ``state``/``acc`` from its prefix's end to ``end``, in chunks — only to
     ``tail_from`` if its δ has a tail (``group_size[d]`` > 1), then ``pairs_done[d]``
-    counts it. Unit D + P + d: the tail of δ d, once its ``group_size[d]`` pairs are
-    done: lanes group_lo[d] … group_hi[d] − 1 (its pairs' lanes, adjacent) from
-    ``tail_from`` to ``end`` on the δ table, which every pair of δ reads there, in
-    chunks of CHUNK lanes across its pairs instead of one padded chunk per pair.
+    counts it; the last of the ``group_size[d]`` pairs counted runs δ d's tail: lanes
+    group_lo[d] … group_hi[d] − 1 (its pairs' lanes, adjacent) from ``tail_from`` to
+    ``end`` on the δ table, which every pair of δ reads there, in chunks of CHUNK lanes
+    across its pairs instead of one padded chunk per pair.
     """
     if not lanes.join(sync, slot):
         return 0
@@ -152,13 +154,6 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
                       start, start_acc, prefix_state, prefix_acc)
             lanes._atomic_add(prefixes_done, g, 1)
             continue
-        if unit >= n_tables + n_groups + n_pairs:
-            d = unit - n_tables - n_groups - n_pairs
-            _wait(pairs_done, d, group_size[d])
-            table = flat_table if flat[d] else tables[d]
-            _chunks(table, table, n0, n0, grounds[d], changed, arm_batch, tail_from, end, dt,
-                    prm, state, acc, offsets, group_lo[d], group_hi[d], no_trace)
-            continue
         i = unit - n_tables - n_groups
         d = pair_delta[i]
         _wait(prefixes_done, i // dyn.VECTOR_LANES, 1)
@@ -178,6 +173,9 @@ def pair_units(tables, own_tables, flat_table, flat, heights, grounds, row_lo, r
         if stop > split:
             _chunks(table, own, a, b, grounds[d], changed, arm_batch, split, stop, dt, prm,
                     state, acc, offsets, lo, hi, no_trace)
-        lanes._atomic_add(pairs_done, d, 1)
+        if lanes._atomic_add(pairs_done, d, 1) == group_size[d] - 1 and group_size[d] > 1:
+            # The last of δ's pairs to get here runs their tail: nobody waits for it.
+            _chunks(table, table, n0, n0, grounds[d], changed, arm_batch, tail_from, end, dt,
+                    prm, state, acc, offsets, group_lo[d], group_hi[d], no_trace)
     lanes.leave(sync, slot)
     return done

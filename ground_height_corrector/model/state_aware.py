@@ -396,9 +396,7 @@ class StatePredictor:
         group_hi = np.cumsum(group_size) * n
         group_lo = group_hi - group_size * n
         groups = -(-count // dyn.VECTOR_LANES)      # prefix groups (pair_units)
-        tails = [len(deltas) + groups + count + d for d in range(len(deltas))
-                 if group_size[d] > 1 and tail_from < end]
-        if not tails:
+        if tail_from >= end:
             group_size[:] = np.minimum(group_size, 1)   # no tail: every pair runs to the end
         tables, own_tables = self._table_buffers(len(deltas), int(raised.sum()))
         state_lanes = np.empty((4, count * n))
@@ -416,9 +414,9 @@ class StatePredictor:
                 self.normal_acc[:, 0].copy(), offsets, state_lanes, acc, n)
         threads = (numba.get_num_threads() if n_threads is None else n_threads) \
             if parallel else 1
-        # Tables first in the claim order, tails last; a single pair has no work to share
-        # (its unit waits for its table), so it runs on the calling thread alone.
-        order = np.array([*range(len(deltas) + groups + count), *tails], dtype=np.int64)
+        # Tables first in the claim order, then the prefix groups; a single pair has no work
+        # to share (its unit waits for its table), so it runs on the calling thread alone.
+        order = np.arange(len(deltas) + groups + count, dtype=np.int64)
         lanes.pool().run_kernel(pair_units.pair_units, args, order, min(threads, count))
         out = np.empty_like(acc)
         out[:, (perm[:, None] * n + np.arange(n)).reshape(-1)] = acc
