@@ -1,4 +1,4 @@
-"""Bench item 9 (markers on vs off): it runs, every marker reaches the probe, the report."""
+"""Bench item 10 (markers on vs off): it runs, every marker reaches the probe, the report."""
 
 import json
 import math
@@ -13,8 +13,8 @@ pytestmark = [pytest.mark.ros]
 
 
 def test_item_9_measures_both_variants_and_reports_the_target(tmp_path):
-    assert main(['--quick', '--items', '9', '--estimates', '8', '--out', str(tmp_path)]) == 0
-    result = json.loads((tmp_path / 'results.json').read_text())['results']['9']
+    assert main(['--quick', '--items', '10', '--estimates', '8', '--out', str(tmp_path)]) == 0
+    result = json.loads((tmp_path / 'results.json').read_text())['results']['10']
     assert set(result['variants']) == {'markers_on', 'markers_off'}
     # Every estimate of the markers_on blocks was drawn and reached the subscriber.
     assert result['received'] == result['sent'] > 0

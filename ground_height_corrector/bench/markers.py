@@ -1,4 +1,4 @@
-"""Item 9: what ``~/markers`` costs per estimate: the node with markers on vs off.
+"""Item 10: what ``~/markers`` costs per estimate: the node with markers on vs off.
 
 The same cached estimates through a fresh node per block (``NodeBench.run``),
 ``node.markers`` true (every answer drawn: ``node.markers_max_rate`` 0) and false, in
@@ -25,7 +25,7 @@ VARIANTS = {'markers_on': {'node.markers': True, 'node.markers_max_rate': 0.0},
 
 
 def bench_markers(config, opts) -> dict:
-    """Run item 9 (see the module docstring)."""
+    """Run item 10 (see the module docstring)."""
     from visualization_msgs.msg import MarkerArray
 
     import numpy as np
@@ -76,7 +76,7 @@ def bench_markers(config, opts) -> dict:
 
 
 def targets(result) -> list:
-    """Return the (target, measured, met) row of item 9 (none if it did not run)."""
+    """Return the (target, measured, met) row of item 10 (none if it did not run)."""
     if not (isinstance(result, dict) and 'cost_ms' in result):
         return []
     costs = result['block_costs_ms']
@@ -89,13 +89,13 @@ def targets(result) -> list:
 
 
 def markdown(result) -> list[str]:
-    """Lines of the report's item 9 section (none if it did not run)."""
+    """Lines of the report's item 10 section (none if it did not run)."""
     if not (isinstance(result, dict) and 'cost_ms' in result):
         return []
     blocks = ', '.join(f'{c:.3f}' for c in result['block_costs_ms'])
     rows = [f"| {name} | {v['node_cpu_per_estimate_ms']:.3f} | {v['cpu_per_estimate_ms']:.3f} "
             f"| {v['latency']['median']:.3f} |" for name, v in result['variants'].items()]
-    return ['## Item 9: RViz markers on vs off', '',
+    return ['## Item 10: RViz markers on vs off', '',
             f"{result['estimates']} cached estimates per variant in {result['blocks']} "
             'alternating blocks (a fresh node each), single-threaded executor, a marker '
             'subscriber in the probe. CPU time, not wall time: the machine is shared.', '',
