@@ -123,7 +123,7 @@ def add_setting_arguments(parser, default_seeds: str) -> None:
                              'MuJoCo multibody biped (needs pip install .[validation]; '
                              '~0.3 s per step)')
     parser.add_argument('--json', default=None, metavar='FILE',
-                        help='also write the summary as JSON (keys in the README)')
+                        help='also write the summary as JSON (keys in doc/json.md)')
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -351,9 +351,12 @@ def add_arguments(parser) -> None:
                              'corrected (the node\'s configuration fed the plant\'s state and '
                              'touchdowns: by default the gated look-ahead with touchdown '
                              'feedback), corrected_swing (corrected choosing the swing apex '
-                             'too), ceiling (offline, MuJoCo only: corrected with the '
-                             'look-ahead walking copies of the plant itself); periodic, '
-                             'corrected, corrected_swing and ceiling also as KIND=FILE: '
+                             'too), corrected_bridge (corrected with the state the node '
+                             'builds from the plant\'s odometry and IMU, '
+                             'node.robot_state_source odometry_imu), ceiling (offline, MuJoCo '
+                             'only: corrected with the look-ahead walking copies of the plant '
+                             'itself); periodic, corrected, corrected_swing and ceiling also as '
+                             'KIND=FILE: '
                              'that corrector with the params file FILE merged over the '
                              'configuration, label KIND:<stem>')
     parser.add_argument('--swing-heights', default=None, metavar='H1,H2,...',
@@ -367,6 +370,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--search-fixed', default=None, metavar='START:STOP:COUNT',
                         help='instead: walk fixed offsets START … STOP (COUNT values, m) and '
                              'report the one with the fewest falls on these seeds')
+    parser.add_argument('--baseline', default='baseline', metavar='LABEL',
+                        help='the policy the others are compared with, seed by seed '
+                             '(default %(default)s; e.g. corrected beside corrected_bridge)')
     parser.add_argument('--jobs', type=int, default=2, help='worker processes (default 2)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -421,8 +427,11 @@ def main(args) -> int:
     print(f'ground_height_corrector evaluate: {len(settings)} setting(s) × {len(policies)} '
           f'policies × {len(seeds)} seeds × {args.steps} steps, s = '
           f'{config.walking.step_length} m, {args.jobs} job(s)', flush=True)
+    baseline = getattr(args, 'baseline', 'baseline')
+    if baseline != 'baseline' and baseline not in [p.label for p in policies]:
+        raise ConfigError(f'--baseline: {baseline!r} is not one of the policies run')
     summaries = evaluate(config, settings, policies, seeds, args.steps, args.jobs,
-                         progress=not args.quiet)
+                         progress=not args.quiet, baseline=baseline)
     for summary in summaries:
         print(stats.format_setting(summary))
     if args.search_fixed is not None:

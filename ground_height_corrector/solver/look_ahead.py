@@ -27,7 +27,6 @@ import dataclasses
 import math
 import time
 
-import numba
 import numpy as np
 
 from ground_height_corrector.model import robot_state
@@ -114,8 +113,11 @@ class LookAhead:
         distribution = self.cache.distribution(sigma) if distribution is None else distribution
         e, w = quantile_nodes(distribution, max(2, nodes))
         predictor = self.predictor(walking)
-        self.cache.prepare()
-        numba.set_num_threads(self.cache.num_threads)
+        # No early wake-up of the pool's helpers: most states are calm and need none, and
+        # a helper woken now takes the GIL whenever this thread lets it go (a NumPy call,
+        # numba's thread-count setter), which on a busy machine stalled the answer by
+        # milliseconds; a risky state's batch wakes them when it is posted. Every batch
+        # here names its threads, so numba's own thread count is left alone.
         probe = None
         if gate and sol.plan_min_risk > 0.0 and 0.0 in candidates:
             # A calm state costs this one unit and the (usually cached) periodic answer
@@ -124,6 +126,7 @@ class LookAhead:
             probe = predictor.expected_costs(state, mu, [0.0], e, w,
                                              n_threads=self.cache.num_threads, with_falls=True)
             if probe[1][0] < sol.plan_min_risk:
+                self.cache.release()           # a caller's prepare(): no lane work follows
                 return self._calm_answer(mu, sigma, walking, distribution, e.size, start)
         if self.cache.swing_heights:
             return self._with_swing(predictor, state, mu, sigma, walking, candidates, e, w,

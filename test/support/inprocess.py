@@ -168,7 +168,8 @@ class Graph:
                     and self.probe.walking.get_subscription_count() >= 1
                     and self.probe.touchdowns.get_subscription_count() >= 1
                     and (self.probe.robot_states.get_subscription_count() >= 1
-                         or self.node.config.node.prediction not in STATE_PREDICTIONS)
+                         or self.node.config.node.prediction not in STATE_PREDICTIONS
+                         or getattr(self.node, 'state_source', None) is not None)
                     and self.node.count_subscribers(self.node.config.node.output_topic) >= 1):
                 return
             time.sleep(0.02)
@@ -191,6 +192,16 @@ class Graph:
         assert all(math.isclose(getattr(w, k), v) for k, v in values.items()), (w, values)
 
     def diag(self):
+        """Return the node's diagnostics once no answer is half sent.
+
+        The dispatcher publishes an answer and then counts it, both under its lock: a
+        probe can hear the answer before it is counted. Taking the lock first makes every
+        answer heard so far counted.
+        """
+        dispatcher = getattr(self.node, 'dispatcher', None)
+        if dispatcher is not None:
+            with dispatcher._lock:
+                pass
         return self.node.diagnostic_values()
 
     def record_warnings(self):
