@@ -14,7 +14,8 @@ from ground_height_corrector.model.params import load_config
 
 mujoco = pytest.importorskip('mujoco')
 
-from support.multibody_reference import PythonController, PythonLoopSimulation  # noqa: E402
+from support.multibody_reference import (  # noqa: E402
+    PythonController, PythonLoopSimulation, build_plant)
 
 from ground_height_corrector.validation import control_kernels as ck  # noqa: E402
 from ground_height_corrector.validation import plant as plant_module  # noqa: E402
@@ -30,13 +31,7 @@ def config():
 
 def _walk(config, simulation_class, real, planned, steps, plate_slots):
     """Walk ``steps`` footsteps with ``simulation_class`` driving the MuJoCo biped."""
-    original = plant_module.Simulation
-    plant_module.Simulation = simulation_class
-    try:
-        plant = plant_module.MujocoWalkingPlant(config, real, keep_trace_every=1,
-                                                plate_slots=plate_slots)
-    finally:
-        plant_module.Simulation = original
+    plant = build_plant(config, simulation_class, real, plate_slots)
     records = [plant.walk(float(planned[k])) for k in range(steps)]
     return plant, records
 

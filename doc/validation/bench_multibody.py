@@ -23,7 +23,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, '..', '..', 'test'))
 
-from support.multibody_reference import PythonLoopSimulation  # noqa: E402
+from support.multibody_reference import PythonLoopSimulation, build_plant  # noqa: E402
 
 from ground_height_corrector.model.params import load_config  # noqa: E402
 from ground_height_corrector.validation import plant as plant_module  # noqa: E402
@@ -42,13 +42,7 @@ def cpu_model() -> str:
 
 def walk(config, simulation_class, plate_slots, real, planned, steps):
     """(seconds, falls, trace, plates) of ``steps`` footsteps (build and warm-up not timed)."""
-    original = plant_module.Simulation
-    plant_module.Simulation = simulation_class
-    try:
-        plant = plant_module.MujocoWalkingPlant(config, real, keep_trace_every=1,
-                                                plate_slots=plate_slots)
-    finally:
-        plant_module.Simulation = original
+    plant = build_plant(config, simulation_class, real, plate_slots)
     start = time.perf_counter()
     for k in range(steps):
         plant.walk(float(planned[k]))

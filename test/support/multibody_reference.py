@@ -263,3 +263,19 @@ class PythonLoopSimulation(Simulation):
                 self.fell = True
                 return False
         return True
+
+
+def build_plant(config, simulation_class, real, plate_slots):
+    """Return a ``MujocoWalkingPlant`` over ``real`` whose loop is ``simulation_class``.
+
+    Keeps a trace of every control period; ``plate_slots`` None: one plate per foothold
+    (the loop as it was), else the sliding window of that many plates.
+    """
+    from ground_height_corrector.validation import plant as plant_module
+    original = plant_module.Simulation
+    plant_module.Simulation = simulation_class
+    try:
+        return plant_module.MujocoWalkingPlant(config, real, keep_trace_every=1,
+                                               plate_slots=plate_slots)
+    finally:
+        plant_module.Simulation = original
