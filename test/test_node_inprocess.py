@@ -139,8 +139,13 @@ def test_deadline_fallback_is_published_in_time_and_late_result_dropped():
 
 
 def test_tiny_deadline_with_real_solves_gives_fallbacks():
-    """2 ms: no full solve with new walking parameters fits; every estimate still answered."""
-    with graph(overrides={'node.deadline_fraction': 0.01, 'walking.step_duration': 0.2,
+    """2 ms: no full solve with new walking parameters fits; every estimate still answered.
+
+    The solves are real, held back 50 ms each: a 0.2 s gait's full solve alone can take
+    less than 2 ms on an idle machine.
+    """
+    with graph(faults=FaultInjection(solve_delay=0.05),
+               overrides={'node.deadline_fraction': 0.01, 'walking.step_duration': 0.2,
                           'node.warm_up_sigma': 0.0}) as g:
         for i, step in enumerate((0.30, 0.31, 0.32)):
             g.set_walking(step_length=step, step_duration=0.2)
